@@ -1,0 +1,46 @@
+# itascc: `make demo` and `make test` work on a fresh machine (they run `setup` first).
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+SPECS  := task_specs/contour_following.yaml task_specs/laser_tracing.yaml
+# Debian libraries for MuJoCo's off-screen rendering (EGL through Mesa) and the C toolchain
+DEBS   := gcc libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1
+
+.PHONY: setup system-deps test demo bench golden lint clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@$(MAKE) --no-print-directory system-deps
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+system-deps:
+	@missing=""; for p in $(DEBS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then echo "installing:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	  else echo "missing Debian packages:$$missing (run: sudo apt-get install$$missing)"; exit 1; fi; \
+	fi
+
+test: setup
+	$(PY) -m pytest -q
+
+demo: setup
+	@for s in $(SPECS); do echo "== itascc compile $$s"; $(VENV)/bin/itascc compile $$s || exit 1; done
+	@for s in $(SPECS); do echo "== itascc check $$s --json"; $(VENV)/bin/itascc check $$s --json || exit 1; done
+
+bench: setup
+	$(PY) -m itascc.bench
+
+golden: setup
+	$(PY) tests/golden/update.py
+	@git --no-pager diff --stat -- generated tests/golden; git --no-pager diff -- tests/golden | head -200
+
+lint: setup
+	$(VENV)/bin/ruff check itascc tests
+
+clean:
+	rm -rf $(VENV) generated/*/build .pytest_cache

@@ -1,0 +1,5 @@
+import sys
+
+from itascc.cli import main
+
+sys.exit(main())

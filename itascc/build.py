@@ -1,0 +1,104 @@
+"""Generated C -> a built CPython extension, with gcc, cached by a key over the sources, the
+flags, the compiler and the Python ABI.
+
+The optimisation level comes from the manifest (chosen by code size at emit time: gcc's time
+grows faster than the code). OSQP and other C added by later stages go through the same call.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import sysconfig
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from itascc.errors import BuildError
+
+log = logging.getLogger(__name__)
+
+BUILD_DIR = "build"
+EXTRA_FLAGS = ("-std=c11", "-fPIC", "-shared", "-fno-strict-aliasing", "-fvisibility=hidden",
+               "-Wall", "-Wno-unused-variable", "-Wno-unused-function",
+               "-Wno-unused-but-set-variable")
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+    if not cc:
+        raise BuildError("no C compiler found: install gcc (Debian: apt-get install gcc) or "
+                         "set CC")
+    return cc
+
+
+def _compiler_id(cc: str) -> str:
+    try:
+        return subprocess.run([cc, "--version"], capture_output=True, text=True,
+                              timeout=30).stdout.splitlines()[0]
+    except (OSError, subprocess.SubprocessError, IndexError):
+        return cc
+
+
+def ext_suffix() -> str:
+    return sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+
+
+def build_key(src_dir: Path, module: str, opt: str, extra: tuple[str, ...] = ()) -> str:
+    cc = _compiler()
+    h = hashlib.sha256()
+    for name in sorted(os.listdir(src_dir)):
+        if name.endswith((".c", ".h")):
+            h.update(name.encode() + b"\0" + (src_dir / name).read_bytes())
+    for part in (module, opt, *extra, *EXTRA_FLAGS, _compiler_id(cc), ext_suffix(),
+                 np.__version__):
+        h.update(part.encode() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def built_path(src_dir: Path, module: str, key: str) -> Path:
+    return Path(src_dir) / BUILD_DIR / f"{module}-{key}{ext_suffix()}"
+
+
+def build_extension(src_dir: Path, module: str, opt: str, *,
+                    extra_flags: tuple[str, ...] = (), out_dir: Path | None = None) -> Path:
+    """Compile every ``.c`` in ``src_dir`` into one extension module; reuse a build with the
+    same key. The file name carries the key, so a rebuilt module is never shadowed by an
+    older copy that the process has already loaded."""
+    src_dir = Path(src_dir)
+    key = build_key(src_dir, module, opt, extra_flags)
+    target_dir = Path(out_dir) if out_dir else src_dir / BUILD_DIR
+    target = target_dir / f"{module}-{key}{ext_suffix()}"
+    if target.exists():
+        return target
+    cc = _compiler()
+    sources = sorted(str(p) for p in src_dir.glob("*.c"))
+    includes = [sysconfig.get_paths()["include"], np.get_include(), str(src_dir)]
+    target_dir.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{module}-", suffix=ext_suffix(), dir=target_dir)
+    os.close(fd)
+    cmd = [cc, opt, *EXTRA_FLAGS, *extra_flags, *(f"-I{i}" for i in includes), *sources,
+           "-o", tmp, "-lm"]
+    log.info("building %s (%s)", target.name, opt)
+    t0 = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    except (OSError, subprocess.SubprocessError) as e:
+        os.unlink(tmp)
+        raise BuildError(f"could not run the C compiler {cc}: {e}") from e
+    if proc.returncode != 0:
+        os.unlink(tmp)
+        tail = "\n".join(proc.stderr.strip().splitlines()[-30:])
+        raise BuildError(f"compiling {module} failed ({cc} exit {proc.returncode}):\n{tail}",
+                         value=proc.returncode)
+    os.chmod(tmp, 0o755)
+    for old in target_dir.glob(f"{module}-*{ext_suffix()}"):
+        old.unlink()  # one build per folder; a process that loaded it keeps its mapping
+    os.replace(tmp, target)
+    log.info("built %s in %.1f s", target.name, time.perf_counter() - t0)
+    return target

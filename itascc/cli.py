@@ -1,0 +1,63 @@
+"""The ``itascc`` command: compile, check, --version. Errors print as ``file:line:col: ...``
+and exit with status 1; no traceback for an error of the user's input."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+
+from itascc._version import __version__
+from itascc.errors import ItasccError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="itascc", description="iTASC task compiler: YAML task "
+                                "spec -> CasADi -> generated C -> Python extension")
+    p.add_argument("--version", action="version", version=f"itascc {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true", help="log each stage")
+    sub = p.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("compile", help="compile a task spec into DIR/<task>/ and build it")
+    c.add_argument("spec")
+    c.add_argument("-o", "--out", default="generated", help="output folder (default generated/)")
+    c.add_argument("--no-build", action="store_true", help="emit sources only")
+    k = sub.add_parser("check", help="report the degree-of-freedom budget and the rank check")
+    k.add_argument("spec")
+    k.add_argument("--json", action="store_true", help="print the report as JSON")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(name)s: %(message)s")
+    try:
+        if args.command == "compile":
+            from itascc.check import format_report, report
+            from itascc.compiler import compile_task
+
+            res = compile_task(args.spec, args.out, build=not args.no_build)
+            print(format_report(report(res.lowered)))
+            t = res.seconds
+            print(f"wrote {res.path}/ ({', '.join(sorted(res.emitted.files))}); "
+                  f"{res.lowered.n_instructions()} CasADi instructions, "
+                  f"{res.emitted.manifest['build']['opt']}; compile {sum(t.values()):.1f} s "
+                  f"(build {t['build']:.1f} s)")
+            return 0
+        if args.command == "check":
+            from itascc.check import format_report, report
+            from itascc.compiler import analyse
+
+            rep = report(analyse(args.spec, strict=False))
+            print(json.dumps(rep, indent=2) if args.json else format_report(rep))
+            return 0 if rep["rank_ok"] else 1
+    except ItasccError as e:
+        print(f"itascc: error: {e}", file=sys.stderr)
+        return 1
+    return 2  # pragma: no cover
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,188 @@
+"""Lowered task -> C sources and manifest, in memory (``emit``); ``write_atomically`` puts
+them on disk so that a reader never sees a half-written folder.
+
+One CasADi ``CodeGenerator`` translation unit holds every function of the task
+(``<task>_model.c``, symbols prefixed by the task name); a Jinja template renders the thin
+CPython extension (``<task>_module.c``). The same spec gives byte-identical sources.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import jinja2
+
+from itascc._version import __version__
+from itascc.errors import CodegenError
+from itascc.lower import GN_MAX_ITER, GN_TOL, LoweredTask
+from itascc.spec.schema import TaskSpec
+
+MANIFEST_FORMAT = 1
+_C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+# gcc's time grows faster than the code: above this many CasADi instructions, -O1
+O2_MAX_INSTRUCTIONS = 30_000
+
+
+def _c_ident(value: str) -> str:
+    """Jinja filter: the only way a spec-derived name may enter C, re-checked here."""
+    if not isinstance(value, str) or not _C_IDENT.match(value):
+        raise CodegenError(f"refusing to emit {value!r} into C: not an identifier", value=value)
+    return value
+
+
+def _env() -> jinja2.Environment:
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("itascc", "templates"),
+        undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
+        keep_trailing_newline=True, autoescape=False)
+    env.filters["c_ident"] = _c_ident
+    return env
+
+
+def _r(x: float) -> float:
+    """Round computed numbers to 12 significant digits: stable across BLAS builds."""
+    return float(f"{float(x):.12g}")
+
+
+def spec_hash(spec: TaskSpec) -> str:
+    """sha256 over the spec file and the robot files it names (by file name and content)."""
+    h = hashlib.sha256()
+    for src in spec.sources:
+        h.update(src.name.encode() + b"\0" + src.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class Emitted:
+    task: str
+    files: dict[str, bytes]  # file name -> content
+    manifest: dict
+
+    @property
+    def source_hash(self) -> str:
+        h = hashlib.sha256()
+        for name in sorted(self.files):
+            if name.endswith((".c", ".h")):
+                h.update(name.encode() + b"\0" + self.files[name] + b"\0")
+        return h.hexdigest()
+
+
+def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
+    m = lowered.model
+    spec = m.spec
+    return {
+        "format": MANIFEST_FORMAT,
+        "task": spec.name,
+        "spec": spec.file.name,
+        "spec_hash": shash,
+        "itascc_version": __version__,
+        "casadi_version": ca.__version__,
+        "module": f"_itascc_{spec.name}",
+        "dims": m.dims,
+        "names": {"q": m.q_names, "chi_f": m.f_names, "chi_u": m.u_names, "p": m.p_names,
+                  "y": m.y_names, "z": m.z_names},
+        "q_nominal": [_r(v) for v in m.q_nominal],
+        "chi_f_nominal": [_r(v) for v in lowered.chi_f_nominal],
+        "chi_u0": [_r(v) for v in m.chi_u0],
+        "p0": [_r(v) for v in m.p0],
+        "joint_limits": [{"lower": _r(j.lower), "upper": _r(j.upper), "velocity": _r(j.velocity)}
+                         for j in m.limits],
+        "loops": [{"name": c.name, "features": list(c.features), "uncertainty": list(c.uncertainty),
+                   "rank": c.rank, "sigma_min": _r(min(c.singular_values))}
+                  for c in lowered.checks],
+        "contours": [{"loop": c.loop, "params": list(c.params), "along": c.along,
+                      "absorb": list(c.absorb)} for c in m.contours],
+        "uncertainty": [{"name": g.name, "coords": list(g.coords), "model": g.model,
+                         "mean0": list(g.mean0), "sigma0": list(g.sigma0),
+                         "process_noise": list(g.process_noise), "external": g.external}
+                        for g in spec.uncertainty],
+        "constraints": [{"output": c.output, "row": m.y_names.index(c.output), "kind": c.kind,
+                         "target": c.target, "lower": c.lower, "upper": c.upper, "gain": c.gain,
+                         "weight": c.weight, "level": c.level} for c in spec.constraints],
+        "measurements": [{"name": z.name, "sigma": z.sigma} for z in spec.measurements],
+        "functions": {k: {"c_name": f.name(), "n_instructions": f.n_instructions()}
+                      for k, f in lowered.functions.items()},
+        "gauss_newton": {"tol": GN_TOL, "max_iter": GN_MAX_ITER},
+        "build": {"opt": opt},
+    }
+
+
+def emit(lowered: LoweredTask) -> Emitted:
+    """Render all sources of a task in memory. Raises ``CodegenError``."""
+    task = _c_ident(lowered.name)
+    m = lowered.model
+    shash = spec_hash(m.spec)
+    opt = "-O2" if lowered.n_instructions() <= O2_MAX_INSTRUCTIONS else "-O1"
+    with tempfile.TemporaryDirectory(prefix="itascc-cg-") as tmp:
+        cg = ca.CodeGenerator(f"{task}_model", {"with_header": True})
+        for f in lowered.functions.values():
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir())}
+    fs = list(lowered.functions.values())
+    work = {"arg": max(f.sz_arg() for f in fs), "res": max(f.sz_res() for f in fs),
+            "iw": max(f.sz_iw() for f in fs), "w": max(f.sz_w() for f in fs)}
+    loop_rows = [min(lp.features) if lp.features else 0 for lp in m.loops]
+    try:
+        module_c = _env().get_template("module.c.j2").render(
+            version=__version__, spec_name=m.spec.file.name, task=task, dims=m.dims, work=work,
+            gn_tol=repr(GN_TOL), gn_max_iter=GN_MAX_ITER, spec_hash=shash,
+            loop_names=[lp.name for lp in m.loops], loop_rows=loop_rows,
+            chi_f_nominal=[repr(_r(v)) for v in lowered.chi_f_nominal],
+            p0=[repr(_r(v)) for v in m.p0])
+    except jinja2.TemplateError as e:
+        raise CodegenError(f"template rendering failed: {e}") from e
+    files[f"{task}_module.c"] = module_c.encode()
+    manifest = manifest_of(lowered, shash, opt)
+    emitted = Emitted(task, files, manifest)
+    manifest["source_hash"] = emitted.source_hash
+    files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=False) + "\n").encode()
+    return emitted
+
+
+@contextlib.contextmanager
+def _locked(out_dir: Path, task: str) -> Iterator[None]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / f".{task}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def write_atomically(emitted: Emitted, out_dir: Path, build=None) -> Path:
+    """Write ``out_dir/<task>/`` whole or not at all. ``build(tmp_dir)`` may compile inside the
+    staging folder first: if it raises, nothing in ``out_dir`` changes."""
+    out_dir = Path(out_dir)
+    final = out_dir / emitted.task
+    with _locked(out_dir, emitted.task):
+        stage = Path(tempfile.mkdtemp(prefix=f".{emitted.task}.tmp-", dir=out_dir))
+        os.chmod(stage, 0o755)
+        try:
+            for name, data in emitted.files.items():
+                (stage / name).write_bytes(data)
+            if build is not None:
+                build(stage)
+            if final.exists():
+                trash = Path(tempfile.mkdtemp(prefix=f".{emitted.task}.old-", dir=out_dir))
+                os.rename(final, trash / emitted.task)
+                os.rename(stage, final)
+                shutil.rmtree(trash, ignore_errors=True)
+            else:
+                os.rename(stage, final)
+        except BaseException:
+            shutil.rmtree(stage, ignore_errors=True)
+            raise
+    return final

@@ -1,0 +1,64 @@
+"""The pipeline, stage by stage: spec -> model -> lowered task -> emitted C -> built extension.
+
+Each stage is a function of the previous one's result; ``compile_task`` only chains them and
+times them. A failure at any stage leaves the output folder as it was.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from itascc.build import build_extension
+from itascc.codegen import Emitted, emit, write_atomically
+from itascc.lower import LoweredTask, lower
+from itascc.model import build_model
+from itascc.spec.parse import parse_spec
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class CompileResult:
+    path: Path  # generated/<task>
+    lowered: LoweredTask
+    emitted: Emitted
+    seconds: dict[str, float] = field(default_factory=dict)  # per stage
+
+
+def analyse(spec_path: str | Path, *, strict: bool = True) -> LoweredTask:
+    """Parse, model and lower a spec (no C): what ``itascc check`` reports on."""
+    return lower(build_model(parse_spec(spec_path)), strict=strict)
+
+
+def compile_task(spec_path: str | Path, out_dir: str | Path = "generated", *,
+                 build: bool = True) -> CompileResult:
+    """Compile a task spec into ``out_dir/<task>/`` (sources, manifest and, with ``build``,
+    the extension in ``build/``)."""
+    t: dict[str, float] = {}
+    t0 = time.perf_counter()
+    spec = parse_spec(spec_path)
+    t["parse"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    model = build_model(spec)
+    t["model"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    lowered = lower(model)
+    t["lower"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    emitted = emit(lowered)
+    t["emit"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    opt = emitted.manifest["build"]["opt"]
+    module = emitted.manifest["module"]
+
+    def _build(stage: Path) -> None:
+        build_extension(stage, module, opt)
+
+    path = write_atomically(emitted, Path(out_dir), _build if build else None)
+    t["build"] = time.perf_counter() - t0
+    log.info("compiled %s into %s (%s)", spec.name, path,
+             ", ".join(f"{k} {v:.2f} s" for k, v in t.items()))
+    return CompileResult(path, lowered, emitted, t)

@@ -1,0 +1,172 @@
+"""Symbolic model -> lowered task: the iTASC matrices as named CasADi Functions, and the checks
+that the model is a valid iTASC model at its nominal configuration.
+
+With r(q, chi_f, chi_u, p) = 0 the position loop closure (6 rows per loop) and
+J_q, J_f, J_u its Jacobians (the velocity loop closure J_q qdot + J_f chi_f_dot + J_u chi_u_dot = 0),
+X_q = J_f^-1 J_q and X_u = J_f^-1 J_u (J_f is block diagonal: one 6x6 solve per loop):
+
+    A   = C_q - C_f X_q                  (y_dot = A qdot - B chi_u_dot)
+    B   = C_f X_u - C_u                  (= C_f J_f^-1 J_u when y does not name chi_u)
+    H_u = D_u - D_f X_u                  (dz/dchi_u along the closure manifold)
+    chi_f <- chi_f - J_f^-1 r            (Gauss-Newton re-solve of chi_f from q and chi_u)
+
+where C_* and D_* are the partial derivatives of y and z.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from itascc.errors import ModelError
+from itascc.model import TaskModel
+
+log = logging.getLogger(__name__)
+
+GN_TOL = 1e-12  # max-norm of the loop-closure residual at which Gauss-Newton stops
+GN_MAX_ITER = 30
+RANK_RTOL = 1e-9  # singular values below this times the largest count as zero
+
+
+@dataclass(frozen=True)
+class LoopCheck:
+    name: str
+    features: tuple[str, ...]
+    uncertainty: tuple[str, ...]
+    singular_values: tuple[float, ...]
+    rank: int
+    degenerate: tuple[str, ...]  # feature coordinates in the null space of J_f, if any
+    residual: float
+
+    @property
+    def ok(self) -> bool:
+        return self.rank == len(self.features)
+
+
+@dataclass
+class LoweredTask:
+    model: TaskModel
+    functions: dict[str, ca.Function]  # short name -> Function (C name: <task>_<short>)
+    chi_f_nominal: np.ndarray
+    checks: list[LoopCheck]
+
+    @property
+    def name(self) -> str:
+        return self.model.spec.name
+
+    def n_instructions(self) -> int:
+        return sum(f.n_instructions() for f in self.functions.values())
+
+
+def _block_solve(model: TaskModel, J_f: ca.SX, rhs: ca.SX) -> ca.SX:
+    """J_f^-1 rhs, one 6x6 solve per loop (J_f is block diagonal by construction)."""
+    out = ca.SX(model.chi_f.numel(), rhs.size2())
+    for lp in model.loops:
+        idx = list(lp.features)
+        out[idx, :] = ca.solve(J_f[idx, idx], rhs[idx, :])
+    return out
+
+
+def derive(model: TaskModel) -> dict[str, ca.Function]:
+    """The task's CasADi Functions, all over the inputs (q, chi_f, chi_u, p)."""
+    q, f, u, p = model.q, model.chi_f, model.chi_u, model.p
+    r, y, z = model.residual, model.y, model.z
+    J_q, J_f, J_u = ca.jacobian(r, q), ca.jacobian(r, f), ca.jacobian(r, u)
+    X = _block_solve(model, J_f, ca.horzcat(J_q, J_u, r))
+    nq, nu = q.numel(), u.numel()
+    X_q, X_u, dx = X[:, :nq], X[:, nq:nq + nu], X[:, nq + nu]
+    C_q, C_f, C_u = ca.jacobian(y, q), ca.jacobian(y, f), ca.jacobian(y, u)
+    A = C_q - C_f @ X_q
+    B = C_f @ X_u - C_u
+    D_f, D_u = ca.jacobian(z, f), ca.jacobian(z, u)
+    H_u = D_u - D_f @ X_u
+
+    ins = [q, f, u, p]
+    names_in = ["q", "chi_f", "chi_u", "p"]
+    opts = {"cse": True}
+    dense = ca.densify
+    task = model.spec.name
+
+    def fn(short: str, outs: list[ca.SX], names_out: list[str]) -> ca.Function:
+        return ca.Function(f"{task}_{short}", ins, [dense(o) for o in outs], names_in, names_out,
+                           opts)
+
+    return {
+        "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
+        "y": fn("y", [y], ["y"]),
+        "AB": fn("AB", [A, B], ["A", "B"]),
+        "z": fn("z", [z], ["z"]),
+        "Hu": fn("Hu", [H_u], ["H_u"]),
+        "Jf": fn("Jf", [J_f], ["J_f"]),
+    }
+
+
+def solve_features(gn: ca.Function, q: np.ndarray, chi_f0: np.ndarray, chi_u: np.ndarray,
+                   p: np.ndarray, tol: float = GN_TOL,
+                   max_iter: int = GN_MAX_ITER) -> tuple[np.ndarray, float, int]:
+    """Gauss-Newton on the loop closure, in Python (the generated C does the same)."""
+    x = np.array(chi_f0, dtype=float)
+    res = np.inf
+    for it in range(max_iter + 1):
+        r, x_next = gn(q, x, chi_u, p)
+        res = float(np.max(np.abs(np.asarray(r)))) if r.numel() else 0.0
+        x_next = np.asarray(x_next).ravel()
+        if res < tol or not np.all(np.isfinite(x_next)):  # converged, or J_f singular
+            return x, res, it
+        x = x_next
+    return x, res, max_iter
+
+
+def check_loops(model: TaskModel, functions: dict[str, ca.Function]) -> tuple[np.ndarray,
+                                                                             list[LoopCheck]]:
+    """Close every loop at the nominal configuration and check that each loop's J_f is square
+    and invertible, naming the degenerate coordinates when it is not."""
+    gn, Jf_fn = functions["gn"], functions["Jf"]
+    q0, u0, p0 = model.q_nominal, model.chi_u0, model.p0
+    x, res, _ = solve_features(gn, q0, model.chi_f_guess, u0, p0, tol=1e-10, max_iter=60)
+    r = np.asarray(gn(q0, x, u0, p0)[0]).ravel()
+    J_f = np.asarray(Jf_fn(q0, x, u0, p0))
+    checks = []
+    for lp in model.loops:
+        idx = list(lp.features)
+        names = tuple(model.f_names[i] for i in idx)
+        res_l = float(np.max(np.abs(r[idx]))) if idx else 0.0
+        block = J_f[np.ix_(idx, idx)]
+        if not np.all(np.isfinite(block)):
+            block = np.zeros_like(block)
+        _, sv, Vt = np.linalg.svd(block)
+        smax = sv[0] if sv.size and sv[0] > 0 else 1.0
+        rank = int(np.sum(sv > RANK_RTOL * smax)) if np.all(np.isfinite(sv)) else 0
+        degenerate: tuple[str, ...] = ()
+        if rank < len(idx):
+            null = Vt[rank:]
+            weight = np.sqrt(np.sum(null ** 2, axis=0))
+            degenerate = tuple(n for n, w in zip(names, weight) if w > 0.3)
+        checks.append(LoopCheck(lp.name, names, tuple(model.u_names[i] for i in lp.uncertainty),
+                                tuple(float(s) for s in sv), rank, degenerate, res_l))
+    return x, checks
+
+
+def lower(model: TaskModel, *, strict: bool = True) -> LoweredTask:
+    functions = derive(model)
+    chi_f0, checks = check_loops(model, functions)
+    if strict:
+        require_valid(model, checks)
+    return LoweredTask(model, functions, chi_f0, checks)
+
+
+def require_valid(model: TaskModel, checks: list[LoopCheck]) -> None:
+    for c, lp in zip(checks, model.spec.loops):
+        if not c.ok:
+            raise ModelError(f"loop {c.name}: J_f is singular at the nominal configuration "
+                             f"(rank {c.rank} of {len(c.features)}); the feature coordinates are "
+                             f"not minimal there, degenerate: {', '.join(c.degenerate) or '?'}",
+                             location=lp.loc, value=c.degenerate)
+        if c.residual > 1e-8:
+            raise ModelError(f"loop {c.name} does not close at the nominal configuration "
+                             f"(residual {c.residual:.3g} after Gauss-Newton from the feature "
+                             "guesses): give better initial values under loops."
+                             f"{c.name}.features", location=lp.loc, value=c.residual)

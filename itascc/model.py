@@ -1,0 +1,248 @@
+"""Spec -> symbolic model: the CasADi symbols q, chi_f, chi_u, p and, over them, the position
+loop closure of every loop, the outputs y and the measurements z.
+
+Position loop closure (itasc-method.md), per loop, relative to the lowest common ancestor c of
+o1 and o2 in the frame tree:
+
+    T_c^o1(q, chi_u) T_o1^f1(chi_fI, chi_u) T_f1^f2(chi_fII) T_f2^o2(chi_fIII, chi_u) = T_c^o2(q, chi_u)
+
+``p`` holds the controller-state parameters of velocity-level feature frames (the unknown
+contour): for each, the planar pose (x, y, angle) of the frame reached so far on the object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from itascc import se3
+from itascc.errors import Location, ModelError
+from itascc.kinematics import JointLimits, RobotKinematics
+from itascc.spec import expr as ex
+from itascc.spec.parse import WORLD
+from itascc.spec.schema import Motion, SubMotion, TaskSpec
+
+
+@dataclass(frozen=True)
+class LoopInfo:
+    name: str
+    features: tuple[int, ...]  # indices into chi_f (also the residual rows: 6 per loop)
+    uncertainty: tuple[int, ...]  # indices into chi_u that the closure depends on
+    joints: tuple[int, ...]  # indices into q that the closure depends on
+    loc: Location
+
+
+@dataclass(frozen=True)
+class ContourInfo:
+    """A velocity-level feature frame: its planar state is p[params], it slides by ``along``
+    (a feature coordinate) and the uncertainty coordinates ``absorb`` follow it in the chain."""
+
+    loop: str
+    params: tuple[int, int, int]
+    along: str
+    absorb: tuple[str, ...]
+
+
+@dataclass
+class TaskModel:
+    spec: TaskSpec
+    robots: list[RobotKinematics]
+    q: ca.SX
+    chi_f: ca.SX
+    chi_u: ca.SX
+    p: ca.SX
+    residual: ca.SX  # (6 * n_loops,) position loop closure
+    y: ca.SX  # (n_y,)
+    z: ca.SX  # (n_z,)
+    q_names: list[str]
+    f_names: list[str]
+    u_names: list[str]
+    p_names: list[str]
+    y_names: list[str]
+    z_names: list[str]
+    loops: list[LoopInfo]
+    contours: list[ContourInfo]
+    q_nominal: np.ndarray
+    chi_f_guess: np.ndarray
+    chi_u0: np.ndarray
+    p0: np.ndarray
+    limits: list[JointLimits] = field(default_factory=list)
+
+    @property
+    def dims(self) -> dict[str, int]:
+        return {"n_q": self.q.numel(), "n_f": self.chi_f.numel(), "n_u": self.chi_u.numel(),
+                "n_p": self.p.numel(), "n_y": self.y.numel(), "n_z": self.z.numel(),
+                "n_loops": len(self.loops)}
+
+
+class _FrameTree:
+    """Nodes: 'world', each robot's base (its name), each robot link ('robot/link'), each
+    declared frame. ``edge(node)`` is (parent, T_parent_node)."""
+
+    def __init__(self, spec: TaskSpec, robots: dict[str, RobotKinematics],
+                 q_of: dict[str, ca.SX], env: dict[str, object]) -> None:
+        self.spec = spec
+        self.robots = robots
+        self.q_of = q_of
+        self.env = env
+        self.frames = {f.name: f for f in spec.frames}
+        self.robot_spec = {r.name: r for r in spec.robots}
+        self._edges: dict[str, tuple[str, ca.SX]] = {}
+
+    def edge(self, node: str, loc: Location | None = None) -> tuple[str, ca.SX]:
+        if node in self._edges:
+            return self._edges[node]
+        if node == WORLD:
+            return (WORLD, ca.SX.eye(4))
+        if node in self.robot_spec:
+            r = self.robot_spec[node]
+            e = (WORLD, se3.const(se3.pose_matrix(r.base.xyz, r.base.rpy)))
+        elif "/" in node:
+            rname, link = node.split("/", 1)
+            e = (rname, self.robots[rname].link_pose(link, self.q_of[rname], loc))
+        else:
+            f = self.frames[node]
+            T = se3.const(se3.pose_matrix(f.offset.xyz, f.offset.rpy)) @ chain(f.motions,
+                                                                               self.env)
+            e = (f.parent, T)
+            loc = f.parent_loc
+            self.edge(f.parent, loc)  # resolve (and validate) the parent now, at its location
+        self._edges[node] = e
+        return e
+
+    def ancestors(self, node: str) -> list[str]:
+        out = [node]
+        while out[-1] != WORLD:
+            out.append(self.edge(out[-1])[0])
+        return out
+
+    def pose(self, top: str, node: str) -> ca.SX:
+        """T_top^node, walking down from the ancestor ``top``."""
+        T = ca.SX.eye(4)
+        while node != top:
+            parent, T_pn = self.edge(node)
+            T = T_pn @ T
+            node = parent
+        return T
+
+    def common(self, a: str, b: str) -> str:
+        anc = set(self.ancestors(b))
+        return next(n for n in self.ancestors(a) if n in anc)
+
+    def relative(self, a: str, b: str) -> ca.SX:
+        """T_a^b through the lowest common ancestor (constant when both are on one link)."""
+        c = self.common(a, b)
+        return se3.inv(self.pose(c, a)) @ self.pose(c, b)
+
+
+def _motion_T(mo: Motion, env: dict[str, object], p: ca.SX | None = None) -> ca.SX:
+    amount = ex.evaluate(mo.amount.ast, env)
+    if mo.kind == "contour":
+        assert p is not None
+        return (se3.trans(0, p[0]) @ se3.trans(1, p[1]) @ se3.rot(2, p[2])
+                @ se3.trans(0, amount))
+    axis = "xyz".index(mo.kind[1])
+    return se3.trans(axis, amount) if mo.kind[0] == "t" else se3.rot(axis, amount)
+
+
+def chain(motions: tuple[Motion, ...], env: dict[str, object], p: ca.SX | None = None) -> ca.SX:
+    T = ca.SX.eye(4)
+    for mo in motions:
+        T = T @ _motion_T(mo, env, p)
+    return T
+
+
+def _sub(sub: SubMotion, env: dict[str, object], p: ca.SX | None) -> ca.SX:
+    T = chain(sub.motions, env, p)
+    return se3.inv(T) if sub.inverse else T
+
+
+def build_model(spec: TaskSpec) -> TaskModel:
+    robots = [RobotKinematics.from_urdf(r.name, r.urdf, r.joints or (), r.loc)
+              for r in spec.robots]
+    q_names = [f"{r.name}.{j}" for r in spec.robots for j in r.joints or ()]
+    f_names = [n for lp in spec.loops for n, _ in lp.features]
+    u_names = spec.uncertainty_coords
+    q = ca.SX.sym("q", len(q_names))
+    chi_f = ca.SX.sym("chi_f", len(f_names))
+    chi_u = ca.SX.sym("chi_u", len(u_names))
+
+    p_names: list[str] = []
+    p0: list[float] = []
+    contour_of: dict[str, tuple[int, Motion]] = {}
+    for lp in spec.loops:
+        for mo in lp.sub[0].motions:
+            if mo.kind == "contour":
+                contour_of[lp.name] = (len(p_names), mo)
+                p_names += [f"{lp.name}.contour.{c}" for c in ("x", "y", "angle")]
+                assert mo.contour_start is not None
+                p0 += list(mo.contour_start)
+    p = ca.SX.sym("p", len(p_names))
+
+    env: dict[str, object] = dict(spec.constants)
+    env.update({n: q[i] for i, n in enumerate(q_names)})
+    env.update({n: chi_f[i] for i, n in enumerate(f_names)})
+    env.update({n: chi_u[i] for i, n in enumerate(u_names)})
+
+    q_of = {}
+    k = 0
+    for r in spec.robots:
+        nj = len(r.joints or ())
+        q_of[r.name] = q[k:k + nj]
+        k += nj
+    tree = _FrameTree(spec, {r.name: r for r in robots}, q_of, env)
+    for f in spec.frames:  # resolve every frame now, so errors point at the frame
+        tree.edge(f.name)
+
+    residuals = []
+    loops = []
+    contours = []
+    for lp in spec.loops:
+        pl = None
+        if lp.name in contour_of:
+            k0, mo = contour_of[lp.name]
+            pl = p[k0:k0 + 3]
+            chain_i = lp.sub[0].motions
+            after = chain_i[chain_i.index(mo) + 1:]
+            absorb = tuple(n.name for m in after for n in ex.names(m.amount.ast)
+                           if n.name in u_names)
+            along = [n.name for n in ex.names(mo.amount.ast)]
+            contours.append(ContourInfo(lp.name, (k0, k0 + 1, k0 + 2),
+                                        along[0] if along else "", absorb))
+        T_o1_f1 = (tree.relative(lp.o1, lp.f1) if lp.f1 is not None
+                   else _sub(lp.sub[0], env, pl))
+        T_f1_f2 = _sub(lp.sub[1], env, None)
+        T_f2_o2 = (tree.relative(lp.f2, lp.o2) if lp.f2 is not None
+                   else _sub(lp.sub[2], env, None))
+        c = tree.common(lp.o1, lp.o2)
+        T_left = tree.pose(c, lp.o1) @ T_o1_f1 @ T_f1_f2 @ T_f2_o2
+        T_right = tree.pose(c, lp.o2)
+        r = se3.closure_residual(T_left, T_right)
+        residuals.append(r)
+        fidx = tuple(f_names.index(n) for n, _ in lp.features)
+        dep_u = tuple(i for i in range(len(u_names)) if ca.depends_on(r, chi_u[i]))
+        dep_q = tuple(i for i in range(len(q_names)) if ca.depends_on(r, q[i]))
+        loops.append(LoopInfo(lp.name, fidx, dep_u, dep_q, lp.loc))
+
+    y = ca.vertcat(*[ex.evaluate(o.expr.ast, env) for o in spec.outputs])
+    z = ca.vertcat(*[ex.evaluate(m.expr.ast, env) for m in spec.measurements]) \
+        if spec.measurements else ca.SX(0, 1)
+    residual = ca.vertcat(*residuals)
+
+    qn = []
+    for r in spec.robots:
+        qn += list(r.q_nominal) if r.q_nominal is not None else [0.0] * len(r.joints or ())
+    limits = [lim for rk in robots for lim in rk.limits]
+    groups_mean = [m for g in spec.uncertainty for m in g.mean0]
+    if y.numel() == 0:
+        raise ModelError("the task has no outputs", location=None)
+    return TaskModel(
+        spec=spec, robots=robots, q=q, chi_f=chi_f, chi_u=chi_u, p=p, residual=residual,
+        y=ca.SX(y), z=ca.SX(z), q_names=q_names, f_names=f_names, u_names=list(u_names),
+        p_names=p_names, y_names=[o.name for o in spec.outputs],
+        z_names=[m.name for m in spec.measurements], loops=loops, contours=contours,
+        q_nominal=np.array(qn, dtype=float),
+        chi_f_guess=np.array([g for lp in spec.loops for _, g in lp.features], dtype=float),
+        chi_u0=np.array(groups_mean, dtype=float), p0=np.array(p0, dtype=float), limits=limits)

@@ -1,0 +1,113 @@
+"""Homogeneous transforms as 4x4 CasADi SX matrices (or numpy arrays for constants).
+
+``T_a_b`` is the pose of frame b in frame a: it maps coordinates in b to coordinates in a.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def rot_axis(axis: np.ndarray, angle: ca.SX) -> ca.SX:
+    """Rotation by ``angle`` (rad) about the unit ``axis`` (Rodrigues), as a 4x4 transform."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    c, s = ca.cos(angle), ca.sin(angle)
+    K = ca.SX(ca.DM([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]]))
+    R = ca.SX.eye(3) + s * K + (1 - c) * (K @ K)
+    # simplify exact zeros for the principal axes, keeping expressions small
+    for i in (0, 1, 2):
+        if np.allclose(a, np.eye(3)[i]):
+            return rot(i, angle)
+    T = ca.SX.eye(4)
+    T[:3, :3] = R
+    return T
+
+
+def rot(i: int, angle: ca.SX) -> ca.SX:
+    """Rotation about principal axis ``i`` (0 = x, 1 = y, 2 = z)."""
+    c, s = ca.cos(angle), ca.sin(angle)
+    j, k = (i + 1) % 3, (i + 2) % 3
+    T = ca.SX.eye(4)
+    T[j, j] = c
+    T[j, k] = -s
+    T[k, j] = s
+    T[k, k] = c
+    return T
+
+
+def trans_axis(axis: np.ndarray, d: ca.SX) -> ca.SX:
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    T = ca.SX.eye(4)
+    for i in range(3):
+        if a[i] != 0.0:
+            T[i, 3] = a[i] * d
+    return T
+
+
+def trans(i: int, d: ca.SX) -> ca.SX:
+    T = ca.SX.eye(4)
+    T[i, 3] = d
+    return T
+
+
+def const(T: np.ndarray) -> ca.SX:
+    """A numeric 4x4 transform as SX, with exact zeros and ones kept structural."""
+    T = np.asarray(T, dtype=float)
+    out = ca.SX.eye(4)
+    for i in range(3):
+        for j in range(4):
+            v = float(T[i, j])
+            if abs(v) < 1e-15:
+                v = 0.0
+            out[i, j] = v
+    return out
+
+
+def rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+    """Fixed-axis roll-pitch-yaw, as URDF: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def pose_matrix(xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(rpy)
+    T[:3, 3] = xyz
+    return T
+
+
+def inv(T: ca.SX) -> ca.SX:
+    """Inverse of a rigid transform: (R, p)^-1 = (R^T, -R^T p)."""
+    R = T[:3, :3]
+    p = T[:3, 3]
+    out = ca.SX.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ p
+    return out
+
+
+def rotation_error(R: ca.SX) -> ca.SX:
+    """2 sin(theta/2) * axis of the rotation R: vee(R - R^T) / sqrt(1 + tr R).
+
+    A diffeomorphism of rotations below 180 degrees onto a ball, with derivative the identity
+    at R = I, so Gauss-Newton on it converges from far-off guesses while its Jacobians at
+    closure are exactly the twist Jacobians of the velocity loop closure.
+    """
+    w = ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
+    return w / ca.sqrt(ca.fmax(1.0 + R[0, 0] + R[1, 1] + R[2, 2], 1e-12))
+
+
+def closure_residual(T_left: ca.SX, T_right: ca.SX) -> ca.SX:
+    """Six-vector that vanishes iff the two poses of one frame agree: the translation error
+    and the rotation error of E = T_right^-1 T_left, both in the right frame. At closure its
+    differential is the relative twist, so its Jacobians are the velocity loop closure."""
+    E = inv(T_right) @ T_left
+    return ca.vertcat(E[:3, 3], rotation_error(E[:3, :3]))

@@ -1,0 +1,567 @@
+"""YAML task file -> validated ``TaskSpec``. Every error names file:line:column.
+
+Validation happens here, before any symbolic or C work: names are identifiers, unique in their
+namespace; every name used in an expression is declared; frames form a tree; every loop has its
+six feature coordinates; constraints refer to outputs. Nothing from the file reaches generated C
+except the task name, and that only as a checked C identifier.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from itascc.errors import Location, SpecError
+from itascc.spec import expr as ex
+from itascc.spec.schema import (
+    ELEMENTARY,
+    EULER_ORDERS,
+    LEVELS,
+    UNCERTAINTY_MODELS,
+    Constraint,
+    Expr,
+    Frame,
+    Loop,
+    Measurement,
+    Motion,
+    Output,
+    Pose,
+    Robot,
+    SubMotion,
+    TaskSpec,
+    UncertaintyGroup,
+)
+from itascc.spec.yamlsrc import YMap, YNode, YScalar, load_yaml
+
+IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,63}\Z")
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic "
+    "_Generic _Noreturn _Static_assert _Thread_local casadi PyInit NULL".split())
+RESERVED = frozenset(set(ex.FUNCTIONS) | set(ex.BUILTIN_CONSTANTS) | {"q", "world", "nominal"})
+TOP_KEYS = ("task", "description", "robots", "constants", "frames", "uncertainty", "loops",
+            "outputs", "constraints", "measurements")
+WORLD = "world"
+
+
+def _ident(node: YNode, what: str, *, text: str | None = None) -> str:
+    name = node.as_str() if text is None else text
+    if not IDENT.match(name):
+        raise node.error(f"{what} '{name}' is not a valid name: use letters, digits and '_', "
+                         "starting with a letter or '_', at most 64 characters", value=name)
+    if name in RESERVED:
+        raise node.error(f"{what} '{name}' is a reserved word", value=name,
+                         choices=sorted(RESERVED))
+    return name
+
+
+def _key_ident(m: YMap, key: str, what: str) -> str:
+    return _ident(m.key_node(key), what, text=key)
+
+
+def _expr(node: YNode, what: str) -> Expr:
+    s = node.as_scalar()
+    text = s.text
+    if s.plain and text in ("", "~", "null"):
+        raise s.error(f"{s.path}: expected an expression for {what}, got nothing")
+    try:
+        ast = ex.parse(text)
+    except ex.ExprSyntaxError as e:
+        raise SpecError(f"{s.path}: bad expression {text!r}: {e.message}",
+                        location=s.loc_at(e.offset), value=text) from None
+    locs = tuple(s.loc_at(i) for i in range(len(text))) if "\n" not in text else ()
+    return Expr(text, ast, s.loc, locs)
+
+
+def _pose(node: YNode | None) -> Pose:
+    if node is None:
+        return Pose()
+    m = node.as_map()
+    m.check_keys(("xyz", "rpy"))
+    xyz = tuple(m.req("xyz").as_floats(3)) if "xyz" in m else (0.0, 0.0, 0.0)
+    rpy = tuple(_const_floats(m.req("rpy"), 3)) if "rpy" in m else (0.0, 0.0, 0.0)
+    return Pose(xyz, rpy)  # type: ignore[arg-type]
+
+
+def _const_float(node: YNode) -> float:
+    """A number, or a constant expression such as ``pi/2``."""
+    s = node.as_scalar()
+    if s.is_number():
+        return s.as_float()
+    e = _expr(s, "a constant")
+    names = ex.names(e.ast)
+    if names:
+        raise SpecError(f"{s.path}: expected a constant, got a name '{names[0].name}'",
+                        location=e.loc_at(names[0].offset), value=names[0].name,
+                        choices=sorted(ex.BUILTIN_CONSTANTS))
+    return float(ex.evaluate(e.ast, {}))
+
+
+def _const_floats(node: YNode, n: int) -> list[float]:
+    seq = node.as_seq()
+    if len(seq) != n:
+        raise seq.error(f"{node.path}: expected a list of {n} numbers, got {len(seq)}")
+    return [_const_float(x) for x in seq]
+
+
+def _positive(node: YNode, what: str, *, allow_zero: bool = False) -> float:
+    x = node.as_float()
+    if x < 0 or (x == 0 and not allow_zero):
+        raise node.error(f"{node.path}: {what} must be {'>= 0' if allow_zero else '> 0'}, got {x}",
+                         value=x)
+    return x
+
+
+# --------------------------------------------------------------------------- motions
+
+
+def _motion(node: YNode) -> list[Motion]:
+    """One chain item: ``{tz: z_a}``, ``{euler_zxy: [a, b, c]}``, ``{xyz: [..]}``,
+    ``{rpy: [..]}`` or ``{contour: s_a, start: [x, y, angle]}``."""
+    m = node.as_map()
+    keys = m.keys()
+    if "contour" in m:
+        m.check_keys(("contour", "start"), required=("contour",))
+        start = (0.0, 0.0, 0.0)
+        if "start" in m:
+            start = tuple(_const_floats(m.req("start"), 3))  # type: ignore[assignment]
+        return [Motion("contour", _expr(m.req("contour"), "the contour arc length"), m.loc,
+                       start)]  # type: ignore[arg-type]
+    if len(keys) != 1:
+        raise m.error(f"{m.path}: a chain item is one motion, like {{tz: z_a}}; got keys "
+                      f"{', '.join(keys) or '(none)'}", choices=_motion_kinds())
+    kind = keys[0]
+    val = m.req(kind)
+    if kind in ELEMENTARY:
+        return [Motion(kind, _expr(val, f"motion {kind}"), val.loc)]
+    if kind.startswith("euler_") and kind[6:] in EULER_ORDERS:
+        seq = val.as_seq()
+        if len(seq) != 3:
+            raise seq.error(f"{val.path}: {kind} takes 3 angles, got {len(seq)}")
+        return [Motion("r" + axis, _expr(a, kind), a.loc) for axis, a in zip(kind[6:], seq)]
+    if kind == "xyz":
+        seq = val.as_seq()
+        if len(seq) != 3:
+            raise seq.error(f"{val.path}: xyz takes 3 lengths, got {len(seq)}")
+        return [Motion("t" + axis, _expr(a, "xyz"), a.loc) for axis, a in zip("xyz", seq)]
+    if kind == "rpy":  # fixed-axis roll, pitch, yaw = rotations about z, then y, then x
+        seq = val.as_seq()
+        if len(seq) != 3:
+            raise seq.error(f"{val.path}: rpy takes 3 angles, got {len(seq)}")
+        return [Motion("r" + axis, _expr(a, "rpy"), a.loc)
+                for axis, a in zip("zyx", reversed(seq.items))]
+    raise m.key_node(kind).error(f"{m.path}: unknown motion '{kind}'", value=kind,
+                                 choices=_motion_kinds())
+
+
+def _motion_kinds() -> list[str]:
+    return [*ELEMENTARY, *(f"euler_{o}" for o in EULER_ORDERS), "xyz", "rpy", "contour"]
+
+
+def _chain(node: YNode | None) -> tuple[Motion, ...]:
+    if node is None:
+        return ()
+    s = node
+    if isinstance(s, YScalar) and s.plain and s.text in ("", "~", "null"):
+        return ()
+    return tuple(mo for item in node.as_seq() for mo in _motion(item))
+
+
+# --------------------------------------------------------------------------- sections
+
+
+def _robots(node: YNode) -> list[Robot]:
+    m = node.as_map()
+    if not m.keys():
+        raise m.error("robots: at least one robot is needed")
+    out = []
+    for name, rn in m.items():
+        _key_ident(m, name, "robot name")
+        r = rn.as_map()
+        r.check_keys(("urdf", "base", "joints", "q_nominal"), required=("urdf", "joints"))
+        urdf_node = r.req("urdf")
+        urdf = Path(urdf_node.as_str())
+        joints_node = r.req("joints")
+        joints = tuple(_ident(j, "joint name") for j in joints_node.as_seq())
+        if not joints:
+            raise joints_node.error(f"{joints_node.path}: a robot needs at least one joint")
+        seen: dict[str, YNode] = {}
+        for j, jn in zip(joints, joints_node.as_seq()):
+            if j in seen:
+                raise jn.error(f"{jn.path}: joint '{j}' listed twice", value=j)
+            seen[j] = jn
+        qn = None
+        if "q_nominal" in r:
+            qn_node = r.req("q_nominal")
+            qn = tuple(_const_floats(qn_node, len(joints)))
+        out.append(Robot(name, urdf, _pose(r.get("base")), joints, qn, r.loc))
+    return out
+
+
+def _constants(node: YNode | None) -> dict[str, float]:
+    if node is None:
+        return {}
+    m = node.as_map()
+    out = {}
+    for name, v in m.items():
+        _key_ident(m, name, "constant")
+        out[name] = _const_float(v)
+    return out
+
+
+def _frames(node: YNode | None) -> list[Frame]:
+    if node is None:
+        return []
+    m = node.as_map()
+    out = []
+    for name, fn in m.items():
+        _key_ident(m, name, "frame name")
+        f = fn.as_map()
+        f.check_keys(("on", "xyz", "rpy", "motion"), required=("on",))
+        on = f.req("on")
+        parent = on.as_str()
+        pose = Pose(tuple(f.req("xyz").as_floats(3)) if "xyz" in f else (0.0, 0.0, 0.0),
+                    tuple(_const_floats(f.req("rpy"), 3)) if "rpy" in f else (0.0, 0.0, 0.0))
+        for mo in _chain(f.get("motion")):
+            if mo.kind == "contour":
+                raise SpecError(f"frames.{name}.motion: a contour frame belongs in a loop "
+                                "(it is kept at velocity level)", location=mo.loc)
+        out.append(Frame(name, parent, pose, _chain(f.get("motion")), f.loc, on.loc))
+    return out
+
+
+def _uncertainty(node: YNode | None) -> list[UncertaintyGroup]:
+    if node is None:
+        return []
+    m = node.as_map()
+    out = []
+    for name, gn in m.items():
+        _key_ident(m, name, "uncertainty group")
+        g = gn.as_map()
+        g.check_keys(("coords", "model", "mean0", "sigma0", "process_noise", "external"),
+                     required=("coords",))
+        cn = g.req("coords")
+        coords = tuple(_ident(c, "uncertainty coordinate") for c in cn.as_seq())
+        if not coords:
+            raise cn.error(f"{cn.path}: a group needs at least one coordinate")
+        n = len(coords)
+        model = "constant"
+        if "model" in g:
+            mn = g.req("model")
+            model = mn.as_str()
+            if model not in UNCERTAINTY_MODELS:
+                raise mn.error(f"{mn.path}: unknown motion model '{model}'", value=model,
+                               choices=UNCERTAINTY_MODELS)
+
+        def vec(key: str, default: float, *, nonneg: bool, _n: int = n,
+                _g: YMap = g) -> tuple[float, ...]:
+            if key not in _g:
+                return (default,) * _n
+            vals = _g.req(key).as_floats(_n)
+            if nonneg:
+                for v, vn in zip(vals, _g.req(key).as_seq()):
+                    if v < 0:
+                        raise vn.error(f"{vn.path}: must be >= 0, got {v}", value=v)
+            return tuple(vals)
+
+        ext = g.req("external").as_bool() if "external" in g else False
+        out.append(UncertaintyGroup(name, coords, model, vec("mean0", 0.0, nonneg=False),
+                                    vec("sigma0", 1.0, nonneg=True),
+                                    vec("process_noise", 0.0, nonneg=True), ext, g.loc))
+    return out
+
+
+SUB_KEYS = (("o1_to_f1", "f1_to_o1"), ("f1_to_f2", "f2_to_f1"), ("f2_to_o2", "o2_to_f2"))
+
+
+def _loops(node: YNode) -> list[Loop]:
+    m = node.as_map()
+    if not m.keys():
+        raise m.error("loops: at least one kinematic loop is needed")
+    out = []
+    for name, ln in m.items():
+        _key_ident(m, name, "loop name")
+        lp = ln.as_map()
+        lp.check_keys(("o1", "o2", "f1", "f2", "features", *(k for p in SUB_KEYS for k in p)),
+                      required=("o1", "o2", "features"))
+        fnode = lp.req("features")
+        feats: list[tuple[str, float]] = []
+        if isinstance(fnode, YMap):
+            for fname, fv in fnode.items():
+                feats.append((_key_ident(fnode, fname, "feature coordinate"), fv.as_float()))
+        else:
+            for fv in fnode.as_seq():
+                feats.append((_ident(fv, "feature coordinate"), 0.0))
+        subs = []
+        for fwd, rev in SUB_KEYS:
+            if fwd in lp and rev in lp:
+                raise lp.key_node(rev).error(f"loops.{name}: give '{fwd}' or '{rev}', not both")
+            key = fwd if fwd in lp else rev if rev in lp else None
+            if key is None:
+                subs.append(SubMotion())
+            else:
+                subs.append(SubMotion(_chain(lp.req(key)), key == rev, lp.req(key).loc))
+        f1 = lp.req("f1").as_str() if "f1" in lp else None
+        f2 = lp.req("f2").as_str() if "f2" in lp else None
+        if f1 is not None and subs[0].loc is not None:
+            raise lp.key_node("f1").error(f"loops.{name}: f1 is given as a frame, so the "
+                                          "sub-motion o1 -> f1 follows from the frame tree; "
+                                          "drop o1_to_f1")
+        if f2 is not None and subs[2].loc is not None:
+            raise lp.key_node("f2").error(f"loops.{name}: f2 is given as a frame, so the "
+                                          "sub-motion f2 -> o2 follows from the frame tree; "
+                                          "drop f2_to_o2")
+        locs = {k: lp.req(k).loc for k in ("o1", "o2", "f1", "f2", "features") if k in lp}
+        out.append(Loop(name, lp.req("o1").as_str(), lp.req("o2").as_str(), f1, f2,
+                        tuple(feats), tuple(subs), m.key_node(name).loc, locs))  # type: ignore[arg-type]
+    return out
+
+
+def _outputs(node: YNode) -> list[Output]:
+    m = node.as_map()
+    out = []
+    for name, on in m.items():
+        _key_ident(m, name, "output name")
+        out.append(Output(name, _expr(on, f"output {name}"), on.loc))
+    return out
+
+
+def _constraints(node: YNode) -> list[tuple[Constraint, YMap]]:
+    out = []
+    for cn in node.as_seq():
+        c = cn.as_map()
+        c.check_keys(("output", "equal", "at_least", "at_most", "rate", "gain", "weight",
+                      "level"), required=("output",))
+        kinds = [k for k in ("equal", "rate") if k in c]
+        ineq = "at_least" in c or "at_most" in c
+        if len(kinds) + ineq != 1:
+            raise c.error(f"{c.path}: a constraint is one of: equal: VALUE, rate: VALUE "
+                          "(velocity level only), or at_least / at_most bounds",
+                          choices=("equal", "rate", "at_least", "at_most"))
+        target: float | str | None = None
+        lower = upper = None
+        if "equal" in c:
+            kind = "equal"
+            en = c.req("equal").as_scalar()
+            target = "nominal" if en.plain and en.text == "nominal" else _const_float(en)
+        elif "rate" in c:
+            kind = "rate"
+            target = _const_float(c.req("rate"))
+        else:
+            kind = "inequality"
+            lower = _const_float(c.req("at_least")) if "at_least" in c else None
+            upper = _const_float(c.req("at_most")) if "at_most" in c else None
+            if lower is not None and upper is not None and lower > upper:
+                raise c.req("at_most").error(f"{c.path}: at_most ({upper}) is below at_least "
+                                             f"({lower})", value=upper)
+        level = 1
+        if "level" in c:
+            ln = c.req("level").as_scalar()
+            if ln.plain and ln.text in LEVELS:
+                level = LEVELS[ln.text]
+            else:
+                if not ln.is_number():
+                    raise ln.error(f"{ln.path}: unknown level '{ln.text}'", value=ln.text,
+                                   choices=(*LEVELS, "1", "2", "..."))
+                level = ln.as_int()
+                if level < 1:
+                    raise ln.error(f"{ln.path}: levels count from 1 (primary)", value=level)
+        gain = _positive(c.req("gain"), "a gain", allow_zero=True) if "gain" in c else 1.0
+        weight = _positive(c.req("weight"), "a weight", allow_zero=True) if "weight" in c else 1.0
+        if kind == "rate" and "gain" in c:
+            raise c.key_node("gain").error(f"{c.path}: a rate constraint is velocity level "
+                                           "only: it has a feed-forward and no feedback gain")
+        out.append((Constraint(c.req("output").as_str(), kind, target, lower, upper, gain,
+                               weight, level, c.loc), c))
+    return out
+
+
+def _measurements(node: YNode | None) -> list[Measurement]:
+    if node is None:
+        return []
+    m = node.as_map()
+    out = []
+    for name, mn in m.items():
+        _key_ident(m, name, "measurement name")
+        mm = mn.as_map()
+        mm.check_keys(("expr", "sigma"), required=("expr", "sigma"))
+        out.append(Measurement(name, _expr(mm.req("expr"), f"measurement {name}"),
+                               _positive(mm.req("sigma"), "a noise level"), mm.loc))
+    return out
+
+
+# --------------------------------------------------------------------------- cross-checks
+
+
+def _unique(kind_by_name: dict[str, tuple[str, Location]], name: str, kind: str,
+            loc: Location) -> None:
+    if name in kind_by_name:
+        k0, l0 = kind_by_name[name]
+        raise SpecError(f"'{name}' is declared as a {kind} but is already a {k0} "
+                        f"(line {l0.line})", location=loc, value=name)
+    kind_by_name[name] = (kind, loc)
+
+
+def _check_names(e: Expr, allowed: set[str], what: str) -> None:
+    for n in ex.names(e.ast):
+        if n.name not in allowed:
+            raise SpecError(f"{what}: undeclared name '{n.name}'", location=e.loc_at(n.offset),
+                            value=n.name, choices=sorted(allowed))
+
+
+def _frame_tree(spec_frames: list[Frame], robots: list[Robot]) -> None:
+    names = {f.name: f for f in spec_frames}
+    robot_names = {r.name for r in robots}
+    for f in spec_frames:
+        if f.parent == WORLD or f.parent in names:
+            continue
+        if "/" in f.parent:
+            rname = f.parent.split("/", 1)[0]
+            if rname not in robot_names:
+                raise SpecError(f"frames.{f.name}: unknown robot '{rname}' in '{f.parent}'",
+                                location=f.parent_loc, value=rname, choices=sorted(robot_names))
+            continue
+        choices = [WORLD, *names, *(f"{r}/LINK" for r in sorted(robot_names))]
+        raise SpecError(f"frames.{f.name}: unknown frame '{f.parent}'", location=f.parent_loc,
+                        value=f.parent, choices=choices)
+    # cycles: follow parents among declared frames
+    for f in spec_frames:
+        seen = [f.name]
+        p = f.parent
+        while p in names:
+            if p in seen:
+                cycle = " -> ".join([*seen[seen.index(p):], p])
+                raise SpecError(f"frames.{f.name}: the frames form a cycle: {cycle}",
+                                location=f.parent_loc, value=cycle)
+            seen.append(p)
+            p = names[p].parent
+
+
+def parse_spec(path: Path | str) -> TaskSpec:
+    """Read and validate a task file."""
+    path = Path(path)
+    root = load_yaml(path).as_map()
+    root.check_keys(TOP_KEYS, required=("task", "robots", "loops", "outputs", "constraints"))
+    tn = root.req("task")
+    task = tn.as_str()
+    if not IDENT.match(task) or task in C_KEYWORDS or len(task) > 40 or task.startswith("_"):
+        raise tn.error(f"task: '{task}' is not usable as a C identifier prefix: use letters, "
+                       "digits and '_', starting with a letter, at most 40 characters, not a "
+                       "C keyword", value=task)
+
+    robots = _robots(root.req("robots"))
+    constants = _constants(root.get("constants"))
+    frames = _frames(root.get("frames"))
+    groups = _uncertainty(root.get("uncertainty"))
+    loops = _loops(root.req("loops"))
+    outputs = _outputs(root.req("outputs"))
+    cons = _constraints(root.req("constraints"))
+    meas = _measurements(root.get("measurements"))
+
+    # one namespace for everything an expression can name
+    symbols: dict[str, tuple[str, Location]] = {}
+    frame_ns: dict[str, tuple[str, Location]] = {}
+    for r in robots:
+        for j in r.joints or ():
+            _unique(symbols, f"{r.name}.{j}", "joint coordinate", r.loc)
+        _unique(frame_ns, r.name, "robot", r.loc)
+    cn = root.get("constants")
+    for k in constants:
+        assert isinstance(cn, YMap)
+        _unique(symbols, k, "constant", cn.key_node(k).loc)
+    for g in groups:
+        for c in g.coords:
+            _unique(symbols, c, "uncertainty coordinate", g.loc)
+    for lp in loops:
+        for fname, _ in lp.features:
+            _unique(symbols, fname, f"feature coordinate of loop {lp.name}", lp.loc)
+    for f in frames:
+        _unique(frame_ns, f.name, "frame", f.loc)
+    _frame_tree(frames, robots)
+
+    frame_names = {f.name for f in frames}
+    unc = {c for g in groups for c in g.coords}
+    consts = set(constants)
+    for f in frames:
+        for mo in f.motions:
+            _check_names(mo.amount, unc | consts, f"frames.{f.name}.motion")
+    for lp in loops:
+        own = {n for n, _ in lp.features}
+        for key in ("o1", "o2", "f1", "f2"):
+            v = getattr(lp, key)
+            if v is None:
+                continue
+            if v != WORLD and v not in frame_names:
+                raise SpecError(f"loops.{lp.name}.{key}: unknown frame '{v}'",
+                                location=lp.frame_locs[key], value=v,
+                                choices=[WORLD, *sorted(frame_names)])
+        used: set[str] = set()
+        ncontour = 0
+        for i, sub in enumerate(lp.sub):
+            for mo in sub.motions:
+                _check_names(mo.amount, own | unc | consts, f"loops.{lp.name}")
+                used |= {n.name for n in ex.names(mo.amount.ast)}
+                if mo.kind == "contour":
+                    ncontour += 1
+                    if i != 0 or sub.inverse:
+                        raise SpecError(f"loops.{lp.name}: a contour motion belongs in o1_to_f1 "
+                                        "(the feature frame on the object)", location=mo.loc)
+        if ncontour > 1:
+            raise SpecError(f"loops.{lp.name}: at most one contour motion per loop",
+                            location=lp.loc)
+        if len(lp.features) != 6:
+            raise SpecError(f"loops.{lp.name}: a loop needs exactly 6 feature coordinates "
+                            f"(minimal: they parametrise the relative pose o1 -> o2); got "
+                            f"{len(lp.features)}: {', '.join(n for n, _ in lp.features)}",
+                            location=lp.frame_locs["features"], value=len(lp.features))
+        for fname, _ in lp.features:
+            if fname not in used:
+                raise SpecError(f"loops.{lp.name}: feature coordinate '{fname}' is declared "
+                                "but not used in any of the loop's motions", location=lp.loc,
+                                value=fname)
+
+    feats = {n for lp in loops for n, _ in lp.features}
+    joints = {f"{r.name}.{j}" for r in robots for j in r.joints or ()}
+    expr_names = feats | unc | consts | joints
+    for o in outputs:
+        _check_names(o.expr, expr_names, f"outputs.{o.name}")
+    for m in meas:
+        _check_names(m.expr, expr_names, f"measurements.{m.name}")
+    seen_out: set[str] = set()
+    names_out = [o.name for o in outputs]  # outputs live in a namespace of their own
+    # expand the "q" group: one output y_si = q_i per joint
+    expanded = list(outputs)
+    constraints: list[Constraint] = []
+    for c, cnode in cons:
+        onode = cnode.req("output")
+        if c.output == "q":
+            for r in robots:
+                for j in r.joints or ():
+                    jname = f"{r.name}.{j}"
+                    oname = f"q.{jname}"
+                    if oname in seen_out:
+                        raise onode.error(f"{cnode.path}: joint outputs (q) constrained twice")
+                    seen_out.add(oname)
+                    jexpr = Expr(jname, ex.Name(jname, 0), onode.loc)
+                    expanded.append(Output(oname, jexpr, onode.loc, joint=jname))
+                    constraints.append(Constraint(oname, c.kind, c.target, c.lower, c.upper,
+                                                  c.gain, c.weight, c.level, c.loc))
+            continue
+        if c.output not in names_out:
+            raise onode.error(f"{cnode.path}: unknown output '{c.output}'", value=c.output,
+                              choices=[*names_out, "q"])
+        if c.output in seen_out:
+            raise onode.error(f"{cnode.path}: output '{c.output}' is constrained twice",
+                              value=c.output)
+        seen_out.add(c.output)
+        constraints.append(c)
+    sources = [path.resolve()]
+    resolved_robots = []
+    for r in robots:
+        urdf = (path.parent / r.urdf).resolve()
+        resolved_robots.append(Robot(r.name, urdf, r.base, r.joints, r.q_nominal, r.loc))
+        sources.append(urdf)
+    return TaskSpec(task, path, tuple(resolved_robots), constants, tuple(frames), tuple(groups),
+                    tuple(loops), tuple(expanded), tuple(constraints), tuple(meas),
+                    tuple(dict.fromkeys(sources)))

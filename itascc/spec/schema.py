@@ -1,0 +1,163 @@
+"""The validated task specification: frozen dataclasses, one per concept of the YAML file.
+
+Every object keeps the ``Location`` it was read from, so that later stages (the model builder,
+the rank check) can still point at the file, line and column that caused a problem.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from itascc.errors import Location
+from itascc.spec import expr as ex
+
+# The elementary motions of a chain. "contour" is the velocity-level feature frame: a planar
+# pose kept as controller state (x, y, angle in the plane), then a slide along its x axis.
+TRANSLATIONS = ("tx", "ty", "tz")
+ROTATIONS = ("rx", "ry", "rz")
+ELEMENTARY = TRANSLATIONS + ROTATIONS
+EULER_ORDERS = ("zxy", "zxz", "xyz", "zyx", "zyz", "xzy", "yxz", "yzx", "xzx", "xyx", "yxy",
+                "yzy")
+UNCERTAINTY_MODELS = ("constant", "constant_velocity")
+LEVELS = {"primary": 1, "secondary": 2}
+
+
+@dataclass(frozen=True)
+class Expr:
+    """An expression as written, its AST, and where each of its characters stands."""
+
+    text: str
+    ast: ex.Node
+    loc: Location
+    offset_locs: tuple[Location, ...] = field(repr=False, compare=False, default=())
+
+    def loc_at(self, offset: int) -> Location:
+        if 0 <= offset < len(self.offset_locs):
+            return self.offset_locs[offset]
+        return self.loc
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A constant offset: translation ``xyz`` (m) then fixed-axis roll-pitch-yaw ``rpy`` (rad)."""
+
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """One elementary motion: ``kind`` in ELEMENTARY or "contour"; ``amount`` in m or rad."""
+
+    kind: str
+    amount: Expr
+    loc: Location
+    contour_start: tuple[float, float, float] | None = None  # (x, y, angle) for "contour"
+
+
+@dataclass(frozen=True)
+class Robot:
+    name: str
+    urdf: Path
+    base: Pose
+    joints: tuple[str, ...] | None  # None: all movable joints of the URDF, in file order
+    q_nominal: tuple[float, ...] | None
+    loc: Location
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A frame fixed to ``parent`` ("world", a frame, or "robot/link") by an offset and an
+    optional chain of motions in uncertainty coordinates and constants."""
+
+    name: str
+    parent: str
+    offset: Pose
+    motions: tuple[Motion, ...]
+    loc: Location
+    parent_loc: Location
+
+
+@dataclass(frozen=True)
+class UncertaintyGroup:
+    name: str
+    coords: tuple[str, ...]
+    model: str
+    mean0: tuple[float, ...]
+    sigma0: tuple[float, ...]
+    process_noise: tuple[float, ...]
+    external: bool
+    loc: Location
+
+
+@dataclass(frozen=True)
+class SubMotion:
+    """One of a loop's three sub-motions: a chain (possibly given in reverse) or a frame."""
+
+    motions: tuple[Motion, ...] = ()
+    inverse: bool = False
+    loc: Location | None = None
+
+
+@dataclass(frozen=True)
+class Loop:
+    name: str
+    o1: str
+    o2: str
+    f1: str | None  # f1 given as a frame of the frame tree (then sub-motion I is derived)
+    f2: str | None
+    features: tuple[tuple[str, float], ...]  # (name, initial guess), in declaration order
+    sub: tuple[SubMotion, SubMotion, SubMotion]  # I: o1->f1, II: f1->f2, III: f2->o2
+    loc: Location
+    frame_locs: dict[str, Location] = field(compare=False, default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Output:
+    name: str
+    expr: Expr
+    loc: Location
+    joint: str | None = None  # set for outputs expanded from the "q" group: y_si = q_i
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A constraint on one output row. ``kind`` is "equal", "inequality" or "rate"."""
+
+    output: str
+    kind: str
+    target: float | str | None  # equal: number or "nominal"; rate: desired ydot
+    lower: float | None
+    upper: float | None
+    gain: float
+    weight: float
+    level: int
+    loc: Location
+
+
+@dataclass(frozen=True)
+class Measurement:
+    name: str
+    expr: Expr
+    sigma: float
+    loc: Location
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    name: str
+    file: Path
+    robots: tuple[Robot, ...]
+    constants: dict[str, float]
+    frames: tuple[Frame, ...]
+    uncertainty: tuple[UncertaintyGroup, ...]
+    loops: tuple[Loop, ...]
+    outputs: tuple[Output, ...]
+    constraints: tuple[Constraint, ...]
+    measurements: tuple[Measurement, ...]
+    sources: tuple[Path, ...]  # the files the task depends on (spec, URDFs), for hashing
+
+    @property
+    def uncertainty_coords(self) -> list[str]:
+        return [c for g in self.uncertainty for c in g.coords]
