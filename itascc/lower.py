@@ -26,7 +26,11 @@ from itascc.model import TaskModel
 
 log = logging.getLogger(__name__)
 
-GN_TOL = 1e-12  # max-norm of the loop-closure residual at which Gauss-Newton stops
+# Gauss-Newton stops when the max-norm of the loop-closure residual is below GN_TOL, or below
+# GN_FLOOR and no longer halving (the rounding floor of a large cell reached: quadratic
+# convergence has nothing left to gain).
+GN_TOL = 1e-14
+GN_FLOOR = 1e-10
 GN_MAX_ITER = 30
 RANK_RTOL = 1e-9  # singular values below this times the largest count as zero
 
@@ -109,14 +113,16 @@ def solve_features(gn: ca.Function, q: np.ndarray, chi_f0: np.ndarray, chi_u: np
                    max_iter: int = GN_MAX_ITER) -> tuple[np.ndarray, float, int]:
     """Gauss-Newton on the loop closure, in Python (the generated C does the same)."""
     x = np.array(chi_f0, dtype=float)
-    res = np.inf
+    res = prev = np.inf
     for it in range(max_iter + 1):
         r, x_next = gn(q, x, chi_u, p)
         res = float(np.max(np.abs(np.asarray(r)))) if r.numel() else 0.0
         x_next = np.asarray(x_next).ravel()
-        if res < tol or not np.all(np.isfinite(x_next)):  # converged, or J_f singular
+        if res < tol or (res < GN_FLOOR and res > 0.5 * prev):  # converged
             return x, res, it
-        x = x_next
+        if not np.all(np.isfinite(x_next)):  # J_f singular
+            return x, res, it
+        x, prev = x_next, res
     return x, res, max_iter
 
 
@@ -126,7 +132,7 @@ def check_loops(model: TaskModel, functions: dict[str, ca.Function]) -> tuple[np
     and invertible, naming the degenerate coordinates when it is not."""
     gn, Jf_fn = functions["gn"], functions["Jf"]
     q0, u0, p0 = model.q_nominal, model.chi_u0, model.p0
-    x, res, _ = solve_features(gn, q0, model.chi_f_guess, u0, p0, tol=1e-10, max_iter=60)
+    x, res, _ = solve_features(gn, q0, model.chi_f_guess, u0, p0, max_iter=60)
     r = np.asarray(gn(q0, x, u0, p0)[0]).ravel()
     J_f = np.asarray(Jf_fn(q0, x, u0, p0))
     checks = []

@@ -1,0 +1,263 @@
+"""The compiled tasks: committed sources re-generate byte for byte, numbers match the goldens,
+A, B and H_u are the derivatives they claim to be, the generated C equals CasADi, and bad
+input or a failed build is handled cleanly."""
+
+from __future__ import annotations
+
+import difflib
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import itascc
+from itascc.codegen import emit
+from itascc.compiler import analyse
+from itascc.lower import solve_features
+
+from conftest import GENERATED, ROOT, SPECS, TASKS
+from goldens import evaluate_points, golden_file, sample_points
+
+UPDATE_HINT = "if the change is intended, run `make golden` and commit the result"
+
+
+def _diff(expected: bytes, actual: bytes, name: str) -> str:
+    lines = difflib.unified_diff(expected.decode(errors="replace").splitlines(),
+                                 actual.decode(errors="replace").splitlines(),
+                                 f"committed/{name}", f"regenerated/{name}", lineterm="", n=2)
+    return "\n".join(list(lines)[:80])
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_sources_match_committed(compiled, task):
+    files = compiled[task].emitted.files
+    committed = GENERATED / task
+    assert committed.is_dir(), f"generated/{task}/ is missing: {UPDATE_HINT}"
+    on_disk = {p.name for p in committed.iterdir() if p.is_file()}
+    assert on_disk == set(files), f"file sets differ: {sorted(on_disk)} vs {sorted(files)}"
+    for name, data in files.items():
+        old = (committed / name).read_bytes()
+        assert old == data, f"generated/{task}/{name} differs:\n{_diff(old, data, name)}\n" \
+                            + UPDATE_HINT
+
+
+def test_same_spec_gives_identical_sources():
+    spec = SPECS / "laser_tracing.yaml"
+    a, b = emit(analyse(spec)), emit(analyse(spec))
+    assert a.files == b.files
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_numeric_goldens(tasks, task):
+    gold = json.loads(golden_file(task).read_text())
+    t = tasks[task]
+    got = evaluate_points(t, gold["points"])
+    for i, (g, r) in enumerate(zip(gold["points"], got)):
+        for key in ("chi_f", "y", "A", "B", "z", "H_u"):
+            np.testing.assert_allclose(np.array(r[key]), np.array(g[key]), rtol=1e-9, atol=1e-11,
+                                       err_msg=f"{task} point {i}: {key} differs from "
+                                               f"{golden_file(task).name}; {UPDATE_HINT}")
+    assert gold["points"] == [{k: p[k] for k in ("q", "chi_u")} | {k: p[k] for k in p
+                              if k not in ("q", "chi_u")} for p in gold["points"]]
+    # the golden points are still the seeded ones
+    seeded = sample_points(t)
+    for g, s in zip(gold["points"], seeded):
+        np.testing.assert_allclose(g["q"], s["q"], rtol=0, atol=1e-15)
+
+
+def _fd_points(task, n=3, seed=1):
+    return sample_points(task, seed=seed, n=n)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_A_and_B_are_derivatives_of_the_outputs(tasks, task):
+    """y_dot = A qdot - B chi_u_dot: central differences of outputs() along q and chi_u."""
+    t = tasks[task]
+    h = 1e-6
+    for pt in _fd_points(t):
+        q, u = np.array(pt["q"]), np.array(pt["chi_u"])
+        t.reset()
+        A, B = t.jacobians(q, u)
+        A_fd = np.column_stack([(t.outputs(q + h * e, u) - t.outputs(q - h * e, u)) / (2 * h)
+                                for e in np.eye(len(q))])
+        B_fd = np.column_stack([(t.outputs(q, u + h * e) - t.outputs(q, u - h * e)) / (2 * h)
+                                for e in np.eye(len(u))])
+        np.testing.assert_allclose(A, A_fd, atol=2e-7 * max(1.0, np.abs(A).max()))
+        np.testing.assert_allclose(-B, B_fd, atol=2e-7 * max(1.0, np.abs(B).max()))
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_H_u_is_the_derivative_of_the_measurements(tasks, task):
+    t = tasks[task]
+    h = 1e-6
+    for pt in _fd_points(t, seed=2):
+        q, u = np.array(pt["q"]), np.array(pt["chi_u"])
+        t.reset()
+        H = t.measurement_jacobian(q, u)
+        H_fd = np.column_stack([(t.measurements(q, u + h * e) - t.measurements(q, u - h * e))
+                                / (2 * h) for e in np.eye(len(u))])
+        np.testing.assert_allclose(H, H_fd, atol=2e-7 * max(1.0, np.abs(H).max()))
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_generated_c_equals_casadi(compiled, tasks, task):
+    t = tasks[task]
+    fns = compiled[task].lowered.functions
+    for pt in _fd_points(t, seed=3):
+        q, u = np.array(pt["q"]), np.array(pt["chi_u"])
+        x, res, _ = solve_features(fns["gn"], q, compiled[task].lowered.chi_f_nominal, u, t.p0)
+        t.chi_f = x  # already closed: the C evaluates at exactly this chi_f
+        args = (q, x, u, t.p0)
+        A, B = t.jacobians(q, u)
+        np.testing.assert_array_equal(t.chi_f, x)
+        A_ca, B_ca = (np.asarray(m) for m in fns["AB"](*args))
+        checks = [(t.outputs(q, u), fns["y"](*args)), (A, A_ca), (B, B_ca),
+                  (t.measurements(q, u), fns["z"](*args)),
+                  (t.measurement_jacobian(q, u), fns["Hu"](*args)),
+                  (t.feature_jacobian(q, u), fns["Jf"](*args))]
+        for c_val, ca_val in checks:
+            ca_val = np.asarray(ca_val).reshape(np.shape(c_val))
+            np.testing.assert_allclose(c_val, ca_val, rtol=1e-12, atol=1e-12)
+
+
+def test_solve_features_closes_every_loop(tasks):
+    t = tasks["contour_following"]
+    t.reset()
+    q = t.q_nominal + 0.1
+    chi_f = t.solve_features(q, t.chi_u0)
+    assert t.gn_residual < 1e-12 and 1 <= t.gn_iterations <= 8
+    np.testing.assert_array_equal(chi_f, t.chi_f)
+
+
+def test_dims_and_names(tasks):
+    t = tasks["contour_following"]
+    assert t.dims == {"n_q": 12, "n_f": 24, "n_u": 7, "n_p": 3, "n_y": 22, "n_z": 6,
+                      "n_loops": 4}
+    assert t.names["chi_u"] == ["y_u", "theta_u", "h_u", "alpha_u", "beta_u", "x_p", "y_p"]
+    assert t.names["y"][:10] == [f"y{i}" for i in range(1, 11)]
+    assert t.names["y"][10] == "q.robot1.shoulder_pan_joint"
+    assert t.names["p"] == ["a.contour.x", "a.contour.y", "a.contour.angle"]
+    assert len(t.manifest["q_nominal"]) == 12
+    A, B = t.jacobians(t.q_nominal, t.chi_u0)
+    assert A.shape == (22, 12) and B.shape == (22, 7)
+    # secondary outputs y_si = q_i: their rows of A are the identity
+    np.testing.assert_allclose(A[10:], np.eye(12), atol=1e-15)
+    assert t.index("z", "z6") == 5
+
+
+def test_sign_convention_dy_dchi_u_is_minus_B(tasks):
+    """The person's x in the world moves y7 (the distance) one for one, away from robot 1."""
+    t = tasks["contour_following"]
+    _, B = t.jacobians(t.q_nominal, t.chi_u0)
+    i7, ix = t.index("y", "y7"), t.index("chi_u", "x_p")
+    assert -B[i7, ix] == pytest.approx(-1.0, abs=0.05)  # person at x < 0: moving +x comes closer
+
+
+@pytest.mark.parametrize("bad, exc, pattern", [
+    (np.zeros(11), itascc.InputError, r"q: expected shape \(12,\), got \(11,\)"),
+    (np.zeros((12, 1)), itascc.InputError, r"q: expected shape \(12,\), got \(12, 1\)"),
+    ("abc", itascc.InputError, r"q: expected 12 numbers"),
+    (None, itascc.InputError, r"q: expected 12 numbers"),
+    (np.full(12, np.nan), itascc.InputError, r"q\[0\] is not finite \(nan\)"),
+    (np.r_[np.zeros(11), np.inf], itascc.InputError, r"q\[11\] is not finite \(inf\)"),
+    (np.zeros(12, dtype=complex), itascc.InputError, r"q: expected 12 numbers"),
+    (3.0, itascc.InputError, r"q: expected 12 numbers as a float array, got float"),
+])
+def test_bad_input_raises_clear_errors(tasks, bad, exc, pattern):
+    t = tasks["contour_following"]
+    with pytest.raises(exc, match=pattern):
+        t.jacobians(bad, t.chi_u0)
+    assert issubclass(exc, ValueError)  # InputError is also a ValueError
+    with pytest.raises(TypeError, match="takes 2 arguments"):
+        t.outputs(t.q_nominal)
+
+
+def test_lists_ints_and_strided_arrays_are_accepted(tasks):
+    t = tasks["laser_tracing"]
+    q = t.q_nominal
+    y = t.outputs(q, t.chi_u0)
+    wide = np.zeros((6, 2))
+    wide[:, 0] = q
+    np.testing.assert_array_equal(t.outputs(wide[:, 0], t.chi_u0), y)  # non-contiguous
+    np.testing.assert_array_equal(t.outputs(list(q), [0, 0, 0]), y)
+    np.testing.assert_array_equal(t.outputs(q, np.zeros(3, dtype=np.int64)), y)
+
+
+def test_loop_closure_failure_is_an_error_and_keeps_state(tasks):
+    t = tasks["laser_tracing"]
+    t.reset()
+    good = t.outputs(t.q_nominal, t.chi_u0)
+    before = t.chi_f
+    with pytest.raises(itascc.LoopClosureError, match="loop spot"):
+        t.outputs(t.q_nominal, np.array([0.0, np.pi / 2, 0.0]))  # plane tilted parallel to the beam
+    np.testing.assert_array_equal(t.chi_f, before)
+    np.testing.assert_array_equal(t.outputs(t.q_nominal, t.chi_u0), good)
+
+
+def test_check_json_budget(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "itascc", "check",
+                          str(SPECS / "contour_following.yaml"), "--json"],
+                         capture_output=True, text=True, check=True, cwd=ROOT)
+    rep = json.loads(out.stdout)
+    assert (rep["dof"], rep["primary"], rep["inequality"], rep["uncertainty"],
+            rep["measurements"], rep["secondary"]) == (12, 10, 1, 7, 6, 12)
+    assert set(rep["loops"]) == {"a", "b", "c", "d"} and rep["rank_ok"]
+    assert rep["loops"]["b"]["uncertainty"] == ["x_p", "y_p"]
+
+
+def test_version():
+    out = subprocess.run([sys.executable, "-m", "itascc", "--version"], capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.strip() == f"itascc {itascc.__version__}"
+
+
+def test_failed_build_leaves_nothing(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    monkeypatch.setenv("CC", "false")
+    with pytest.raises(itascc.BuildError, match="compiling _itascc_laser_tracing failed"):
+        itascc.compile(SPECS / "laser_tracing.yaml", out)
+    assert [p.name for p in out.iterdir() if not p.name.endswith(".lock")] == []
+
+
+def test_recompile_replaces_the_folder_whole(compiled, tmp_path):
+    src = compiled["laser_tracing"].path
+    out = tmp_path / "out"
+    shutil.copytree(src, out / "laser_tracing")
+    (out / "laser_tracing" / "stale.txt").write_text("left over")
+    itascc.compile(SPECS / "laser_tracing.yaml", out)
+    assert not (out / "laser_tracing" / "stale.txt").exists()
+    assert itascc.load(out / "laser_tracing").dims["n_q"] == 6
+
+
+def test_load_refuses_a_mismatched_manifest(compiled, tmp_path):
+    dst = tmp_path / "lt"
+    shutil.copytree(compiled["laser_tracing"].path, dst)
+    mf = json.loads((dst / "manifest.json").read_text())
+    mf["itascc_version"] = "0.0.1"
+    (dst / "manifest.json").write_text(json.dumps(mf))
+    with pytest.raises(itascc.LoadError, match="generated by itascc 0.0.1"):
+        itascc.load(dst)
+    with pytest.raises(itascc.LoadError, match="no manifest.json"):
+        itascc.load(tmp_path)
+
+
+def test_load_refuses_a_changed_spec(compiled, tmp_path):
+    spec = tmp_path / "laser_tracing.yaml"
+    spec.write_text((SPECS / "laser_tracing.yaml").read_text().replace("0.35", "0.36"))
+    (tmp_path / "robots").mkdir()
+    shutil.copy(SPECS / "robots" / "ur5.urdf", tmp_path / "robots")
+    path = compiled["laser_tracing"].path
+    assert itascc.load(path, spec=SPECS / "laser_tracing.yaml").name == "laser_tracing"
+    with pytest.raises(itascc.LoadError, match="different version of"):
+        itascc.load(path, spec=spec)
+
+
+def test_load_builds_from_committed_sources(tmp_path):
+    """A fresh clone has sources but no binaries: load() builds them."""
+    dst = tmp_path / "lt"
+    shutil.copytree(GENERATED / "laser_tracing", dst, ignore=shutil.ignore_patterns("build"))
+    t = itascc.load(dst)
+    assert (dst / "build").is_dir() and t.outputs(t.q_nominal, t.chi_u0).shape == (11,)
