@@ -26,6 +26,7 @@ system-deps:
 	fi
 
 test: setup
+	$(VENV)/bin/ruff check itascc tests
 	$(PY) -m pytest -q
 
 demo: setup

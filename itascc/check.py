@@ -44,7 +44,8 @@ def format_report(r: dict[str, Any]) -> str:
     free = r["dof"] - r["primary"]
     lines.append(f"  redundancy: {r['dof']} - {r['primary']} primary = {free} "
                  f"degree{'s' if abs(free) != 1 else ''} left to lower levels"
-                 if free >= 0 else f"  over-constrained: {r['primary']} primary on {r['dof']} joints")
+                 if free >= 0
+                 else f"  over-constrained: {r['primary']} primary on {r['dof']} joints")
     for name, lp in r["loops"].items():
         status = "ok" if lp["full_rank"] else "SINGULAR, degenerate: " + ", ".join(lp["degenerate"])
         lines.append(f"  loop {name}: J_f rank {lp['rank']}/6 (sigma_min "

@@ -38,27 +38,24 @@ def compile_task(spec_path: str | Path, out_dir: str | Path = "generated", *,
     """Compile a task spec into ``out_dir/<task>/`` (sources, manifest and, with ``build``,
     the extension in ``build/``)."""
     t: dict[str, float] = {}
-    t0 = time.perf_counter()
-    spec = parse_spec(spec_path)
-    t["parse"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    model = build_model(spec)
-    t["model"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    lowered = lower(model)
-    t["lower"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    emitted = emit(lowered)
-    t["emit"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+
+    def timed(stage, fn, *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        t[stage] = time.perf_counter() - t0
+        return out
+
+    spec = timed("parse", parse_spec, spec_path)
+    model = timed("model", build_model, spec)
+    lowered = timed("lower", lower, model)
+    emitted = timed("emit", emit, lowered)
     opt = emitted.manifest["build"]["opt"]
     module = emitted.manifest["module"]
 
     def _build(stage: Path) -> None:
         build_extension(stage, module, opt)
 
-    path = write_atomically(emitted, Path(out_dir), _build if build else None)
-    t["build"] = time.perf_counter() - t0
+    path = timed("build", write_atomically, emitted, Path(out_dir), _build if build else None)
     log.info("compiled %s into %s (%s)", spec.name, path,
              ", ".join(f"{k} {v:.2f} s" for k, v in t.items()))
     return CompileResult(path, lowered, emitted, t)

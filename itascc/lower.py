@@ -2,7 +2,8 @@
 that the model is a valid iTASC model at its nominal configuration.
 
 With r(q, chi_f, chi_u, p) = 0 the position loop closure (6 rows per loop) and
-J_q, J_f, J_u its Jacobians (the velocity loop closure J_q qdot + J_f chi_f_dot + J_u chi_u_dot = 0),
+J_q, J_f, J_u its Jacobians (the velocity loop closure
+J_q qdot + J_f chi_f_dot + J_u chi_u_dot = 0),
 X_q = J_f^-1 J_q and X_u = J_f^-1 J_u (J_f is block diagonal: one 6x6 solve per loop):
 
     A   = C_q - C_f X_q                  (y_dot = A qdot - B chi_u_dot)

@@ -4,7 +4,8 @@ loop closure of every loop, the outputs y and the measurements z.
 Position loop closure (itasc-method.md), per loop, relative to the lowest common ancestor c of
 o1 and o2 in the frame tree:
 
-    T_c^o1(q, chi_u) T_o1^f1(chi_fI, chi_u) T_f1^f2(chi_fII) T_f2^o2(chi_fIII, chi_u) = T_c^o2(q, chi_u)
+    T_c^o1(q, chi_u) T_o1^f1(chi_fI, chi_u) T_f1^f2(chi_fII) T_f2^o2(chi_fIII, chi_u)
+        = T_c^o2(q, chi_u)
 
 ``p`` holds the controller-state parameters of velocity-level feature frames (the unknown
 contour): for each, the planar pose (x, y, angle) of the frame reached so far on the object.

@@ -6,7 +6,8 @@ it, and checks that the binary was built from this manifest. The returned ``Task
 compiled methods directly (no Python layer in the call path):
 
     task.outputs(q, chi_u) -> y                      (n_y,)
-    task.jacobians(q, chi_u) -> (A, B)               (n_y, n_q), (n_y, n_u); y_dot = A qdot - B chi_u_dot
+    task.jacobians(q, chi_u) -> (A, B)               (n_y, n_q), (n_y, n_u)
+                                                     y_dot = A qdot - B chi_u_dot
     task.measurements(q, chi_u) -> z                 (n_z,)
     task.measurement_jacobian(q, chi_u) -> H_u       (n_z, n_u)
     task.solve_features(q, chi_u) -> chi_f           (n_f,)  Gauss-Newton, warm-started

@@ -12,14 +12,13 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import GENERATED, ROOT, SPECS, TASKS
+from goldens import evaluate_points, golden_file, sample_points
 
 import itascc
 from itascc.codegen import emit
 from itascc.compiler import analyse
 from itascc.lower import solve_features
-
-from conftest import GENERATED, ROOT, SPECS, TASKS
-from goldens import evaluate_points, golden_file, sample_points
 
 UPDATE_HINT = "if the change is intended, run `make golden` and commit the result"
 

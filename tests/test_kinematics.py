@@ -8,10 +8,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import SPECS
 
 from itascc.kinematics import RobotKinematics
-
-from conftest import SPECS
 
 URDF = SPECS / "robots" / "ur5.urdf"
 JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",

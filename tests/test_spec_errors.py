@@ -7,12 +7,11 @@ import re
 from pathlib import Path
 
 import pytest
+from conftest import SPECS
 
 import itascc
 from itascc.errors import KinematicsError, ModelError, SpecError
 from itascc.spec.parse import parse_spec
-
-from conftest import SPECS
 
 BASE = (SPECS / "laser_tracing.yaml").read_text()
 

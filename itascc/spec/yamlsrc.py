@@ -230,8 +230,8 @@ class _Converter:
             entries: dict[str, tuple[YScalar, YNode]] = {}
             for knode, vnode in node.value:
                 if not isinstance(knode, yaml.ScalarNode):
-                    raise SpecError(f"{path}: mapping keys must be names, not a "
-                                    f"{'list' if isinstance(knode, yaml.SequenceNode) else 'mapping'}",
+                    kind = "list" if isinstance(knode, yaml.SequenceNode) else "mapping"
+                    raise SpecError(f"{path}: mapping keys must be names, not a {kind}",
                                     location=_loc(self.file, knode.start_mark))
                 if knode.tag == "tag:yaml.org,2002:merge":
                     raise SpecError(f"{path}: YAML merge keys (<<) are not supported",

@@ -10,8 +10,9 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 sys.path.insert(0, str(HERE.parent))
 
-import itascc  # noqa: E402
 from goldens import write_golden  # noqa: E402
+
+import itascc  # noqa: E402
 
 TASKS = ("contour_following", "laser_tracing")
 
