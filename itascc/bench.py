@@ -45,7 +45,7 @@ def trajectory(q0: np.ndarray, n: int) -> np.ndarray:
 def bench_jacobians(res: itascc.CompileResult, n: int) -> list[tuple[str, float]]:
     task = itascc.load(res.path)
     fns = res.lowered.functions
-    gn, AB = fns["gn"], fns["AB"]
+    gn, yAB = fns["gn"], fns["yAB"]
     u, p = task.chi_u0, task.p0
     qs = trajectory(task.q_nominal, n)
     state = {"x": res.lowered.chi_f_nominal.copy()}
@@ -53,11 +53,11 @@ def bench_jacobians(res: itascc.CompileResult, n: int) -> list[tuple[str, float]
     def casadi_moving(k: int) -> None:
         x, _, _ = solve_features(gn, qs[k], state["x"], u, p)
         state["x"] = x
-        AB(qs[k], x, u, p)
+        yAB(qs[k], x, u, p)
 
     def casadi_fixed(k: int) -> None:
         x, _, _ = solve_features(gn, qs[0], state["x"], u, p)
-        AB(qs[0], x, u, p)
+        yAB(qs[0], x, u, p)
 
     task.reset()
     ext_moving = best_per_call(lambda k: task.jacobians(qs[k], u), n)

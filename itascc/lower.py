@@ -102,7 +102,7 @@ def derive(model: TaskModel) -> dict[str, ca.Function]:
     return {
         "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
         "y": fn("y", [y], ["y"]),
-        "AB": fn("AB", [A, B], ["A", "B"]),
+        "yAB": fn("yAB", [y, A, B], ["y", "A", "B"]),
         "z": fn("z", [z], ["z"]),
         "Hu": fn("Hu", [H_u], ["H_u"]),
         "Jf": fn("Jf", [J_f], ["J_f"]),

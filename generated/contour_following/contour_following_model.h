@@ -53,24 +53,24 @@ int contour_following_y_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define contour_following_y_SZ_RES 1
 #define contour_following_y_SZ_IW 0
 #define contour_following_y_SZ_W 0
-int contour_following_AB(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int contour_following_AB_checkout(void);
-void contour_following_AB_release(int mem);
-void contour_following_AB_incref(void);
-void contour_following_AB_decref(void);
-casadi_int contour_following_AB_n_in(void);
-casadi_int contour_following_AB_n_out(void);
-casadi_real contour_following_AB_default_in(casadi_int i);
-const char* contour_following_AB_name_in(casadi_int i);
-const char* contour_following_AB_name_out(casadi_int i);
-const casadi_int* contour_following_AB_sparsity_in(casadi_int i);
-const casadi_int* contour_following_AB_sparsity_out(casadi_int i);
-int contour_following_AB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int contour_following_AB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define contour_following_AB_SZ_ARG 4
-#define contour_following_AB_SZ_RES 2
-#define contour_following_AB_SZ_IW 0
-#define contour_following_AB_SZ_W 0
+int contour_following_yAB(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int contour_following_yAB_checkout(void);
+void contour_following_yAB_release(int mem);
+void contour_following_yAB_incref(void);
+void contour_following_yAB_decref(void);
+casadi_int contour_following_yAB_n_in(void);
+casadi_int contour_following_yAB_n_out(void);
+casadi_real contour_following_yAB_default_in(casadi_int i);
+const char* contour_following_yAB_name_in(casadi_int i);
+const char* contour_following_yAB_name_out(casadi_int i);
+const casadi_int* contour_following_yAB_sparsity_in(casadi_int i);
+const casadi_int* contour_following_yAB_sparsity_out(casadi_int i);
+int contour_following_yAB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int contour_following_yAB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define contour_following_yAB_SZ_ARG 4
+#define contour_following_yAB_SZ_RES 3
+#define contour_following_yAB_SZ_IW 0
+#define contour_following_yAB_SZ_W 0
 int contour_following_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int contour_following_z_checkout(void);
 void contour_following_z_release(int mem);

@@ -23,7 +23,7 @@
 #define NZ 6
 #define NLOOPS 4
 #define SZ_ARG 4
-#define SZ_RES 2
+#define SZ_RES 3
 #define SZ_IW 0
 #define SZ_W 373
 #define GN_TOL 1e-14
@@ -40,18 +40,24 @@ static const double P0[NP + 1] = { 0.0, -0.1, 3.14159265359, 0.0 };
 static PyObject* InputError = NULL;        /* itascc.errors.InputError */
 static PyObject* LoopClosureError = NULL;  /* itascc.errors.LoopClosureError */
 
+/* The model state and the CasADi work buffers: one per Task or Controller object. */
 typedef struct {
-    PyObject_HEAD
     double q[NQ + 1], chi_f[NF + 1], chi_u[NU + 1], p[NP + 1];
     double r[NF + 1], chi_f_next[NF + 1], chi_f_prev[NF + 1];
     double solved_q[NQ + 1], solved_u[NU + 1], solved_p[NP + 1];
     int solved;              /* chi_f is the closure solution for solved_{q,u,p} */
     int gn_iterations;
     double gn_residual;
+    double y_scratch[NY + 1];
     const casadi_real* arg[SZ_ARG + 1];
     casadi_real* res[SZ_RES + 1];
     casadi_int iw[SZ_IW + 1];
     casadi_real w[SZ_W + 1];
+} Model;
+
+typedef struct {
+    PyObject_HEAD
+    Model m;
 } TaskObject;
 
 /* ------------------------------------------------------------------ input checking */
@@ -123,7 +129,7 @@ static PyObject* new_mat(npy_intp rows, npy_intp cols) {
 
 /* ------------------------------------------------------------------ evaluation */
 
-static void set_args(TaskObject* s) {
+static void set_args(Model* s) {
     s->arg[0] = s->q;
     s->arg[1] = s->chi_f;
     s->arg[2] = s->chi_u;
@@ -134,7 +140,7 @@ static void set_args(TaskObject* s) {
  * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
  * rounding floor). Returns 0 on success; on failure chi_f is restored and LoopClosureError
  * is set. */
-static int close_loops(TaskObject* s) {
+static int close_loops(Model* s) {
     if (s->solved && memcmp(s->q, s->solved_q, sizeof(double) * NQ) == 0
         && memcmp(s->chi_u, s->solved_u, sizeof(double) * NU) == 0
         && memcmp(s->p, s->solved_p, sizeof(double) * NP) == 0)
@@ -179,15 +185,15 @@ static int close_loops(TaskObject* s) {
 }
 
 /* Read (q, chi_u) into the object and close the loops. */
-static int prepare(TaskObject* s, PyObject* const* args, Py_ssize_t nargs, const char* fn) {
+static int prepare(Model* s, PyObject* const* args, Py_ssize_t nargs, const char* fn) {
     if (check_nargs(nargs, 2, fn, "(q, chi_u)") < 0) return -1;
     if (read_vec(args[0], s->q, NQ, "q") < 0) return -1;
     if (read_vec(args[1], s->chi_u, NU, "chi_u") < 0) return -1;
     return close_loops(s);
 }
 
-static int call(TaskObject* s, int (*f)(const casadi_real**, casadi_real**, casadi_int*,
-                                         casadi_real*, int)) {
+static int call(Model* s, int (*f)(const casadi_real**, casadi_real**, casadi_int*,
+                                    casadi_real*, int)) {
     set_args(s);
     if (f(s->arg, s->res, s->iw, s->w, 0) != 0) {
         PyErr_SetString(PyExc_RuntimeError, "generated function failed");
@@ -196,7 +202,8 @@ static int call(TaskObject* s, int (*f)(const casadi_real**, casadi_real**, casa
     return 0;
 }
 
-static PyObject* Task_outputs(TaskObject* s, PyObject* const* args, Py_ssize_t nargs) {
+static PyObject* Task_outputs(TaskObject* self, PyObject* const* args, Py_ssize_t nargs) {
+    Model* s = &self->m;
     if (prepare(s, args, nargs, "outputs") < 0) return NULL;
     PyObject* y = new_vec(NY);
     if (!y) return NULL;
@@ -205,21 +212,24 @@ static PyObject* Task_outputs(TaskObject* s, PyObject* const* args, Py_ssize_t n
     return y;
 }
 
-static PyObject* Task_jacobians(TaskObject* s, PyObject* const* args, Py_ssize_t nargs) {
+static PyObject* Task_jacobians(TaskObject* self, PyObject* const* args, Py_ssize_t nargs) {
+    Model* s = &self->m;
     if (prepare(s, args, nargs, "jacobians") < 0) return NULL;
     PyObject* A = new_mat(NY, NQ);
     PyObject* B = new_mat(NY, NU);
     if (!A || !B) { Py_XDECREF(A); Py_XDECREF(B); return NULL; }
-    s->res[0] = (double*)PyArray_DATA((PyArrayObject*)A);
-    s->res[1] = (double*)PyArray_DATA((PyArrayObject*)B);
-    if (call(s, contour_following_AB) < 0) { Py_DECREF(A); Py_DECREF(B); return NULL; }
+    s->res[0] = s->y_scratch;
+    s->res[1] = (double*)PyArray_DATA((PyArrayObject*)A);
+    s->res[2] = (double*)PyArray_DATA((PyArrayObject*)B);
+    if (call(s, contour_following_yAB) < 0) { Py_DECREF(A); Py_DECREF(B); return NULL; }
     PyObject* out = PyTuple_Pack(2, A, B);
     Py_DECREF(A);
     Py_DECREF(B);
     return out;
 }
 
-static PyObject* Task_measurements(TaskObject* s, PyObject* const* args, Py_ssize_t nargs) {
+static PyObject* Task_measurements(TaskObject* self, PyObject* const* args, Py_ssize_t nargs) {
+    Model* s = &self->m;
     if (prepare(s, args, nargs, "measurements") < 0) return NULL;
     PyObject* z = new_vec(NZ);
     if (!z) return NULL;
@@ -228,8 +238,9 @@ static PyObject* Task_measurements(TaskObject* s, PyObject* const* args, Py_ssiz
     return z;
 }
 
-static PyObject* Task_measurement_jacobian(TaskObject* s, PyObject* const* args,
+static PyObject* Task_measurement_jacobian(TaskObject* self, PyObject* const* args,
                                            Py_ssize_t nargs) {
+    Model* s = &self->m;
     if (prepare(s, args, nargs, "measurement_jacobian") < 0) return NULL;
     PyObject* H = new_mat(NZ, NU);
     if (!H) return NULL;
@@ -238,7 +249,8 @@ static PyObject* Task_measurement_jacobian(TaskObject* s, PyObject* const* args,
     return H;
 }
 
-static PyObject* Task_feature_jacobian(TaskObject* s, PyObject* const* args, Py_ssize_t nargs) {
+static PyObject* Task_feature_jacobian(TaskObject* self, PyObject* const* args, Py_ssize_t nargs) {
+    Model* s = &self->m;
     if (prepare(s, args, nargs, "feature_jacobian") < 0) return NULL;
     PyObject* J = new_mat(NF, NF);
     if (!J) return NULL;
@@ -247,7 +259,8 @@ static PyObject* Task_feature_jacobian(TaskObject* s, PyObject* const* args, Py_
     return J;
 }
 
-static PyObject* Task_solve_features(TaskObject* s, PyObject* const* args, Py_ssize_t nargs) {
+static PyObject* Task_solve_features(TaskObject* self, PyObject* const* args, Py_ssize_t nargs) {
+    Model* s = &self->m;
     if (prepare(s, args, nargs, "solve_features") < 0) return NULL;
     PyObject* x = new_vec(NF);
     if (!x) return NULL;
@@ -255,12 +268,16 @@ static PyObject* Task_solve_features(TaskObject* s, PyObject* const* args, Py_ss
     return x;
 }
 
-static PyObject* Task_reset(TaskObject* s, PyObject* Py_UNUSED(ignored)) {
+static void model_reset(Model* s) {
     memcpy(s->chi_f, CHI_F_NOMINAL, sizeof(double) * NF);
     memcpy(s->p, P0, sizeof(double) * NP);
     s->solved = 0;
     s->gn_iterations = 0;
     s->gn_residual = 0.0;
+}
+
+static PyObject* Task_reset(TaskObject* self, PyObject* Py_UNUSED(ignored)) {
+    model_reset(&self->m);
     Py_RETURN_NONE;
 }
 
@@ -272,8 +289,11 @@ static PyObject* get_vec(const double* v, npy_intp n) {
     return x;
 }
 
-static PyObject* Task_get_chi_f(TaskObject* s, void* c) { (void)c; return get_vec(s->chi_f, NF); }
-static int Task_set_chi_f(TaskObject* s, PyObject* v, void* c) {
+static PyObject* Task_get_chi_f(TaskObject* self, void* c) {
+    (void)c; return get_vec(self->m.chi_f, NF);
+}
+static int Task_set_chi_f(TaskObject* self, PyObject* v, void* c) {
+    Model* s = &self->m;
     (void)c;
     if (v == NULL) { PyErr_SetString(PyExc_AttributeError, "chi_f cannot be deleted"); return -1; }
     double tmp[NF + 1];
@@ -282,8 +302,9 @@ static int Task_set_chi_f(TaskObject* s, PyObject* v, void* c) {
     s->solved = 0;
     return 0;
 }
-static PyObject* Task_get_p(TaskObject* s, void* c) { (void)c; return get_vec(s->p, NP); }
-static int Task_set_p(TaskObject* s, PyObject* v, void* c) {
+static PyObject* Task_get_p(TaskObject* self, void* c) { (void)c; return get_vec(self->m.p, NP); }
+static int Task_set_p(TaskObject* self, PyObject* v, void* c) {
+    Model* s = &self->m;
     (void)c;
     if (v == NULL) { PyErr_SetString(PyExc_AttributeError, "p cannot be deleted"); return -1; }
     double tmp[NP + 1];
@@ -292,11 +313,11 @@ static int Task_set_p(TaskObject* s, PyObject* v, void* c) {
     s->solved = 0;
     return 0;
 }
-static PyObject* Task_get_gn_iterations(TaskObject* s, void* c) {
-    (void)c; return PyLong_FromLong(s->gn_iterations);
+static PyObject* Task_get_gn_iterations(TaskObject* self, void* c) {
+    (void)c; return PyLong_FromLong(self->m.gn_iterations);
 }
-static PyObject* Task_get_gn_residual(TaskObject* s, void* c) {
-    (void)c; return PyFloat_FromDouble(s->gn_residual);
+static PyObject* Task_get_gn_residual(TaskObject* self, void* c) {
+    (void)c; return PyFloat_FromDouble(self->m.gn_residual);
 }
 
 static PyGetSetDef Task_getset[] = {
@@ -331,7 +352,7 @@ static PyObject* Task_new(PyTypeObject* type, PyObject* args, PyObject* kwds) {
     (void)args; (void)kwds;
     TaskObject* s = (TaskObject*)type->tp_alloc(type, 0);
     if (s == NULL) return NULL;
-    Task_reset(s, NULL);
+    model_reset(&s->m);
     return (PyObject*)s;
 }
 

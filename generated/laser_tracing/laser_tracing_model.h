@@ -53,24 +53,24 @@ int laser_tracing_y_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define laser_tracing_y_SZ_RES 1
 #define laser_tracing_y_SZ_IW 0
 #define laser_tracing_y_SZ_W 0
-int laser_tracing_AB(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int laser_tracing_AB_checkout(void);
-void laser_tracing_AB_release(int mem);
-void laser_tracing_AB_incref(void);
-void laser_tracing_AB_decref(void);
-casadi_int laser_tracing_AB_n_in(void);
-casadi_int laser_tracing_AB_n_out(void);
-casadi_real laser_tracing_AB_default_in(casadi_int i);
-const char* laser_tracing_AB_name_in(casadi_int i);
-const char* laser_tracing_AB_name_out(casadi_int i);
-const casadi_int* laser_tracing_AB_sparsity_in(casadi_int i);
-const casadi_int* laser_tracing_AB_sparsity_out(casadi_int i);
-int laser_tracing_AB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int laser_tracing_AB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define laser_tracing_AB_SZ_ARG 4
-#define laser_tracing_AB_SZ_RES 2
-#define laser_tracing_AB_SZ_IW 0
-#define laser_tracing_AB_SZ_W 0
+int laser_tracing_yAB(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int laser_tracing_yAB_checkout(void);
+void laser_tracing_yAB_release(int mem);
+void laser_tracing_yAB_incref(void);
+void laser_tracing_yAB_decref(void);
+casadi_int laser_tracing_yAB_n_in(void);
+casadi_int laser_tracing_yAB_n_out(void);
+casadi_real laser_tracing_yAB_default_in(casadi_int i);
+const char* laser_tracing_yAB_name_in(casadi_int i);
+const char* laser_tracing_yAB_name_out(casadi_int i);
+const casadi_int* laser_tracing_yAB_sparsity_in(casadi_int i);
+const casadi_int* laser_tracing_yAB_sparsity_out(casadi_int i);
+int laser_tracing_yAB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int laser_tracing_yAB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define laser_tracing_yAB_SZ_ARG 4
+#define laser_tracing_yAB_SZ_RES 3
+#define laser_tracing_yAB_SZ_IW 0
+#define laser_tracing_yAB_SZ_W 0
 int laser_tracing_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int laser_tracing_z_checkout(void);
 void laser_tracing_z_release(int mem);
