@@ -50,6 +50,7 @@ def ext_suffix() -> str:
 
 
 def build_key(src_dir: Path, module: str, opt: str, extra: tuple[str, ...] = ()) -> str:
+    """Hash of everything the binary depends on: sources, flags, compiler, ABI."""
     cc = _compiler()
     h = hashlib.sha256()
     for name in sorted(os.listdir(src_dir)):
@@ -65,8 +66,35 @@ def built_path(src_dir: Path, module: str, key: str) -> Path:
     return Path(src_dir) / BUILD_DIR / f"{module}-{key}{ext_suffix()}"
 
 
+def task_inputs(manifest: dict) -> tuple[tuple[str, ...], list[Path]]:
+    """Extra flags (include folders, key parts) and sources a generated task needs: OSQP's
+    library sources for the QP levels, from the installed osqp package."""
+    if not manifest.get("qp", {}).get("levels"):
+        return (), []
+    from itascc.qpgen import osqp_source_dir
+
+    root = osqp_source_dir()
+    flags = (f"-I{root / 'inc' / 'public'}", f"-I{root / 'inc' / 'private'}",
+             f"-DOSQP_VERSION_KEY={manifest['qp']['osqp_version']}")
+    return flags, sorted((root / "src").glob("*.c"))
+
+
+def build_task(src_dir: Path, manifest: dict) -> Path:
+    """Build (or reuse) the extension of a generated task folder."""
+    flags, sources = task_inputs(manifest)
+    return build_extension(src_dir, manifest["module"], manifest["build"]["opt"],
+                           extra_flags=flags, extra_sources=sources)
+
+
+def task_built_path(src_dir: Path, manifest: dict) -> Path:
+    flags, _ = task_inputs(manifest)
+    key = build_key(src_dir, manifest["module"], manifest["build"]["opt"], flags)
+    return built_path(src_dir, manifest["module"], key)
+
+
 def build_extension(src_dir: Path, module: str, opt: str, *,
-                    extra_flags: tuple[str, ...] = (), out_dir: Path | None = None) -> Path:
+                    extra_flags: tuple[str, ...] = (), extra_sources: list[Path] = (),
+                    out_dir: Path | None = None) -> Path:
     """Compile every ``.c`` in ``src_dir`` into one extension module; reuse a build with the
     same key. The file name carries the key, so a rebuilt module is never shadowed by an
     older copy that the process has already loaded."""
@@ -77,7 +105,7 @@ def build_extension(src_dir: Path, module: str, opt: str, *,
     if target.exists():
         return target
     cc = _compiler()
-    sources = sorted(str(p) for p in src_dir.glob("*.c"))
+    sources = sorted(str(p) for p in src_dir.glob("*.c")) + [str(p) for p in extra_sources]
     includes = [sysconfig.get_paths()["include"], np.get_include(), str(src_dir)]
     target_dir.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{module}-", suffix=ext_suffix(), dir=target_dir)

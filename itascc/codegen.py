@@ -22,11 +22,13 @@ from pathlib import Path
 
 import casadi as ca
 import jinja2
+import osqp
 
 from itascc._version import __version__
 from itascc.errors import CodegenError
 from itascc.lower import GN_FLOOR, GN_MAX_ITER, GN_TOL, LoweredTask
-from itascc.spec.schema import TaskSpec
+from itascc.qpgen import emit_level, levels
+from itascc.spec.schema import Constraint, Profile, TaskSpec
 
 MANIFEST_FORMAT = 1
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
@@ -78,9 +80,29 @@ class Emitted:
         return h.hexdigest()
 
 
+def level_index(spec: TaskSpec) -> dict[int, int]:
+    """Spec levels (1, 2, 5, ...) -> contiguous 0-based indices, in priority order."""
+    return {lv: i for i, lv in enumerate(sorted({c.level for c in spec.constraints}))}
+
+
+def _profile(c: Constraint, y0: float) -> dict | None:
+    if c.kind == "inequality":
+        return None
+    t = c.target
+    if t == "nominal":
+        t = Profile("constant", (y0, 0.0, 0.0, 0.0))
+    elif isinstance(t, (int, float)):
+        t = Profile("constant", (float(t), 0.0, 0.0, 0.0))
+    assert isinstance(t, Profile)
+    return {"kind": t.kind, "params": [_r(v) for v in t.params],
+            "table": [[_r(a), _r(b)] for a, b in t.table]}
+
+
 def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
     m = lowered.model
     spec = m.spec
+    lidx = level_index(spec)
+    ctl = spec.control
     return {
         "format": MANIFEST_FORMAT,
         "task": spec.name,
@@ -108,8 +130,17 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                          "process_noise": list(g.process_noise), "external": g.external}
                         for g in spec.uncertainty],
         "constraints": [{"output": c.output, "row": m.y_names.index(c.output), "kind": c.kind,
-                         "target": c.target, "lower": c.lower, "upper": c.upper, "gain": c.gain,
-                         "weight": c.weight, "level": c.level} for c in spec.constraints],
+                         "level": c.level, "level_index": lidx[c.level], "gain": c.gain,
+                         "weight": c.weight, "lower": c.lower, "upper": c.upper,
+                         "band": c.band,
+                         "profile": _profile(c, lowered.y_nominal[m.y_names.index(c.output)])}
+                        for c in spec.constraints],
+        "levels": len(lidx),
+        "control": {"joint_weights": list(ctl.joint_weights) if ctl.joint_weights else None,
+                    "damping": ctl.damping, "sigma_threshold": ctl.sigma_threshold,
+                    "limit_gain": ctl.limit_gain, "velocity_scale": ctl.velocity_scale,
+                    "qp_regularization": ctl.qp_regularization, "qp_eps": ctl.qp_eps,
+                    "qp_max_iter": ctl.qp_max_iter, "safe_command": ctl.safe_command},
         "measurements": [{"name": z.name, "sigma": z.sigma} for z in spec.measurements],
         "functions": {k: {"c_name": f.name(), "n_instructions": f.n_instructions()}
                       for k, f in lowered.functions.items()},
@@ -134,17 +165,30 @@ def emit(lowered: LoweredTask) -> Emitted:
     work = {"arg": max(f.sz_arg() for f in fs), "res": max(f.sz_res() for f in fs),
             "iw": max(f.sz_iw() for f in fs), "w": max(f.sz_w() for f in fs)}
     loop_rows = [min(lp.features) if lp.features else 0 for lp in m.loops]
+    lidx = level_index(m.spec)
+    rows = [(c.kind, lidx[c.level]) for c in m.spec.constraints]
+    qp = levels(task, rows, len(lidx))
+    nq = m.dims["n_q"]
+    for lv in qp:
+        files.update(emit_level(lv, nq, m.spec.control.qp_eps, m.spec.control.qp_max_iter))
+    tab_max = max(64, sum(len(c.target.table) for c in m.spec.constraints
+                          if isinstance(c.target, Profile)))
     try:
         module_c = _env().get_template("module.c.j2").render(
             version=__version__, spec_name=m.spec.file.name, task=task, dims=m.dims, work=work,
             gn_tol=repr(GN_TOL), gn_floor=repr(GN_FLOOR), gn_max_iter=GN_MAX_ITER, spec_hash=shash,
             loop_names=[lp.name for lp in m.loops], loop_rows=loop_rows,
             chi_f_nominal=[repr(_r(v)) for v in lowered.chi_f_nominal],
-            p0=[repr(_r(v)) for v in m.p0])
+            p0=[repr(_r(v)) for v in m.p0], n_levels=max(len(lidx), 1), tab_max=tab_max,
+            qp_levels=[{"prefix": lv.prefix, "n_eq": lv.n_eq, "n_ineq": lv.n_ineq} for lv in qp],
+            qp_max_m=max([lv.n_dense for lv in qp] + [1]))
     except jinja2.TemplateError as e:
         raise CodegenError(f"template rendering failed: {e}") from e
     files[f"{task}_module.c"] = module_c.encode()
     manifest = manifest_of(lowered, shash, opt)
+    manifest["qp"] = {"osqp_version": osqp.__version__,
+                      "levels": [{"prefix": lv.prefix, "n_eq": lv.n_eq, "n_ineq": lv.n_ineq}
+                                 for lv in qp]}
     emitted = Emitted(task, files, manifest)
     manifest["source_hash"] = emitted.source_hash
     files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=False) + "\n").encode()

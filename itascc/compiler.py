@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from itascc.build import build_extension
+from itascc.build import build_task
 from itascc.codegen import Emitted, emit, write_atomically
 from itascc.lower import LoweredTask, lower
 from itascc.model import build_model
@@ -49,11 +49,8 @@ def compile_task(spec_path: str | Path, out_dir: str | Path = "generated", *,
     model = timed("model", build_model, spec)
     lowered = timed("lower", lower, model)
     emitted = timed("emit", emit, lowered)
-    opt = emitted.manifest["build"]["opt"]
-    module = emitted.manifest["module"]
-
     def _build(stage: Path) -> None:
-        build_extension(stage, module, opt)
+        build_task(stage, emitted.manifest)
 
     path = timed("build", write_atomically, emitted, Path(out_dir), _build if build else None)
     log.info("compiled %s into %s (%s)", spec.name, path,

@@ -57,6 +57,7 @@ class LoweredTask:
     functions: dict[str, ca.Function]  # short name -> Function (C name: <task>_<short>)
     chi_f_nominal: np.ndarray
     checks: list[LoopCheck]
+    y_nominal: np.ndarray  # outputs at the nominal configuration (targets "nominal")
 
     @property
     def name(self) -> str:
@@ -162,7 +163,8 @@ def lower(model: TaskModel, *, strict: bool = True) -> LoweredTask:
     chi_f0, checks = check_loops(model, functions)
     if strict:
         require_valid(model, checks)
-    return LoweredTask(model, functions, chi_f0, checks)
+    y0 = np.asarray(functions["y"](model.q_nominal, chi_f0, model.chi_u0, model.p0)).ravel()
+    return LoweredTask(model, functions, chi_f0, checks, y0)
 
 
 def require_valid(model: TaskModel, checks: list[LoopCheck]) -> None:

@@ -27,8 +27,9 @@ from typing import Any
 import numpy as np
 
 from itascc._version import __version__
-from itascc.build import BUILD_DIR, build_extension, build_key, built_path
+from itascc.build import BUILD_DIR, build_task, task_built_path
 from itascc.codegen import MANIFEST_FORMAT, spec_hash
+from itascc.control import Controller
 from itascc.errors import LoadError
 
 _METHODS = ("outputs", "jacobians", "measurements", "measurement_jacobian", "feature_jacobian",
@@ -107,6 +108,13 @@ class Task:
     def gn_residual(self) -> float:
         return self._impl.gn_residual
 
+    def controller(self, solver: str = "pinv") -> Controller:
+        """A new controller over this task: ``solver`` "pinv" (prioritised damped least
+        squares, inequalities switched with hysteresis) or "qp" (one OSQP QP a level)."""
+        ctrl = Controller(self, solver)
+        ctrl.reset(self.q_nominal)
+        return ctrl
+
     def index(self, kind: str, name: str) -> int:
         """Position of a named coordinate, output or measurement (kind: q, chi_f, chi_u, p,
         y, z)."""
@@ -130,11 +138,9 @@ def load(path: str | Path, *, spec: str | Path | None = None) -> Task:
     if spec is not None:
         _check_spec(manifest, Path(spec))
     module = manifest["module"]
-    opt = manifest.get("build", {}).get("opt", "-O2")
-    key = build_key(path, module, opt)
-    so = built_path(path, module, key)
+    so = task_built_path(path, manifest)
     if not so.exists():
-        so = build_extension(path, module, opt)
+        so = build_task(path, manifest)
     mod = _import(so, module)
     if mod.SPEC_HASH != manifest["spec_hash"] or mod.ITASCC_VERSION != __version__:
         raise LoadError(f"{so}: built from spec {mod.SPEC_HASH[:12]} by itascc "

@@ -367,9 +367,729 @@ static PyTypeObject TaskType = {
     .tp_getset = Task_getset,
 };
 
+/* ==================================================================== the control law
+ *
+ * Velocity-based iTASC control (itasc-method.md, (20)-(22)), per constraint row i:
+ *     b_i = ydot_d,i + K_i (y_d,i - y_i) + (B chi_u_dot)_i      (rate rows: no feedback term)
+ * and per priority level, in the joint metric W_q and row weights W_y:
+ *     pinv: qdot = sum over levels of the weighted, damped least-squares solution of that
+ *           level restricted to the null space of all levels above it (one-sided Jacobi SVD,
+ *           singular-value damping below sigma_eps, exact null spaces);
+ *     qp:   one OSQP problem per level (weighted least squares + inequality rows + joint
+ *           position and velocity limits, the levels above held as equalities), solved by
+ *           OSQP's generated C, warm-started.
+ */
+#define NLEV 2
+#define TAB_MAX 64
+#define MAXR (NY > NQ ? NY : NQ)
+#define SVD_SWEEPS 40
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+enum { ROW_NONE = 0, ROW_EQUAL = 1, ROW_RATE = 2, ROW_INEQ = 3 };
+enum { PROF_CONST = 0, PROF_RAMP = 1, PROF_SINE = 2, PROF_TABLE = 3 };
+enum { SOLVER_PINV = 0, SOLVER_QP = 1 };
+enum { STATUS_OK = 0, STATUS_QP_FAILED = 1, STATUS_CLOSURE_FAILED = 2 };
+
+/* ------------------------------------------------------------------ dense kernels */
+
+/* One-sided (Hestenes) Jacobi SVD: orthogonalise the r columns of G (m x r, column-major)
+ * by plane rotations, accumulated into V (r x r): afterwards G_in V = G, the columns of G are
+ * U Sigma. Returns the number of sweeps. */
+static int jacobi_svd(double* G, int m, int r, double* V) {
+    double scale = 0.0;
+    for (int k = 0; k < m * r; ++k) scale = fmax(scale, fabs(G[k]));
+    /* columns below this norm are numerically zero (null-space directions): rotating them
+     * gains nothing, and their random directions would keep the sweeps from converging */
+    double tiny = (1e-13 * scale) * (1e-13 * scale) * (double)m;
+    int sweep;
+    for (sweep = 0; sweep < SVD_SWEEPS; ++sweep) {
+        int rotated = 0;
+        for (int p = 0; p < r - 1; ++p) {
+            for (int q = p + 1; q < r; ++q) {
+                double* gp = G + (size_t)p * m;
+                double* gq = G + (size_t)q * m;
+                double a = 0.0, b = 0.0, g = 0.0;
+                for (int k = 0; k < m; ++k) { a += gp[k] * gp[k]; b += gq[k] * gq[k]; g += gp[k] * gq[k]; }
+                if (a <= tiny || b <= tiny || fabs(g) <= 1e-14 * sqrt(a * b)) continue;
+                rotated = 1;
+                double zeta = (b - a) / (2.0 * g);
+                double t = (zeta >= 0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
+                for (int k = 0; k < m; ++k) {
+                    double x = gp[k], y = gq[k];
+                    gp[k] = c * x - s * y;
+                    gq[k] = s * x + c * y;
+                }
+                double* vp = V + (size_t)p * r;
+                double* vq = V + (size_t)q * r;
+                for (int k = 0; k < r; ++k) {
+                    double x = vp[k], y = vq[k];
+                    vp[k] = c * x - s * y;
+                    vq[k] = s * x + c * y;
+                }
+            }
+        }
+        if (!rotated) break;
+    }
+    return sweep;
+}
+
+typedef struct {
+    int rank, rows, sweeps;
+    double sigma_min, damping, residual;
+} LevelDiag;
+
+/* Work space of solve_levels for up to mr rows and n joints. */
+typedef struct {
+    double *Z, *Znew, *G, *V, *bt, *xs, *v, *as;
+} LevelWork;
+
+/* The prioritised weighted damped least-squares solution (eq. 22 generalised to any number
+ * of levels). A: rows x n, column-major with leading dimension lda; lev[i] in [0, nlev) or
+ * < 0 (row unused); w[i] >= 0 row weights; wq[j] > 0 joint weights. Level l's rows are solved
+ * in the null space of the levels before it; singular values below eps are damped with
+ * lambda^2 = lam_max^2 (1 - (sigma/eps)^2). vwarm (n x n), if not NULL, warm-starts and
+ * receives the level-0 right singular vectors. */
+static void solve_levels(const double* A, int lda, int rows, int n, const double* b,
+                         const int* lev, const double* w, int nlev, const double* wq,
+                         double lam_max, double eps, double* qdot, double* vwarm,
+                         int* have_warm, LevelDiag* diag, LevelWork* ws) {
+    double* Z = ws->Z;
+    int r = n;
+    for (int i = 0; i < n * n; ++i) Z[i] = 0.0;
+    for (int j = 0; j < n; ++j) Z[j * n + j] = 1.0;
+    double* xs = ws->xs;  /* scaled solution x' = W_q^(1/2) qdot */
+    for (int j = 0; j < n; ++j) xs[j] = 0.0;
+    for (int l = 0; l < nlev; ++l) {
+        LevelDiag* d = &diag[l];
+        d->rank = 0; d->rows = 0; d->sweeps = 0; d->sigma_min = 0.0; d->damping = 0.0;
+        int m = 0;
+        for (int i = 0; i < rows; ++i) {
+            if (lev[i] != l || !(w[i] > 0.0)) continue;
+            double sw = sqrt(w[i]);
+            double* as = ws->as;  /* scaled row: sqrt(w) A_i W_q^(-1/2) */
+            double ax = 0.0;
+            for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] / sqrt(wq[j]); ax += as[j] * xs[j]; }
+            ws->bt[m] = sw * b[i] - ax;
+            for (int k = 0; k < r; ++k) {
+                double g = 0.0;
+                for (int j = 0; j < n; ++j) g += as[j] * Z[(size_t)k * n + j];
+                ws->G[m + (size_t)k * rows] = g;
+            }
+            ++m;
+        }
+        d->rows = m;
+        if (m == 0 || r == 0) continue;
+        /* compact G to leading dimension m */
+        double* G = ws->G;
+        for (int k = 1; k < r; ++k) memmove(G + (size_t)k * m, G + (size_t)k * rows, sizeof(double) * m);
+        double* V = ws->V;
+        int warm = (l == 0 && r == n && vwarm != NULL && have_warm != NULL && *have_warm);
+        if (warm) {  /* G <- G Vwarm, V <- Vwarm */
+            double* tmp = ws->Znew;
+            for (int k = 0; k < r; ++k)
+                for (int i = 0; i < m; ++i) {
+                    double g = 0.0;
+                    for (int j = 0; j < r; ++j) g += G[i + (size_t)j * m] * vwarm[j + (size_t)k * r];
+                    tmp[i + (size_t)k * m] = g;
+                }
+            memcpy(G, tmp, sizeof(double) * m * r);
+            memcpy(V, vwarm, sizeof(double) * r * r);
+        } else {
+            for (int i = 0; i < r * r; ++i) V[i] = 0.0;
+            for (int k = 0; k < r; ++k) V[k * r + k] = 1.0;
+        }
+        d->sweeps = jacobi_svd(G, m, r, V);
+        if (l == 0 && r == n && vwarm != NULL && have_warm != NULL) {
+            memcpy(vwarm, V, sizeof(double) * n * n);
+            *have_warm = 1;
+        }
+        double smax = 0.0;
+        double* sig = ws->v + n;  /* r singular values */
+        for (int k = 0; k < r; ++k) {
+            double s2 = 0.0;
+            for (int i = 0; i < m; ++i) s2 += G[i + (size_t)k * m] * G[i + (size_t)k * m];
+            sig[k] = sqrt(s2);
+            smax = fmax(smax, sig[k]);
+        }
+        double tol = 1e-10 * fmax(smax, 1.0);
+        double smin = INFINITY;
+        int rank = 0;
+        for (int k = 0; k < r; ++k) if (sig[k] > tol) { ++rank; smin = fmin(smin, sig[k]); }
+        double lam2 = 0.0;
+        if (rank > 0 && smin < eps) lam2 = lam_max * lam_max * (1.0 - (smin / eps) * (smin / eps));
+        d->rank = rank;
+        d->sigma_min = rank > 0 ? smin : 0.0;
+        d->damping = sqrt(lam2);
+        /* v = sum_k V_k (G_k . bt) / (sigma_k^2 + lambda^2); x' += Z v */
+        double* v = ws->v;
+        for (int j = 0; j < r; ++j) v[j] = 0.0;
+        for (int k = 0; k < r; ++k) {
+            if (!(sig[k] > tol)) continue;
+            double gb = 0.0;
+            for (int i = 0; i < m; ++i) gb += G[i + (size_t)k * m] * ws->bt[i];
+            double coef = gb / (sig[k] * sig[k] + lam2);
+            for (int j = 0; j < r; ++j) v[j] += coef * V[j + (size_t)k * r];
+        }
+        for (int jn = 0; jn < n; ++jn) {
+            double dx = 0.0;
+            for (int k = 0; k < r; ++k) dx += Z[jn + (size_t)k * n] * v[k];
+            xs[jn] += dx;
+        }
+        /* the null space left to the next levels: Z V_k for the zero singular values */
+        int rn = 0;
+        double* Zn = ws->Znew;
+        for (int k = 0; k < r; ++k) {
+            if (sig[k] > tol) continue;
+            for (int jn = 0; jn < n; ++jn) {
+                double z = 0.0;
+                for (int j = 0; j < r; ++j) z += Z[jn + (size_t)j * n] * V[j + (size_t)k * r];
+                Zn[jn + (size_t)rn * n] = z;
+            }
+            ++rn;
+        }
+        memcpy(Z, Zn, sizeof(double) * n * rn);
+        r = rn;
+    }
+    for (int j = 0; j < n; ++j) qdot[j] = xs[j] / sqrt(wq[j]);
+    for (int l = 0; l < nlev; ++l) {
+        double res = 0.0;
+        for (int i = 0; i < rows; ++i) {
+            if (lev[i] != l || !(w[i] > 0.0)) continue;
+            double e = -b[i];
+            for (int j = 0; j < n; ++j) e += A[i + (size_t)j * lda] * qdot[j];
+            res += w[i] * e * e;
+        }
+        diag[l].residual = sqrt(res);
+    }
+}
+
+/* ------------------------------------------------------------------ OSQP, one problem a level */
+#include "osqp.h"
+#include "laser_tracing_l0_workspace.h"
+#include "laser_tracing_l1_workspace.h"
+static OSQPSolver* const QP_SOLVERS[NLEV] = { &laser_tracing_l0_solver, &laser_tracing_l1_solver };
+/* rows of each level's constraint matrix: equalities of the levels above, inequality rows of
+ * this level and above, then one bound row per joint */
+static const int QP_NEQ[NLEV] = { 0, 5 };
+static const int QP_NINEQ[NLEV] = { 0, 0 };
+#define QP_MAXM 5
+
+/* ------------------------------------------------------------------ the Controller object */
+
+typedef struct {
+    PyObject_HEAD
+    Model m;
+    int solver;
+    /* configuration, set at construction and at run time */
+    int kind[NY + 1], level[NY + 1], prof[NY + 1], tab_off[NY + 1], tab_len[NY + 1];
+    double gain[NY + 1], weight[NY + 1], lower[NY + 1], upper[NY + 1], band[NY + 1];
+    double prof_par[4 * NY + 4], tab[2 * TAB_MAX + 2];
+    double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1];
+    double lam_max, eps_sigma, limit_gain, qp_reg;
+    int safe_last;           /* on failure: 1 = last good command, 0 = zero */
+    double chi_u[NU + 1], chi_u_dot[NU + 1];
+    /* state */
+    int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
+    int have_v1;
+    double v1[NQ * NQ + 1];
+    double qdot[NQ + 1], qdot_good[NQ + 1];
+    int steps;
+    /* last cycle, for diagnostics */
+    double t, y[NY + 1], yd[NY + 1], ydd[NY + 1], b[NY + 1], w_eff[NY + 1];
+    double A[NY * NQ + 1], B[NY * NU + 1];
+    int lev_eff[NY + 1];
+    LevelDiag diag[NLEV + 1];
+    int qp_status[NLEV + 1], qp_iter[NLEV + 1];
+    int status, scaled;
+    double scale;
+    /* work */
+    double wZ[NQ * NQ + 1], wZn[MAXR * NQ + 1], wG[MAXR * NQ + 1], wV[NQ * NQ + 1];
+    double wbt[MAXR + 1], wxs[NQ + 1], wv[2 * NQ + 2], was[NQ + 1];
+} ControllerObject;
+
+static void profile_eval(const ControllerObject* c, int i, double t, double* v, double* dv) {
+    const double* pp = c->prof_par + 4 * i;
+    switch (c->prof[i]) {
+    case PROF_RAMP:
+        *v = pp[0] + pp[1] * t; *dv = pp[1];
+        break;
+    case PROF_SINE: {
+        double om = 2.0 * M_PI * pp[2];
+        *v = pp[0] + pp[1] * sin(om * t + pp[3]);
+        *dv = pp[1] * om * cos(om * t + pp[3]);
+        break;
+    }
+    case PROF_TABLE: {
+        const double* T = c->tab + 2 * c->tab_off[i];
+        int n = c->tab_len[i];
+        if (t <= T[0]) { *v = T[1]; *dv = 0.0; }
+        else if (t >= T[2 * (n - 1)]) { *v = T[2 * n - 1]; *dv = 0.0; }
+        else {
+            int k = 0;
+            while (k < n - 2 && t >= T[2 * (k + 1)]) ++k;
+            double s = (T[2 * k + 3] - T[2 * k + 1]) / (T[2 * k + 2] - T[2 * k]);
+            *v = T[2 * k + 1] + s * (t - T[2 * k]);
+            *dv = s;
+        }
+        break;
+    }
+    default:
+        *v = pp[0]; *dv = 0.0;
+    }
+}
+
+/* Right-hand sides b_i and the rows in play this cycle (pinv: inequality rows switched on
+ * and off with a hysteresis band, as in the paper). */
+static void setpoints(ControllerObject* c, double t) {
+    for (int i = 0; i < NY; ++i) {
+        double ff = 0.0;  /* (B chi_u_dot)_i */
+        for (int j = 0; j < NU; ++j) ff += c->B[i + (size_t)j * NY] * c->chi_u_dot[j];
+        double y = c->y[i], v, dv;
+        c->lev_eff[i] = c->level[i];
+        c->w_eff[i] = c->weight[i];
+        c->yd[i] = NAN;
+        c->ydd[i] = NAN;
+        switch (c->kind[i]) {
+        case ROW_EQUAL:
+            profile_eval(c, i, t, &v, &dv);
+            c->yd[i] = v; c->ydd[i] = dv;
+            c->b[i] = dv + c->gain[i] * (v - y) + ff;
+            break;
+        case ROW_RATE:
+            profile_eval(c, i, t, &v, &dv);
+            c->ydd[i] = v;
+            c->b[i] = v + ff;
+            break;
+        case ROW_INEQ: {
+            int a = c->active[i];
+            double lo = c->lower[i], hi = c->upper[i];
+            if (isfinite(lo) && y < lo) a = -1;
+            else if (isfinite(hi) && y > hi) a = 1;
+            else if (a == -1 && y > lo + c->band[i]) a = 0;
+            else if (a == 1 && y < hi - c->band[i]) a = 0;
+            if (!(c->weight[i] > 0.0)) a = 0;
+            c->active[i] = a;
+            double target = a < 0 ? lo : hi;
+            c->b[i] = a != 0 ? c->gain[i] * (target - y) + ff : 0.0;
+            c->yd[i] = a != 0 ? target : NAN;
+            if (c->solver == SOLVER_PINV && a == 0) c->w_eff[i] = 0.0;
+            break;
+        }
+        default:
+            c->b[i] = 0.0;
+            c->w_eff[i] = 0.0;
+            c->lev_eff[i] = -1;
+        }
+    }
+}
+
+static void limit_velocity(ControllerObject* c) {
+    double s = 1.0;
+    for (int j = 0; j < NQ; ++j)
+        if (c->v_max[j] > 0.0) s = fmax(s, fabs(c->qdot[j]) / c->v_max[j]);
+    c->scaled = s > 1.0;
+    c->scale = 1.0 / s;
+    if (s > 1.0) for (int j = 0; j < NQ; ++j) c->qdot[j] /= s;
+}
+
+/* Level l as a QP over x = qdot:
+ *   min 1/2 x'(sum w_i a_i a_i' + reg W_q) x - (sum w_i b_i a_i)' x
+ *   s.t. a_j x = a_j x_prev for the (weighted) equality rows of the levels above,
+ *        K (lower - y) + ff <= a_i x <= K (upper - y) + ff for inequality rows up to l,
+ *        max(-v_max, K_lim (q_lo - q)) <= x <= min(v_max, K_lim (q_hi - q)). */
+static int qp_level(ControllerObject* c, int l, const double* xprev, double* x,
+                    double* Pd, double* Ad, double* qv, double* lb, double* ub) {
+    const int n = NQ;
+    /* P, dense upper triangle in CSC order (column j: rows 0..j) */
+    int k = 0;
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i <= j; ++i) {
+            double s = (i == j) ? c->qp_reg * c->wq[j] : 0.0;
+            for (int r = 0; r < NY; ++r) {
+                if (c->lev_eff[r] != l || c->kind[r] == ROW_INEQ || !(c->w_eff[r] > 0.0)) continue;
+                s += c->w_eff[r] * c->A[r + (size_t)i * NY] * c->A[r + (size_t)j * NY];
+            }
+            Pd[k++] = s;
+        }
+    for (int j = 0; j < n; ++j) {
+        double s = 0.0;
+        for (int r = 0; r < NY; ++r) {
+            if (c->lev_eff[r] != l || c->kind[r] == ROW_INEQ || !(c->w_eff[r] > 0.0)) continue;
+            s -= c->w_eff[r] * c->b[r] * c->A[r + (size_t)j * NY];
+        }
+        qv[j] = s;
+    }
+    /* constraint rows: which output row each dense row is, in the order fixed at codegen */
+    int rowsel[QP_MAXM + 1];
+    int d = 0;
+    for (int r = 0; r < NY; ++r)
+        if (c->kind[r] != ROW_INEQ && c->kind[r] != ROW_NONE && c->level[r] < l) rowsel[d++] = r;
+    for (int r = 0; r < NY; ++r)
+        if (c->kind[r] == ROW_INEQ && c->level[r] <= l) rowsel[d++] = r;
+    int nd = d;
+    if (nd != QP_NEQ[l] + QP_NINEQ[l]) return -1;  /* the structure fixed at codegen */
+    for (int i = 0; i < nd; ++i) {
+        int r = rowsel[i];
+        double ax = 0.0;
+        for (int j = 0; j < n; ++j) ax += c->A[r + (size_t)j * NY] * xprev[j];
+        if (c->kind[r] != ROW_INEQ) {
+            if (c->w_eff[r] > 0.0) { lb[i] = ax; ub[i] = ax; }
+            else { lb[i] = -OSQP_INFTY; ub[i] = OSQP_INFTY; }
+        } else {
+            double ff = 0.0;
+            for (int j = 0; j < NU; ++j) ff += c->B[r + (size_t)j * NY] * c->chi_u_dot[j];
+            int on = c->weight[r] > 0.0;
+            lb[i] = (on && isfinite(c->lower[r])) ? c->gain[r] * (c->lower[r] - c->y[r]) + ff : -OSQP_INFTY;
+            ub[i] = (on && isfinite(c->upper[r])) ? c->gain[r] * (c->upper[r] - c->y[r]) + ff : OSQP_INFTY;
+        }
+    }
+    for (int j = 0; j < n; ++j) {
+        double lo = -c->v_max[j], hi = c->v_max[j];
+        if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
+        if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
+        if (lo > hi) lo = hi = 0.5 * (lo + hi);
+        lb[nd + j] = lo;
+        ub[nd + j] = hi;
+    }
+    /* A in CSC order: column j holds the nd dense rows, then the bound row nd + j */
+    k = 0;
+    for (int j = 0; j < n; ++j) {
+        for (int i = 0; i < nd; ++i) Ad[k++] = c->A[rowsel[i] + (size_t)j * NY];
+        Ad[k++] = 1.0;
+    }
+    OSQPSolver* s = QP_SOLVERS[l];
+    OSQPInt e = osqp_update_data_mat(s, Pd, OSQP_NULL, n * (n + 1) / 2, Ad, OSQP_NULL, nd * n + n);
+    if (!e) e = osqp_update_data_vec(s, qv, lb, ub);
+    if (!e) e = osqp_solve(s);
+    OSQPInt st = s->info->status_val;
+    c->qp_status[l] = (int)st;
+    c->qp_iter[l] = (int)s->info->iter;
+    if (e || (st != OSQP_SOLVED && st != OSQP_SOLVED_INACCURATE)) return -1;
+    for (int j = 0; j < n; ++j) x[j] = s->solution->x[j];
+    return 0;
+}
+
+static int solve_qp(ControllerObject* c) {
+    double xprev[NQ + 1], x[NQ + 1];
+    double Pd[NQ * (NQ + 1) / 2 + 1], Ad[(QP_MAXM + 1) * NQ + 1], qv[NQ + 1];
+    double lb[QP_MAXM + NQ + 1], ub[QP_MAXM + NQ + 1];
+    for (int j = 0; j < NQ; ++j) xprev[j] = 0.0;
+    for (int l = 0; l < NLEV; ++l) {
+        if (qp_level(c, l, xprev, x, Pd, Ad, qv, lb, ub) < 0) return -1;
+        memcpy(xprev, x, sizeof(double) * NQ);
+    }
+    memcpy(c->qdot, xprev, sizeof(double) * NQ);
+    for (int l = 0; l < NLEV; ++l) {
+        double res = 0.0;
+        int rows = 0;
+        for (int i = 0; i < NY; ++i) {
+            if (c->lev_eff[i] != l || c->kind[i] == ROW_INEQ || !(c->w_eff[i] > 0.0)) continue;
+            double e = -c->b[i];
+            for (int j = 0; j < NQ; ++j) e += c->A[i + (size_t)j * NY] * c->qdot[j];
+            res += c->w_eff[i] * e * e;
+            ++rows;
+        }
+        c->diag[l].residual = sqrt(res);
+        c->diag[l].rows = rows;
+    }
+    return 0;
+}
+
+/* One control cycle: close the loops, evaluate y, A, B, form the setpoints, solve. */
+static int controller_cycle(ControllerObject* c, double t) {
+    Model* s = &c->m;
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    if (close_loops(s) < 0) return -1;
+    set_args(s);
+    s->res[0] = c->y;
+    s->res[1] = c->A;
+    s->res[2] = c->B;
+    if (laser_tracing_yAB(s->arg, s->res, s->iw, s->w, 0) != 0) {
+        PyErr_SetString(PyExc_RuntimeError, "generated function failed");
+        return -1;
+    }
+    c->t = t;
+    setpoints(c, t);
+    c->status = STATUS_OK;
+    if (c->solver == SOLVER_PINV) {
+        LevelWork ws = {c->wZ, c->wZn, c->wG, c->wV, c->wbt, c->wxs, c->wv, c->was};
+        solve_levels(c->A, NY, NY, NQ, c->b, c->lev_eff, c->w_eff, NLEV, c->wq, c->lam_max,
+                     c->eps_sigma, c->qdot, c->v1, &c->have_v1, c->diag, &ws);
+    } else {
+        if (solve_qp(c) < 0) c->status = STATUS_QP_FAILED;
+    }
+    for (int j = 0; j < NQ; ++j)
+        if (!isfinite(c->qdot[j])) { c->status = STATUS_QP_FAILED; break; }
+    if (c->status != STATUS_OK) {
+        for (int j = 0; j < NQ; ++j) c->qdot[j] = c->safe_last ? c->qdot_good[j] : 0.0;
+    } else {
+        limit_velocity(c);
+        memcpy(c->qdot_good, c->qdot, sizeof(double) * NQ);
+    }
+    c->steps++;
+    return 0;
+}
+
+static PyObject* Controller_step(ControllerObject* c, PyObject* const* args, Py_ssize_t nargs) {
+    if (check_nargs(nargs, 3, "step", "(q, z, t)") < 0) return NULL;
+    if (read_vec(args[0], c->m.q, NQ, "q") < 0) return NULL;
+    /* z: NaN marks a measurement absent this cycle; the estimator (not yet in the loop)
+     * is its consumer, so z is only checked for shape and for infinities here */
+    double z[NZ + 1];
+    if (NZ > 0 || args[1] != Py_None) {
+        PyArrayObject* za = (PyArrayObject*)PyArray_FROMANY(args[1], NPY_DOUBLE, 1, 1, NPY_ARRAY_ALIGNED);
+        if (za == NULL || PyArray_DIM(za, 0) != NZ) {
+            Py_XDECREF(za);
+            PyErr_Clear();
+            PyErr_Format(InputError, "z: expected %d measurements (NaN where absent)", NZ);
+            return NULL;
+        }
+        for (int i = 0; i < NZ; ++i) {
+            double v = *(double*)((char*)PyArray_DATA(za) + i * PyArray_STRIDE(za, 0));
+            if (isinf(v)) {
+                Py_DECREF(za);
+                PyErr_Format(InputError, "z[%d] is infinite (use NaN for an absent measurement)", i);
+                return NULL;
+            }
+            z[i] = v;
+        }
+        Py_DECREF(za);
+    }
+    (void)z;
+    double t = PyFloat_AsDouble(args[2]);
+    if (t == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        PyErr_SetString(InputError, "t: expected a number (seconds)");
+        return NULL;
+    }
+    if (!isfinite(t)) { PyErr_SetString(InputError, "t is not finite"); return NULL; }
+    if (controller_cycle(c, t) < 0) {
+        if (!PyErr_ExceptionMatches(LoopClosureError)) return NULL;
+        PyErr_Clear();  /* a cycle that cannot close the loops commands the safe velocity */
+        c->status = STATUS_CLOSURE_FAILED;
+        for (int j = 0; j < NQ; ++j) c->qdot[j] = c->safe_last ? c->qdot_good[j] : 0.0;
+    }
+    return get_vec(c->qdot, NQ);
+}
+
+static PyObject* Controller_reset(ControllerObject* c, PyObject* const* args, Py_ssize_t nargs) {
+    if (check_nargs(nargs, 1, "reset", "(q0)") < 0) return NULL;
+    double q0[NQ + 1];
+    if (read_vec(args[0], q0, NQ, "q0") < 0) return NULL;
+    model_reset(&c->m);
+    memcpy(c->m.q, q0, sizeof(double) * NQ);
+    for (int i = 0; i < NY; ++i) c->active[i] = 0;
+    for (int j = 0; j < NQ; ++j) { c->qdot[j] = 0.0; c->qdot_good[j] = 0.0; }
+    c->have_v1 = 0;
+    c->steps = 0;
+    c->status = STATUS_OK;
+    memcpy(c->m.chi_u, c->chi_u, sizeof(double) * NU);
+    if (close_loops(&c->m) < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* _set(name, array): configuration arrays, checked for length (the Python layer maps
+ * output and joint names to these). */
+static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_ssize_t nargs) {
+    if (check_nargs(nargs, 2, "_set", "(name, values)") < 0) return NULL;
+    const char* key = PyUnicode_AsUTF8(args[0]);
+    if (key == NULL) return NULL;
+    struct { const char* name; double* dst; int n; } dbl[] = {
+        {"gain", c->gain, NY}, {"weight", c->weight, NY}, {"lower", c->lower, NY},
+        {"upper", c->upper, NY}, {"band", c->band, NY}, {"prof_par", c->prof_par, 4 * NY},
+        {"tab", c->tab, 2 * TAB_MAX}, {"wq", c->wq, NQ}, {"q_lo", c->q_lo, NQ},
+        {"q_hi", c->q_hi, NQ}, {"v_max", c->v_max, NQ}, {"chi_u", c->chi_u, NU},
+        {"chi_u_dot", c->chi_u_dot, NU}, {"p", c->m.p, NP},
+    };
+    struct { const char* name; int* dst; int n; } ints[] = {
+        {"kind", c->kind, NY}, {"level", c->level, NY}, {"prof", c->prof, NY},
+        {"tab_off", c->tab_off, NY}, {"tab_len", c->tab_len, NY},
+    };
+    for (size_t k = 0; k < sizeof dbl / sizeof dbl[0]; ++k) {
+        if (strcmp(key, dbl[k].name) != 0) continue;
+        PyArrayObject* a = (PyArrayObject*)PyArray_FROMANY(args[1], NPY_DOUBLE, 1, 1, NPY_ARRAY_CARRAY);
+        if (a == NULL) return NULL;
+        Py_ssize_t len = PyArray_DIM(a, 0);
+        if (len > dbl[k].n) {
+            Py_DECREF(a);
+            return PyErr_Format(InputError, "%s: at most %d values, got %zd", key, dbl[k].n, len);
+        }
+        for (Py_ssize_t i = 0; i < len; ++i) {
+            double v = ((double*)PyArray_DATA(a))[i];
+            if (isnan(v)) { Py_DECREF(a); return PyErr_Format(InputError, "%s[%zd] is NaN", key, i); }
+        }
+        memcpy(dbl[k].dst, PyArray_DATA(a), sizeof(double) * len);
+        Py_DECREF(a);
+        if (strcmp(key, "p") == 0) c->m.solved = 0;
+        Py_RETURN_NONE;
+    }
+    for (size_t k = 0; k < sizeof ints / sizeof ints[0]; ++k) {
+        if (strcmp(key, ints[k].name) != 0) continue;
+        PyArrayObject* a = (PyArrayObject*)PyArray_FROMANY(args[1], NPY_INT, 1, 1, NPY_ARRAY_CARRAY);
+        if (a == NULL) return NULL;
+        Py_ssize_t len = PyArray_DIM(a, 0);
+        if (len > ints[k].n) {
+            Py_DECREF(a);
+            return PyErr_Format(InputError, "%s: at most %d values, got %zd", key, ints[k].n, len);
+        }
+        memcpy(ints[k].dst, PyArray_DATA(a), sizeof(int) * len);
+        Py_DECREF(a);
+        Py_RETURN_NONE;
+    }
+    if (strcmp(key, "scalars") == 0) {  /* lam_max, eps_sigma, limit_gain, qp_reg, safe_last */
+        double v[5];
+        if (read_vec(args[1], v, 5, "scalars") < 0) return NULL;
+        c->lam_max = v[0]; c->eps_sigma = v[1]; c->limit_gain = v[2]; c->qp_reg = v[3];
+        c->safe_last = v[4] != 0.0;
+        Py_RETURN_NONE;
+    }
+    return PyErr_Format(PyExc_KeyError, "unknown controller setting '%s'", key);
+}
+
+static PyObject* ivec(const int* v, int n) {
+    PyObject* l = PyList_New(n);
+    for (int i = 0; l && i < n; ++i) PyList_SET_ITEM(l, i, PyLong_FromLong(v[i]));
+    return l;
+}
+
+static PyObject* Controller_raw_diagnostics(ControllerObject* c, PyObject* Py_UNUSED(ignored)) {
+    PyObject* d = PyDict_New();
+    if (d == NULL) return NULL;
+    double res[NLEV + 1], smin[NLEV + 1], lam[NLEV + 1];
+    int rank[NLEV + 1], rows[NLEV + 1], sweeps[NLEV + 1];
+    for (int l = 0; l < NLEV; ++l) {
+        res[l] = c->diag[l].residual; smin[l] = c->diag[l].sigma_min; lam[l] = c->diag[l].damping;
+        rank[l] = c->diag[l].rank; rows[l] = c->diag[l].rows; sweeps[l] = c->diag[l].sweeps;
+    }
+    PyObject* A = new_mat(NY, NQ);
+    PyObject* B = new_mat(NY, NU);
+    if (A) memcpy(PyArray_DATA((PyArrayObject*)A), c->A, sizeof(double) * NY * NQ);
+    if (B) memcpy(PyArray_DATA((PyArrayObject*)B), c->B, sizeof(double) * NY * NU);
+    struct { const char* k; PyObject* v; } items[] = {
+        {"t", PyFloat_FromDouble(c->t)}, {"y", get_vec(c->y, NY)}, {"y_d", get_vec(c->yd, NY)},
+        {"ydot_d", get_vec(c->ydd, NY)}, {"b", get_vec(c->b, NY)}, {"qdot", get_vec(c->qdot, NQ)},
+        {"weight_used", get_vec(c->w_eff, NY)}, {"active", ivec(c->active, NY)},
+        {"level_residual", get_vec(res, NLEV)}, {"level_sigma_min", get_vec(smin, NLEV)},
+        {"level_damping", get_vec(lam, NLEV)}, {"level_rank", ivec(rank, NLEV)},
+        {"level_rows", ivec(rows, NLEV)}, {"svd_sweeps", ivec(sweeps, NLEV)},
+        {"qp_status", ivec(c->qp_status, NLEV)}, {"qp_iterations", ivec(c->qp_iter, NLEV)},
+        {"status", PyLong_FromLong(c->status)}, {"velocity_scaled", PyBool_FromLong(c->scaled)},
+        {"velocity_scale", PyFloat_FromDouble(c->scale)}, {"steps", PyLong_FromLong(c->steps)},
+        {"gn_iterations", PyLong_FromLong(c->m.gn_iterations)},
+        {"gn_residual", PyFloat_FromDouble(c->m.gn_residual)},
+        {"chi_f", get_vec(c->m.chi_f, NF)}, {"A", A}, {"B", B},
+    };
+    for (size_t k = 0; k < sizeof items / sizeof items[0]; ++k) {
+        if (items[k].v == NULL || PyDict_SetItemString(d, items[k].k, items[k].v) < 0) {
+            Py_XDECREF(items[k].v);
+            Py_DECREF(d);
+            return NULL;
+        }
+        Py_DECREF(items[k].v);
+    }
+    return d;
+}
+
+static PyMethodDef Controller_methods[] = {
+    {"step", (PyCFunction)(void (*)(void))Controller_step, METH_FASTCALL,
+     "step(q, z, t) -> qdot (n_q,): one control cycle"},
+    {"reset", (PyCFunction)(void (*)(void))Controller_reset, METH_FASTCALL,
+     "reset(q0): clear the state and close the loops at q0"},
+    {"_set", (PyCFunction)(void (*)(void))Controller_set, METH_FASTCALL,
+     "_set(name, values): configuration (use itascc.Controller's methods)"},
+    {"_diagnostics", (PyCFunction)Controller_raw_diagnostics, METH_NOARGS,
+     "the last cycle's internals as a dict"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyObject* Controller_new(PyTypeObject* type, PyObject* args, PyObject* kwds) {
+    int solver = 0;
+    static char* kwlist[] = {"solver", NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "|i", kwlist, &solver)) return NULL;
+    if (solver != SOLVER_PINV && solver != SOLVER_QP) {
+        PyErr_SetString(InputError, "solver: 0 (pinv) or 1 (qp)");
+        return NULL;
+    }
+    ControllerObject* c = (ControllerObject*)type->tp_alloc(type, 0);
+    if (c == NULL) return NULL;
+    model_reset(&c->m);
+    c->solver = solver;
+    for (int j = 0; j < NQ; ++j) { c->wq[j] = 1.0; c->q_lo[j] = -INFINITY; c->q_hi[j] = INFINITY; c->v_max[j] = 0.0; }
+    for (int i = 0; i < NY; ++i) { c->lower[i] = -INFINITY; c->upper[i] = INFINITY; c->level[i] = 0; }
+    c->lam_max = 0.05; c->eps_sigma = 0.02; c->limit_gain = 5.0; c->qp_reg = 1e-6;
+    c->scale = 1.0;
+    return (PyObject*)c;
+}
+
+static PyTypeObject ControllerType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "_itascc_laser_tracing.Controller",
+    .tp_doc = "The generated iTASC controller of task laser_tracing (wrapped by itascc.Controller).",
+    .tp_basicsize = sizeof(ControllerObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = Controller_new,
+    .tp_methods = Controller_methods,
+};
+
+/* solve_levels(A, b, level, weight, wq, lam_max, eps) -> qdot: the pinv kernel on any data,
+ * for tests against numpy. */
+static PyObject* py_solve_levels(PyObject* self, PyObject* args) {
+    (void)self;
+    PyObject *oA, *ob, *olev, *ow, *owq;
+    double lam_max, eps;
+    if (!PyArg_ParseTuple(args, "OOOOOdd", &oA, &ob, &olev, &ow, &owq, &lam_max, &eps)) return NULL;
+    PyArrayObject* A = (PyArrayObject*)PyArray_FROMANY(oA, NPY_DOUBLE, 2, 2, NPY_ARRAY_FARRAY);
+    PyArrayObject* b = (PyArrayObject*)PyArray_FROMANY(ob, NPY_DOUBLE, 1, 1, NPY_ARRAY_CARRAY);
+    PyArrayObject* lev = (PyArrayObject*)PyArray_FROMANY(olev, NPY_INT, 1, 1, NPY_ARRAY_CARRAY);
+    PyArrayObject* w = (PyArrayObject*)PyArray_FROMANY(ow, NPY_DOUBLE, 1, 1, NPY_ARRAY_CARRAY);
+    PyArrayObject* wq = (PyArrayObject*)PyArray_FROMANY(owq, NPY_DOUBLE, 1, 1, NPY_ARRAY_CARRAY);
+    PyObject* out = NULL;
+    if (A && b && lev && w && wq) {
+        int rows = (int)PyArray_DIM(A, 0), n = (int)PyArray_DIM(A, 1);
+        if (PyArray_DIM(b, 0) != rows || PyArray_DIM(lev, 0) != rows || PyArray_DIM(w, 0) != rows
+            || PyArray_DIM(wq, 0) != n) {
+            PyErr_SetString(InputError, "solve_levels: inconsistent shapes");
+        } else {
+            int nlev = 0;
+            for (int i = 0; i < rows; ++i) nlev = ((int*)PyArray_DATA(lev))[i] + 1 > nlev ? ((int*)PyArray_DATA(lev))[i] + 1 : nlev;
+            int mr = rows > n ? rows : n;
+            double* buf = PyMem_Calloc((size_t)(4 * n * n + 2 * mr * n + mr + 5 * n + 4), sizeof(double));
+            LevelDiag* diag = PyMem_Calloc((size_t)(nlev + 1), sizeof(LevelDiag));
+            out = new_vec(n);
+            if (buf && diag && out) {
+                LevelWork ws = {buf, buf + n * n, buf + n * n + mr * n, buf + n * n + 2 * mr * n,
+                                buf + 2 * n * n + 2 * mr * n, buf + 2 * n * n + 2 * mr * n + mr,
+                                buf + 2 * n * n + 2 * mr * n + mr + n,
+                                buf + 2 * n * n + 2 * mr * n + mr + 3 * n + 2};
+                solve_levels((double*)PyArray_DATA(A), rows, rows, n, (double*)PyArray_DATA(b),
+                             (int*)PyArray_DATA(lev), (double*)PyArray_DATA(w), nlev,
+                             (double*)PyArray_DATA(wq), lam_max, eps,
+                             (double*)PyArray_DATA((PyArrayObject*)out), NULL, NULL, diag, &ws);
+            } else if (!PyErr_Occurred()) {
+                PyErr_NoMemory();
+            }
+            PyMem_Free(buf);
+            PyMem_Free(diag);
+        }
+    }
+    Py_XDECREF(A); Py_XDECREF(b); Py_XDECREF(lev); Py_XDECREF(w); Py_XDECREF(wq);
+    if (PyErr_Occurred()) { Py_XDECREF(out); return NULL; }
+    return out;
+}
+
+static PyMethodDef module_methods[] = {
+    {"solve_levels", py_solve_levels, METH_VARARGS,
+     "solve_levels(A, b, level, weight, wq, lam_max, eps) -> qdot: the prioritised weighted "
+     "damped least-squares kernel of the pinv controller"},
+    {NULL, NULL, 0, NULL},
+};
+
 static struct PyModuleDef module_def = {
     PyModuleDef_HEAD_INIT, "_itascc_laser_tracing",
-    "Generated iTASC model of task laser_tracing (itascc 0.1.0).", -1, NULL,
+    "Generated iTASC model of task laser_tracing (itascc 0.1.0).", -1, module_methods,
     NULL, NULL, NULL, NULL,
 };
 
@@ -381,11 +1101,13 @@ PyMODINIT_FUNC PyInit__itascc_laser_tracing(void) {
     LoopClosureError = PyObject_GetAttrString(errors, "LoopClosureError");
     Py_DECREF(errors);
     if (InputError == NULL || LoopClosureError == NULL) return NULL;
-    if (PyType_Ready(&TaskType) < 0) return NULL;
+    if (PyType_Ready(&TaskType) < 0 || PyType_Ready(&ControllerType) < 0) return NULL;
     PyObject* m = PyModule_Create(&module_def);
     if (m == NULL) return NULL;
     Py_INCREF(&TaskType);
+    Py_INCREF(&ControllerType);
     if (PyModule_AddObject(m, "Task", (PyObject*)&TaskType) < 0
+        || PyModule_AddObject(m, "Controller", (PyObject*)&ControllerType) < 0
         || PyModule_AddStringConstant(m, "SPEC_HASH", SPEC_HASH) < 0
         || PyModule_AddStringConstant(m, "ITASCC_VERSION", ITASCC_VERSION) < 0
         || PyModule_AddStringConstant(m, "TASK", "laser_tracing") < 0) {

@@ -18,7 +18,9 @@ from itascc.spec.schema import (
     EULER_ORDERS,
     LEVELS,
     UNCERTAINTY_MODELS,
+    PROFILE_KINDS,
     Constraint,
+    ControlSpec,
     Expr,
     Frame,
     Loop,
@@ -26,6 +28,7 @@ from itascc.spec.schema import (
     Motion,
     Output,
     Pose,
+    Profile,
     Robot,
     SubMotion,
     TaskSpec,
@@ -41,7 +44,7 @@ C_KEYWORDS = frozenset(
     "_Generic _Noreturn _Static_assert _Thread_local casadi PyInit NULL".split())
 RESERVED = frozenset(set(ex.FUNCTIONS) | set(ex.BUILTIN_CONSTANTS) | {"q", "world", "nominal"})
 TOP_KEYS = ("task", "description", "robots", "constants", "frames", "uncertainty", "loops",
-            "outputs", "constraints", "measurements")
+            "outputs", "constraints", "measurements", "control")
 WORLD = "world"
 
 
@@ -327,27 +330,105 @@ def _outputs(node: YNode) -> list[Output]:
     return out
 
 
+def _profile(node: YNode) -> Profile:
+    """A number, or one of {ramp: {start, rate}}, {sine: {offset, amplitude, frequency,
+    phase}}, {table: [[t, v], ...]}."""
+    if isinstance(node, YScalar):
+        return Profile("constant", (_const_float(node), 0.0, 0.0, 0.0))
+    m = node.as_map()
+    kinds = [k for k in m.keys() if k in PROFILE_KINDS]
+    if len(m.keys()) != 1 or not kinds:
+        raise m.error(f"{m.path}: a desired value is a number or one of "
+                      "{ramp: ...}, {sine: ...}, {table: ...}", choices=PROFILE_KINDS[1:])
+    kind = kinds[0]
+    body = m.req(kind)
+    if kind == "constant":
+        return Profile("constant", (_const_float(body), 0.0, 0.0, 0.0))
+    if kind == "ramp":
+        b = body.as_map()
+        b.check_keys(("start", "rate"), required=("rate",))
+        start = _const_float(b.req("start")) if "start" in b else 0.0
+        return Profile("ramp", (start, _const_float(b.req("rate")), 0.0, 0.0))
+    if kind == "sine":
+        b = body.as_map()
+        b.check_keys(("offset", "amplitude", "frequency", "phase"),
+                     required=("amplitude", "frequency"))
+        vals = [_const_float(b.req(k)) if k in b else 0.0
+                for k in ("offset", "amplitude", "frequency", "phase")]
+        return Profile("sine", tuple(vals))  # type: ignore[arg-type]
+    seq = body.as_seq()
+    if len(seq) < 2:
+        raise seq.error(f"{body.path}: a table needs at least two [t, value] points")
+    pts = []
+    for item in seq:
+        t, v = _const_floats(item, 2)
+        if pts and t <= pts[-1][0]:
+            raise item.error(f"{item.path}: table times must increase ({t} after {pts[-1][0]})",
+                             value=t)
+        pts.append((t, v))
+    return Profile("table", (0.0, 0.0, 0.0, 0.0), tuple(pts))
+
+
+def _control(node: YNode | None) -> ControlSpec:
+    if node is None:
+        return ControlSpec()
+    m = node.as_map()
+    keys = ("joint_weights", "damping", "sigma_threshold", "limit_gain", "velocity_scale",
+            "qp_regularization", "qp_eps", "qp_max_iter", "safe_command")
+    m.check_keys(keys)
+    kw: dict[str, object] = {}
+    if "joint_weights" in m:
+        jw = m.req("joint_weights")
+        kw["joint_weights"] = tuple(_positive(x, "a joint weight") for x in jw.as_seq())
+    for k in ("damping", "sigma_threshold", "limit_gain", "qp_eps"):
+        if k in m:
+            kw[k] = _positive(m.req(k), k, allow_zero=(k != "qp_eps"))
+    if "velocity_scale" in m:
+        v = _positive(m.req("velocity_scale"), "velocity_scale")
+        if v > 1.0:
+            raise m.req("velocity_scale").error("control.velocity_scale: at most 1 (a fraction "
+                                                "of the URDF velocity limits)", value=v)
+        kw["velocity_scale"] = v
+    if "qp_regularization" in m:
+        kw["qp_regularization"] = _positive(m.req("qp_regularization"), "qp_regularization")
+    if "qp_max_iter" in m:
+        kw["qp_max_iter"] = m.req("qp_max_iter").as_scalar().as_int()
+    if "safe_command" in m:
+        sc = m.req("safe_command")
+        if sc.as_str() not in ("zero", "last"):
+            raise sc.error(f"control.safe_command: unknown '{sc.as_str()}'", value=sc.as_str(),
+                           choices=("zero", "last"))
+        kw["safe_command"] = sc.as_str()
+    return ControlSpec(**kw)  # type: ignore[arg-type]
+
+
 def _constraints(node: YNode) -> list[tuple[Constraint, YMap]]:
     out = []
     for cn in node.as_seq():
         c = cn.as_map()
         c.check_keys(("output", "equal", "at_least", "at_most", "rate", "gain", "weight",
-                      "level"), required=("output",))
+                      "level", "band"), required=("output",))
         kinds = [k for k in ("equal", "rate") if k in c]
         ineq = "at_least" in c or "at_most" in c
         if len(kinds) + ineq != 1:
             raise c.error(f"{c.path}: a constraint is one of: equal: VALUE, rate: VALUE "
                           "(velocity level only), or at_least / at_most bounds",
                           choices=("equal", "rate", "at_least", "at_most"))
-        target: float | str | None = None
+        target: float | str | Profile | None = None
         lower = upper = None
         if "equal" in c:
             kind = "equal"
-            en = c.req("equal").as_scalar()
-            target = "nominal" if en.plain and en.text == "nominal" else _const_float(en)
+            en = c.req("equal")
+            if isinstance(en, YScalar) and en.plain and en.text == "nominal":
+                target = "nominal"
+            elif isinstance(en, YScalar):
+                target = _const_float(en)
+            else:
+                target = _profile(en)
         elif "rate" in c:
             kind = "rate"
-            target = _const_float(c.req("rate"))
+            rn = c.req("rate")
+            target = _const_float(rn) if isinstance(rn, YScalar) else _profile(rn)
         else:
             kind = "inequality"
             lower = _const_float(c.req("at_least")) if "at_least" in c else None
@@ -372,8 +453,14 @@ def _constraints(node: YNode) -> list[tuple[Constraint, YMap]]:
         if kind == "rate" and "gain" in c:
             raise c.key_node("gain").error(f"{c.path}: a rate constraint is velocity level "
                                            "only: it has a feed-forward and no feedback gain")
+        band = 0.02
+        if "band" in c:
+            if kind != "inequality":
+                raise c.key_node("band").error(f"{c.path}: a hysteresis band belongs to an "
+                                               "inequality (at_least / at_most)")
+            band = _positive(c.req("band"), "a hysteresis band", allow_zero=True)
         out.append((Constraint(c.req("output").as_str(), kind, target, lower, upper, gain,
-                               weight, level, c.loc), c))
+                               weight, level, c.loc, band), c))
     return out
 
 
@@ -546,7 +633,7 @@ def parse_spec(path: Path | str) -> TaskSpec:
                     jexpr = Expr(jname, ex.Name(jname, 0), onode.loc)
                     expanded.append(Output(oname, jexpr, onode.loc, joint=jname))
                     constraints.append(Constraint(oname, c.kind, c.target, c.lower, c.upper,
-                                                  c.gain, c.weight, c.level, c.loc))
+                                                  c.gain, c.weight, c.level, c.loc, c.band))
             continue
         if c.output not in names_out:
             raise onode.error(f"{cnode.path}: unknown output '{c.output}'", value=c.output,
@@ -562,6 +649,12 @@ def parse_spec(path: Path | str) -> TaskSpec:
         urdf = (path.parent / r.urdf).resolve()
         resolved_robots.append(Robot(r.name, urdf, r.base, r.joints, r.q_nominal, r.loc))
         sources.append(urdf)
+    control = _control(root.get("control"))
+    nq = sum(len(r.joints or ()) for r in robots)
+    if control.joint_weights is not None and len(control.joint_weights) != nq:
+        raise root.req("control").as_map().req("joint_weights").error(
+            f"control.joint_weights: expected {nq} weights (one per joint), got "
+            f"{len(control.joint_weights)}", value=len(control.joint_weights))
     return TaskSpec(task, path, tuple(resolved_robots), constants, tuple(frames), tuple(groups),
                     tuple(loops), tuple(expanded), tuple(constraints), tuple(meas),
-                    tuple(dict.fromkeys(sources)))
+                    tuple(dict.fromkeys(sources)), control)

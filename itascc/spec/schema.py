@@ -121,19 +121,49 @@ class Output:
     joint: str | None = None  # set for outputs expanded from the "q" group: y_si = q_i
 
 
+PROFILE_KINDS = ("constant", "ramp", "sine", "table")
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A desired value over time, evaluated in C each cycle with its time derivative:
+    constant (v), ramp (v0 + rate t), sine (offset + amplitude sin(2 pi f t + phase)), or a
+    piecewise-linear table of (t, v) held at its ends."""
+
+    kind: str
+    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    table: tuple[tuple[float, float], ...] = ()
+
+
 @dataclass(frozen=True)
 class Constraint:
     """A constraint on one output row. ``kind`` is "equal", "inequality" or "rate"."""
 
     output: str
     kind: str
-    target: float | str | None  # equal: number or "nominal"; rate: desired ydot
+    target: float | str | Profile | None  # equal: number, "nominal" or profile; rate: ydot_d
     lower: float | None
     upper: float | None
     gain: float
     weight: float
     level: int
     loc: Location
+    band: float = 0.02  # hysteresis of an inequality row (pinv solver), in output units
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """Controller settings; all of them can be changed at run time too."""
+
+    joint_weights: tuple[float, ...] | None = None  # W_q diagonal, in q's order
+    damping: float = 0.05  # lambda_max of the damped least squares
+    sigma_threshold: float = 0.02  # singular values below this are damped
+    limit_gain: float = 5.0  # 1/s: joint position limits as qdot bounds K (q_lim - q)
+    velocity_scale: float = 1.0  # fraction of the URDF velocity limits used
+    qp_regularization: float = 1e-6  # W_q-weighted Tikhonov term of each QP level
+    qp_eps: float = 1e-7  # OSQP absolute and relative tolerance
+    qp_max_iter: int = 400
+    safe_command: str = "zero"  # on a failed cycle: "zero" or "last" (last good command)
 
 
 @dataclass(frozen=True)
@@ -156,7 +186,8 @@ class TaskSpec:
     outputs: tuple[Output, ...]
     constraints: tuple[Constraint, ...]
     measurements: tuple[Measurement, ...]
-    sources: tuple[Path, ...]  # the files the task depends on (spec, URDFs), for hashing
+    sources: tuple[Path, ...]
+    control: ControlSpec = ControlSpec()  # the files the task depends on (spec, URDFs), for hashing
 
     @property
     def uncertainty_coords(self) -> list[str]:

@@ -1,0 +1,211 @@
+"""The controller of a compiled task: configuration from the manifest, run-time settings by
+name, and diagnostics. ``step`` itself is the generated C (bound directly, no Python layer):
+
+    ctrl = task.controller("pinv")          # or "qp"
+    ctrl.reset(q0)
+    qdot = ctrl.step(q, z, t)               # z: measurements, NaN where absent this cycle
+
+Per constraint row the setpoint is ``ydot_d + K (y_d - y_hat) + (B chi_u_dot)`` (rate rows:
+feed-forward only); the levels are solved in priority order, each in the null space of the
+ones above (pinv) or as a QP that keeps the levels above (qp). See ``templates/control.c.j2``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from itascc.errors import InputError
+
+SOLVERS = {"pinv": 0, "qp": 1}
+_KIND = {"equal": 1, "rate": 2, "inequality": 3}
+_PROFILE = {"constant": 0, "ramp": 1, "sine": 2, "table": 3}
+STATUS = {0: "ok", 1: "solver failed: safe command", 2: "loops not closed: safe command"}
+OSQP_STATUS = {0: "not run", 1: "solved", 2: "solved inaccurate", -2: "max iterations",
+               -3: "primal infeasible", -4: "dual infeasible", 3: "primal infeasible inaccurate",
+               4: "dual infeasible inaccurate", -6: "time limit", -7: "non convex",
+               -10: "unsolved", -5: "interrupted", 5: "sigint"}
+
+
+class Controller:
+    """The generated iTASC controller of one task (one instance per running control loop)."""
+
+    def __init__(self, task: Any, solver: str = "pinv") -> None:
+        if solver not in SOLVERS:
+            raise InputError(f"unknown solver {solver!r}", value=solver, choices=list(SOLVERS))
+        self.task = task
+        self.solver = solver
+        self._impl = task.module.Controller(SOLVERS[solver])
+        self.step = self._impl.step  # step(q, z, t) -> qdot: straight into the C
+        mf = task.manifest
+        ny, nq = task.dims["n_y"], task.dims["n_q"]
+        self.y_names: list[str] = task.names["y"]
+        self._cons = {c["output"]: c for c in mf["constraints"]}
+        self._a = {
+            "kind": np.zeros(ny, dtype=np.int32), "level": np.zeros(ny, dtype=np.int32),
+            "prof": np.zeros(ny, dtype=np.int32), "tab_off": np.zeros(ny, dtype=np.int32),
+            "tab_len": np.zeros(ny, dtype=np.int32), "gain": np.zeros(ny),
+            "weight": np.zeros(ny), "lower": np.full(ny, -np.inf), "upper": np.full(ny, np.inf),
+            "band": np.zeros(ny), "prof_par": np.zeros(4 * ny),
+        }
+        self._table: list[float] = []
+        for c in mf["constraints"]:
+            i = c["row"]
+            self._a["kind"][i] = _KIND[c["kind"]]
+            self._a["level"][i] = c["level_index"]
+            self._a["gain"][i] = c["gain"]
+            self._a["weight"][i] = c["weight"]
+            self._a["band"][i] = c["band"]
+            if c["lower"] is not None:
+                self._a["lower"][i] = c["lower"]
+            if c["upper"] is not None:
+                self._a["upper"][i] = c["upper"]
+            if c["profile"] is not None:
+                self._put_profile(i, c["profile"])
+        for k, v in self._a.items():
+            self._impl._set(k, v)
+        self._impl._set("tab", np.array(self._table or [0.0]))
+        ctl = mf["control"]
+        lim = mf["joint_limits"]
+        self.joint_weights = np.array(ctl["joint_weights"] or [1.0] * nq, dtype=float)
+        self.q_lower = np.array([j["lower"] for j in lim], dtype=float)
+        self.q_upper = np.array([j["upper"] for j in lim], dtype=float)
+        self.v_max = ctl["velocity_scale"] * np.array([j["velocity"] for j in lim], dtype=float)
+        self._impl._set("wq", self.joint_weights)
+        self._impl._set("q_lo", self.q_lower)
+        self._impl._set("q_hi", self.q_upper)
+        self._impl._set("v_max", self.v_max)
+        self._scalars = np.array([ctl["damping"], ctl["sigma_threshold"], ctl["limit_gain"],
+                                  ctl["qp_regularization"],
+                                  1.0 if ctl["safe_command"] == "last" else 0.0])
+        self._impl._set("scalars", self._scalars)
+        self.set_uncertainty(task.chi_u0, np.zeros(task.dims["n_u"]))
+        self._impl._set("p", task.p0)
+
+    # -------------------------------------------------------------- configuration
+
+    def _put_profile(self, i: int, prof: dict[str, Any]) -> None:
+        kind = prof["kind"]
+        if kind not in _PROFILE:
+            raise InputError(f"unknown profile {kind!r}", value=kind, choices=list(_PROFILE))
+        self._a["prof"][i] = _PROFILE[kind]
+        self._a["prof_par"][4 * i:4 * i + 4] = prof.get("params", [0.0] * 4)
+        if kind == "table":
+            pts = np.asarray(prof["table"], dtype=float)
+            if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2 or np.any(np.diff(pts[:, 0]) <= 0):
+                raise InputError("a table is [[t, value], ...] with increasing t, 2 points or more")
+            self._a["tab_off"][i] = len(self._table) // 2
+            self._a["tab_len"][i] = len(pts)
+            self._table.extend(pts.ravel().tolist())
+
+    def rows(self, name: str) -> list[int]:
+        """Rows of an output name, of ``q`` (every joint row) or of a level ("level:2")."""
+        if name == "q":
+            return [i for i, n in enumerate(self.y_names) if n.startswith("q.")]
+        if name.startswith("level:"):
+            lv = int(name.split(":", 1)[1])
+            return [c["row"] for c in self._cons.values() if c["level"] == lv]
+        if name in self._cons:
+            return [self._cons[name]["row"]]
+        raise InputError(f"no constrained output named {name!r}", value=name,
+                         choices=[*self._cons, "q", "level:N"])
+
+    def _update(self, key: str, name: str, value: float) -> None:
+        if not np.isfinite(value) or value < 0:
+            raise InputError(f"{key} of {name}: expected a finite number >= 0, got {value!r}",
+                             value=value)
+        for i in self.rows(name):
+            self._a[key][i] = value
+        self._impl._set(key, self._a[key])
+
+    def set_weight(self, name: str, w: float) -> None:
+        """Constraint weight (0 switches the constraint off, as the paper's experiment 2)."""
+        self._update("weight", name, float(w))
+
+    def set_gain(self, name: str, k: float) -> None:
+        """Feedback gain K_p (1/s) of a constraint."""
+        self._update("gain", name, float(k))
+
+    def set_target(self, name: str, value: float | dict[str, Any]) -> None:
+        """Desired value: a number, or a profile {"kind": "ramp"|"sine"|"table", ...}."""
+        prof = value if isinstance(value, dict) else {"kind": "constant",
+                                                      "params": [float(value), 0, 0, 0]}
+        for i in self.rows(name):
+            if self._a["kind"][i] == _KIND["inequality"]:
+                raise InputError(f"{name} is an inequality: use set_bounds")
+            self._put_profile(i, prof)
+        for k in ("prof", "prof_par", "tab_off", "tab_len"):
+            self._impl._set(k, self._a[k])
+        self._impl._set("tab", np.array(self._table or [0.0]))
+
+    def set_bounds(self, name: str, lower: float | None = None, upper: float | None = None) -> None:
+        for i in self.rows(name):
+            if self._a["kind"][i] != _KIND["inequality"]:
+                raise InputError(f"{name} is not an inequality constraint")
+            self._a["lower"][i] = -np.inf if lower is None else float(lower)
+            self._a["upper"][i] = np.inf if upper is None else float(upper)
+        self._impl._set("lower", self._a["lower"])
+        self._impl._set("upper", self._a["upper"])
+
+    def set_damping(self, lam_max: float | None = None,
+                    sigma_threshold: float | None = None) -> None:
+        if lam_max is not None:
+            self._scalars[0] = float(lam_max)
+        if sigma_threshold is not None:
+            self._scalars[1] = float(sigma_threshold)
+        self._impl._set("scalars", self._scalars)
+
+    def set_joint_limits(self, lower: Any = None, upper: Any = None,
+                         velocity: Any = None) -> None:
+        for arr, key, attr in ((lower, "q_lo", "q_lower"), (upper, "q_hi", "q_upper"),
+                               (velocity, "v_max", "v_max")):
+            if arr is not None:
+                v = np.broadcast_to(np.asarray(arr, dtype=float), (self.task.dims["n_q"],)).copy()
+                setattr(self, attr, v)
+                self._impl._set(key, v)
+
+    def set_joint_weights(self, w: Any) -> None:
+        w = np.asarray(w, dtype=float)
+        if w.shape != (self.task.dims["n_q"],) or np.any(w <= 0) or not np.all(np.isfinite(w)):
+            raise InputError(f"joint weights: expected {self.task.dims['n_q']} positive numbers")
+        self.joint_weights = w
+        self._impl._set("wq", w)
+
+    def set_uncertainty(self, chi_u: Any, chi_u_dot: Any = None) -> None:
+        """chi_u and its rate as used by the control law (the prior until the estimator)."""
+        self._impl._set("chi_u", np.asarray(chi_u, dtype=float))
+        if chi_u_dot is not None:
+            self._impl._set("chi_u_dot", np.asarray(chi_u_dot, dtype=float))
+
+    def set_frame_state(self, p: Any) -> None:
+        """Parameters of the velocity-level feature frames (the contour state)."""
+        self._impl._set("p", np.asarray(p, dtype=float))
+
+    # -------------------------------------------------------------- running
+
+    def reset(self, q0: Any = None) -> None:
+        self._impl.reset(self.task.q_nominal if q0 is None else q0)
+
+    def diagnostics(self) -> dict[str, Any]:
+        """The last cycle: y_hat, y_d, ydot_d, the active inequality rows, each level's
+        residual, rank, smallest singular value and damping, the solver status and
+        iterations, whether the command was scaled to the joint velocity limits."""
+        d = self._impl._diagnostics()
+        kind = self._a["kind"]
+        ineq = [i for i in range(len(kind)) if kind[i] == _KIND["inequality"]]
+        if self.solver == "pinv":
+            active = [self.y_names[i] for i in ineq if d["active"][i] != 0]
+        else:  # binding rows: A_i qdot at its lower or upper bound
+            Aq = d["A"] @ d["qdot"]
+            active = []
+            for i in ineq:
+                lo = self._a["gain"][i] * (self._a["lower"][i] - d["y"][i])
+                hi = self._a["gain"][i] * (self._a["upper"][i] - d["y"][i])
+                if Aq[i] <= lo + 1e-6 or Aq[i] >= hi - 1e-6:
+                    active.append(self.y_names[i])
+        d["active_inequalities"] = active
+        d["status_text"] = STATUS.get(d["status"], str(d["status"]))
+        d["qp_status_text"] = [OSQP_STATUS.get(s, str(s)) for s in d["qp_status"]]
+        d["solver"] = self.solver
+        return d
