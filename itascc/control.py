@@ -22,10 +22,10 @@ SOLVERS = {"pinv": 0, "qp": 1}
 _KIND = {"equal": 1, "rate": 2, "inequality": 3}
 _PROFILE = {"constant": 0, "ramp": 1, "sine": 2, "table": 3}
 STATUS = {0: "ok", 1: "solver failed: safe command", 2: "loops not closed: safe command"}
-OSQP_STATUS = {0: "not run", 1: "solved", 2: "solved inaccurate", -2: "max iterations",
-               -3: "primal infeasible", -4: "dual infeasible", 3: "primal infeasible inaccurate",
-               4: "dual infeasible inaccurate", -6: "time limit", -7: "non convex",
-               -10: "unsolved", -5: "interrupted", 5: "sigint"}
+OSQP_STATUS = {0: "not run", 1: "solved", 2: "solved inaccurate", 3: "primal infeasible",
+               4: "primal infeasible inaccurate", 5: "dual infeasible",
+               6: "dual infeasible inaccurate", 7: "max iterations", 8: "time limit",
+               9: "non convex", 10: "interrupted", 11: "unsolved"}
 
 
 class Controller:

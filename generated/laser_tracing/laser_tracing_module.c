@@ -602,7 +602,7 @@ typedef struct {
     double A[NY * NQ + 1], B[NY * NU + 1];
     int lev_eff[NY + 1];
     LevelDiag diag[NLEV + 1];
-    int qp_status[NLEV + 1], qp_iter[NLEV + 1];
+    int qp_status[NLEV + 1], qp_iter[NLEV + 1], qp_polish[NLEV + 1], qp_failed_level;
     int status, scaled;
     double scale;
     /* work */
@@ -736,6 +736,8 @@ static int qp_level(ControllerObject* c, int l, const double* xprev, double* x,
         double ax = 0.0;
         for (int j = 0; j < n; ++j) ax += c->A[r + (size_t)j * NY] * xprev[j];
         if (c->kind[r] != ROW_INEQ) {
+            /* held at the value the level above reached (l == u: OSQP treats the row as an
+             * equality, with its larger step size) */
             if (c->w_eff[r] > 0.0) { lb[i] = ax; ub[i] = ax; }
             else { lb[i] = -OSQP_INFTY; ub[i] = OSQP_INFTY; }
         } else {
@@ -767,18 +769,27 @@ static int qp_level(ControllerObject* c, int l, const double* xprev, double* x,
     OSQPInt st = s->info->status_val;
     c->qp_status[l] = (int)st;
     c->qp_iter[l] = (int)s->info->iter;
+    c->qp_polish[l] = (int)s->info->status_polish;
     if (e || (st != OSQP_SOLVED && st != OSQP_SOLVED_INACCURATE)) return -1;
     for (int j = 0; j < n; ++j) x[j] = s->solution->x[j];
     return 0;
 }
 
+/* The levels in order. A failed first level fails the cycle (safe command); a failed lower
+ * level keeps the solution of the levels above it, which meets every hard constraint. */
 static int solve_qp(ControllerObject* c) {
     double xprev[NQ + 1], x[NQ + 1];
     double Pd[NQ * (NQ + 1) / 2 + 1], Ad[(QP_MAXM + 1) * NQ + 1], qv[NQ + 1];
     double lb[QP_MAXM + NQ + 1], ub[QP_MAXM + NQ + 1];
     for (int j = 0; j < NQ; ++j) xprev[j] = 0.0;
+    for (int l = 0; l < NLEV; ++l) { c->qp_status[l] = 0; c->qp_iter[l] = 0; c->qp_polish[l] = 0; }
+    c->qp_failed_level = -1;
     for (int l = 0; l < NLEV; ++l) {
-        if (qp_level(c, l, xprev, x, Pd, Ad, qv, lb, ub) < 0) return -1;
+        if (qp_level(c, l, xprev, x, Pd, Ad, qv, lb, ub) < 0) {
+            c->qp_failed_level = l;
+            if (l == 0) return -1;
+            break;
+        }
         memcpy(xprev, x, sizeof(double) * NQ);
     }
     memcpy(c->qdot, xprev, sizeof(double) * NQ);
@@ -976,6 +987,8 @@ static PyObject* Controller_raw_diagnostics(ControllerObject* c, PyObject* Py_UN
         {"level_damping", get_vec(lam, NLEV)}, {"level_rank", ivec(rank, NLEV)},
         {"level_rows", ivec(rows, NLEV)}, {"svd_sweeps", ivec(sweeps, NLEV)},
         {"qp_status", ivec(c->qp_status, NLEV)}, {"qp_iterations", ivec(c->qp_iter, NLEV)},
+        {"qp_polish", ivec(c->qp_polish, NLEV)},
+        {"qp_failed_level", PyLong_FromLong(c->qp_failed_level)},
         {"status", PyLong_FromLong(c->status)}, {"velocity_scaled", PyBool_FromLong(c->scaled)},
         {"velocity_scale", PyFloat_FromDouble(c->scale)}, {"steps", PyLong_FromLong(c->steps)},
         {"gn_iterations", PyLong_FromLong(c->m.gn_iterations)},
@@ -1020,6 +1033,7 @@ static PyObject* Controller_new(PyTypeObject* type, PyObject* args, PyObject* kw
     for (int j = 0; j < NQ; ++j) { c->wq[j] = 1.0; c->q_lo[j] = -INFINITY; c->q_hi[j] = INFINITY; c->v_max[j] = 0.0; }
     for (int i = 0; i < NY; ++i) { c->lower[i] = -INFINITY; c->upper[i] = INFINITY; c->level[i] = 0; }
     c->lam_max = 0.05; c->eps_sigma = 0.02; c->limit_gain = 5.0; c->qp_reg = 1e-6;
+    c->qp_failed_level = -1;
     c->scale = 1.0;
     return (PyObject*)c;
 }

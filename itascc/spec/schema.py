@@ -161,8 +161,8 @@ class ControlSpec:
     limit_gain: float = 5.0  # 1/s: joint position limits as qdot bounds K (q_lim - q)
     velocity_scale: float = 1.0  # fraction of the URDF velocity limits used
     qp_regularization: float = 1e-6  # W_q-weighted Tikhonov term of each QP level
-    qp_eps: float = 1e-7  # OSQP absolute and relative tolerance
-    qp_max_iter: int = 400
+    qp_eps: float = 1e-5  # OSQP absolute and relative tolerance
+    qp_max_iter: int = 1000
     safe_command: str = "zero"  # on a failed cycle: "zero" or "last" (last good command)
 
 

@@ -1,0 +1,476 @@
+"""The generated control law: the prioritised weighted damped least-squares kernel against
+numpy, the QP levels against OSQP's Python interface, setpoint profiles, run-time settings,
+and closed kinematic loops on the paper's task."""
+
+from __future__ import annotations
+
+import numpy as np
+import osqp
+import pytest
+import scipy.sparse as sp
+
+import itascc
+
+DT = 0.002
+NO_Z = None
+
+
+def kernel(tasks):
+    return tasks["laser_tracing"].module.solve_levels
+
+
+def wpinv(A, b, w, wq):
+    """min ||W^1/2 (A x - b)||, then min x' W_q x: through the scaled system and lstsq."""
+    sw, sq = np.sqrt(w), 1.0 / np.sqrt(wq)
+    As = sw[:, None] * A * sq[None, :]
+    xs = np.linalg.lstsq(As, sw * b, rcond=None)[0]
+    return sq * xs
+
+
+def null(A, wq):
+    """W_q-orthogonal projector onto the null space of A (in the original coordinates)."""
+    sq = 1.0 / np.sqrt(wq)
+    As = A * sq[None, :]
+    P = np.eye(A.shape[1]) - np.linalg.pinv(As) @ As
+    return sq[:, None] * P / sq[None, :]
+
+
+@pytest.fixture(scope="module")
+def rng():
+    return np.random.default_rng(11)
+
+
+# ----------------------------------------------------------------------------- the kernel
+
+
+def test_single_level_is_the_pseudoinverse(tasks, rng):
+    f = kernel(tasks)
+    for m, n in ((4, 7), (7, 7), (9, 4)):
+        A, b = rng.standard_normal((m, n)), rng.standard_normal(m)
+        x = f(A, b, np.zeros(m, np.int32), np.ones(m), np.ones(n), 0.0, 0.0)
+        np.testing.assert_allclose(x, np.linalg.lstsq(A, b, rcond=None)[0], atol=1e-12)
+
+
+def test_weights(tasks, rng):
+    f = kernel(tasks)
+    for m, n in ((3, 6), (8, 5)):
+        A, b = rng.standard_normal((m, n)), rng.standard_normal(m)
+        w, wq = rng.uniform(0.1, 5, m), rng.uniform(0.1, 5, n)
+        x = f(A, b, np.zeros(m, np.int32), w, wq, 0.0, 0.0)
+        np.testing.assert_allclose(x, wpinv(A, b, w, wq), atol=1e-11)
+
+
+def test_rank_deficient_gives_the_minimum_norm_solution(tasks, rng):
+    f = kernel(tasks)
+    A = rng.standard_normal((3, 6))
+    A = np.vstack([A, A[0] + A[1]])  # rank 3 with 4 rows
+    b = rng.standard_normal(4)
+    x = f(A, b, np.zeros(4, np.int32), np.ones(4), np.ones(6), 0.0, 0.0)
+    np.testing.assert_allclose(x, np.linalg.pinv(A) @ b, atol=1e-11)
+
+
+def test_two_levels_is_equation_22(tasks, rng):
+    f = kernel(tasks)
+    n = 8
+    A1, b1 = rng.standard_normal((3, n)), rng.standard_normal(3)
+    A2, b2 = rng.standard_normal((6, n)), rng.standard_normal(6)
+    w1, w2, wq = np.ones(3), rng.uniform(0.5, 2, 6), rng.uniform(0.5, 2, n)
+    x = f(np.vstack([A1, A2]), np.r_[b1, b2], np.r_[np.zeros(3), np.ones(6)].astype(np.int32),
+          np.r_[w1, w2], wq, 0.0, 0.0)
+    x1 = wpinv(A1, b1, w1, wq)
+    N1 = null(A1, wq)
+    # the secondary solved in the null space of the primary, in the joint metric W_q
+    sq = 1.0 / np.sqrt(wq)
+    As2 = np.sqrt(w2)[:, None] * (A2 @ N1) * sq[None, :]
+    x2 = sq * np.linalg.lstsq(As2, np.sqrt(w2) * (b2 - A2 @ x1), rcond=1e-10)[0]
+    np.testing.assert_allclose(x, x1 + N1 @ x2, atol=1e-10)
+    np.testing.assert_allclose(A1 @ x, b1, atol=1e-12)  # the primary is met exactly
+
+
+def test_lower_levels_never_change_the_primary(tasks, rng):
+    f = kernel(tasks)
+    n = 12
+    A = rng.standard_normal((22, n))
+    b = rng.standard_normal(22)
+    lev = np.r_[np.zeros(9), np.ones(8), 2 * np.ones(5)].astype(np.int32)
+    x_all = f(A, b, lev, np.ones(22), np.ones(n), 0.0, 0.0)
+    x_one = f(A[:9], b[:9], lev[:9], np.ones(9), np.ones(n), 0.0, 0.0)
+    np.testing.assert_allclose(A[:9] @ x_all, A[:9] @ x_one, atol=1e-12)
+    np.testing.assert_allclose(A[:9] @ x_all, b[:9], atol=1e-12)
+    x_two = f(A[:17], b[:17], lev[:17], np.ones(17), np.ones(n), 0.0, 0.0)
+    np.testing.assert_allclose(A[:17] @ x_all - b[:17], A[:17] @ x_two - b[:17], atol=1e-11)
+
+
+def test_analytic_cases(tasks):
+    f = kernel(tasks)
+    # one row on three joints: the minimum-norm solution spreads it
+    x = f(np.array([[1.0, 1.0, 0.0]]), np.array([2.0]), np.zeros(1, np.int32), np.ones(1),
+          np.ones(3), 0.0, 0.0)
+    np.testing.assert_allclose(x, [1.0, 1.0, 0.0], atol=1e-15)
+    # joint weights: the heavy joint moves less (W_q = diag(1, 4): x = (4/5, 1/5) * 1)
+    x = f(np.array([[1.0, 1.0]]), np.array([1.0]), np.zeros(1, np.int32), np.ones(1),
+          np.array([1.0, 4.0]), 0.0, 0.0)
+    np.testing.assert_allclose(x, [0.8, 0.2], atol=1e-15)
+    # primary x0 + x1 = 1; secondary x0 = 5 can only act along (1, -1)
+    x = f(np.array([[1.0, 1.0], [1.0, 0.0]]), np.array([1.0, 5.0]),
+          np.array([0, 1], np.int32), np.ones(2), np.ones(2), 0.0, 0.0)
+    np.testing.assert_allclose(x, [5.0, -4.0], atol=1e-14)
+
+
+def test_damping_bounds_the_solution_near_singularity(tasks):
+    f = kernel(tasks)
+    lam, eps = 0.05, 0.02
+    norms = []
+    for s in (1e-1, 1e-3, 1e-6, 1e-9, 0.0):
+        A = np.diag([1.0, s])
+        x = f(A, np.array([0.0, 1.0]), np.zeros(2, np.int32), np.ones(2), np.ones(2), lam, eps)
+        l2 = lam ** 2 * (1 - (s / eps) ** 2) if s < eps else 0.0
+        expected = s / (s * s + l2) if s > 1e-10 else 0.0
+        np.testing.assert_allclose(x[1], expected, rtol=1e-12, atol=1e-300)
+        norms.append(np.linalg.norm(x))
+    assert max(norms) <= 1.0 / (2 * lam) * 1.0001  # sigma / (sigma^2 + lambda^2) <= 1 / 2lambda
+
+
+# ----------------------------------------------------------------------------- the controller
+
+
+def closed_loop(task, ctrl, q0, seconds, *, chi_u=None, chi_u_dot=None, record=None):
+    """Integrate qdot kinematically at 500 Hz; returns the q trajectory."""
+    q = np.array(q0, dtype=float)
+    ctrl.reset(q)
+    if chi_u is not None:
+        ctrl.set_uncertainty(chi_u, chi_u_dot)
+    z = np.full(task.dims["n_z"], np.nan)
+    u = np.array(task.chi_u0 if chi_u is None else chi_u, dtype=float)
+    for k in range(int(round(seconds / DT))):
+        t = k * DT
+        if chi_u_dot is not None:
+            ctrl.set_uncertainty(u, chi_u_dot)
+        qd = ctrl.step(q, z, t)
+        assert np.all(np.isfinite(qd))
+        if record is not None:
+            record(t, ctrl.diagnostics())
+        q = q + DT * qd
+        if chi_u_dot is not None:
+            u = u + DT * np.asarray(chi_u_dot)
+    return q
+
+
+EQUALITY = ["y1", "y3", "y4", "y5", "y6", "y8", "y9", "y10"]
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_paper_task_reaches_its_setpoints(tasks, solver):
+    """From a perturbed start, along a straight (known) contour: every equality output
+    converges, the arc length advances at 1 cm/s."""
+    t = tasks["contour_following"]
+    ctrl = t.controller(solver)
+    rng = np.random.default_rng(3)
+    q0 = t.q_nominal + 0.03 * rng.standard_normal(12)
+    log = []
+    closed_loop(t, ctrl, q0, 6.0, record=lambda tt, d: log.append((tt, d["y"], d["y_d"])))
+    d = ctrl.diagnostics()
+    idx = [t.index("y", n) for n in EQUALITY]
+    err0 = np.abs(log[0][1][idx] - log[0][2][idx])
+    err = np.abs(d["y"][idx] - d["y_d"][idx])
+    assert np.all(err < 0.02 * err0 + 1e-5), dict(zip(EQUALITY, err))
+    assert d["status"] == 0
+    # y2 = s_dot = 0.01 m/s: the arc length grows by 1 cm a second
+    s = np.array([y[t.index("y", "y2")] for _, y, _ in log])
+    rate = np.diff(s[-500:]) / DT
+    np.testing.assert_allclose(rate, 0.01, atol=2e-4)
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_inequality_is_met_and_then_never_violated(tasks, solver):
+    """The closest person 3.62 m away: y7 >= 3.7 m is restored, then held while the person
+    keeps walking towards robot 1 at 2 cm/s (the uncertainty rate feeds forward through B;
+    robot 1 backs off 14 cm in all, well inside its reach)."""
+    t = tasks["contour_following"]
+    ctrl = t.controller(solver)
+    ctrl.set_gain("y7", 4.0)
+    u = t.chi_u0.copy()
+    i_x = t.index("chi_u", "x_p")
+    u[i_x] += 0.63  # person from x = -3.6 to -2.97: y7 = 3.62
+    udot = np.zeros_like(u)
+    udot[i_x] = 0.02
+    i7 = t.index("y", "y7")
+    y7 = []
+    closed_loop(t, ctrl, t.q_nominal, 4.0, chi_u=u, chi_u_dot=udot,
+                record=lambda tt, d: y7.append(d["y"][i7]))
+    y7 = np.array(y7)
+    assert y7[0] < 3.65
+    assert ctrl.diagnostics()["status"] == 0
+    met = np.argmax(y7 >= 3.7 - 1e-4)
+    assert 0 < met < 2500, "the minimum distance was never restored"
+    assert y7[met:].min() >= 3.7 - 2e-3, y7[met:].min()
+
+
+def test_inequality_switches_with_hysteresis(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    ctrl.reset(t.q_nominal)
+    z = np.full(6, np.nan)
+    i_x = t.index("chi_u", "x_p")
+    u = t.chi_u0.copy()
+    ctrl.step(t.q_nominal, z, 0.0)
+    assert ctrl.diagnostics()["active_inequalities"] == []
+    assert ctrl.diagnostics()["level_rows"][0] == 9  # 10 primary, y7 inactive
+    u[i_x] += 0.7  # too close
+    ctrl.set_uncertainty(u)
+    ctrl.step(t.q_nominal, z, 0.0)
+    d = ctrl.diagnostics()
+    assert d["active_inequalities"] == ["y7"] and d["level_rows"][0] == 10
+    u[i_x] -= 0.16  # y7 = 3.71: inside the 2 cm band, still active
+    ctrl.set_uncertainty(u)
+    ctrl.step(t.q_nominal, z, 0.0)
+    assert ctrl.diagnostics()["active_inequalities"] == ["y7"]
+    u[i_x] -= 0.02  # y7 = 3.73: beyond the band, released
+    ctrl.set_uncertainty(u)
+    ctrl.step(t.q_nominal, z, 0.0)
+    assert ctrl.diagnostics()["active_inequalities"] == []
+
+
+def test_secondary_level_does_not_disturb_the_primary(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    q = t.q_nominal + 0.05
+    z = np.full(6, np.nan)
+    ctrl.reset(q)
+    qd_all = ctrl.step(q, z, 0.0)
+    d = ctrl.diagnostics()
+    prim = [i for i in range(10) if d["weight_used"][i] > 0]
+    ctrl.set_weight("q", 0.0)
+    qd_prim = ctrl.step(q, z, 0.0)
+    A = d["A"]
+    assert not np.allclose(qd_all, qd_prim)  # the secondary level does act
+    np.testing.assert_allclose(A[prim] @ qd_all, A[prim] @ qd_prim, atol=1e-10)
+
+
+def test_controller_pinv_matches_numpy(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    ctrl.set_weight("y8", 0.3)
+    ctrl.set_joint_weights(np.linspace(0.5, 2.0, 12))
+    q = t.q_nominal + 0.02
+    ctrl.reset(q)
+    qd = ctrl.step(q, np.full(6, np.nan), 0.5)
+    d = ctrl.diagnostics()
+    assert not d["velocity_scaled"]
+    A, b, w = d["A"], d["b"], d["weight_used"]
+    wq = ctrl.joint_weights
+    p = [i for i in range(22) if i < 10 and w[i] > 0]
+    s = [i for i in range(10, 22)]
+    x1 = wpinv(A[p], b[p], w[p], wq)
+    N1 = null(A[p], wq)
+    sq = 1.0 / np.sqrt(wq)
+    As2 = np.sqrt(w[s])[:, None] * (A[s] @ N1) * sq[None, :]
+    x2 = sq * np.linalg.lstsq(As2, np.sqrt(w[s]) * (b[s] - A[s] @ x1), rcond=1e-10)[0]
+    np.testing.assert_allclose(qd, x1 + N1 @ x2, atol=1e-10)
+
+
+def test_qp_level_matches_osqp_python(tasks):
+    """Level 1 of the paper task rebuilt from the diagnostics and solved by OSQP's Python
+    interface with the same settings. OSQP's generated C has no polishing, so both are
+    solutions to the solver's tolerance: they agree in the task space and in the objective
+    (the joint-space directions the level leaves free are set only by the 1e-6
+    regularisation, so they are not compared)."""
+    t = tasks["contour_following"]
+    ctrl = t.controller("qp")
+    u = t.chi_u0.copy()
+    u[t.index("chi_u", "x_p")] += 0.7  # y7 bound in play
+    ctrl.set_uncertainty(u)
+    q = t.q_nominal + 0.02
+    ctrl.reset(q)
+    ctrl.set_weight("q", 0.0)  # compare the first level alone
+    ctrl.set_gain("y7", 5.0)  # back off at 0.7 m/s: more than the equalities alone give
+    qd = ctrl.step(q, np.full(6, np.nan), 0.0)
+    d = ctrl.diagnostics()
+    assert d["qp_status_text"][0] == "solved"
+    A, b, w, y = d["A"], d["b"], d["weight_used"], d["y"]
+    eq = [i for i in range(10) if i != 6 and w[i] > 0]
+    reg = t.manifest["control"]["qp_regularization"]
+    P = A[eq].T @ np.diag(w[eq]) @ A[eq] + reg * np.diag(ctrl.joint_weights)
+    qv = -A[eq].T @ (w[eq] * b[eq])
+    i7 = t.index("y", "y7")
+    lo7 = 5.0 * (3.7 - y[i7])
+    vlo = np.maximum(-ctrl.v_max, 5.0 * (ctrl.q_lower - q))
+    vhi = np.minimum(ctrl.v_max, 5.0 * (ctrl.q_upper - q))
+    Acon = np.vstack([A[[i7]], np.eye(12)])
+    eps = t.manifest["control"]["qp_eps"]
+    s = osqp.OSQP()
+    s.setup(P=sp.csc_matrix(np.triu(P)), q=qv, A=sp.csc_matrix(Acon), l=np.r_[lo7, vlo],
+            u=np.r_[np.inf, vhi], verbose=False, eps_abs=eps, eps_rel=eps, polishing=False,
+            max_iter=t.manifest["control"]["qp_max_iter"], adaptive_rho_interval=25,
+            check_termination=5)
+    r = s.solve(raise_error=False)
+    assert r.info.status == "solved"
+    np.testing.assert_allclose(A[eq] @ qd, A[eq] @ r.x, atol=50 * eps)
+    np.testing.assert_allclose(A[i7] @ qd, lo7, atol=50 * eps)  # y7's bound is the active one
+    np.testing.assert_allclose(A[i7] @ r.x, lo7, atol=50 * eps)
+
+    def cost(x):
+        return 0.5 * x @ P @ x + qv @ x
+
+    assert cost(qd) == pytest.approx(cost(r.x), rel=1e-4, abs=1e-7)
+
+
+def test_qp_respects_joint_position_limits(tasks):
+    t = tasks["laser_tracing"]
+    ctrl = t.controller("qp")
+    q = t.q_nominal.copy()
+    lo, hi = q - 0.01, q + 0.01
+    ctrl.set_joint_limits(lower=lo, upper=hi)
+    ctrl.set_target("spot_x", 0.2)  # a big move
+    ctrl.reset(q)
+    for k in range(400):
+        qd = ctrl.step(q, np.full(1, np.nan), k * DT)
+        q = q + DT * qd
+        assert np.all(q <= hi + 1e-6) and np.all(q >= lo - 1e-6)
+    assert np.min(np.minimum(hi - q, q - lo)) < 1e-3  # some joint ran up against a limit
+
+
+def test_qp_failure_is_a_status_and_a_safe_command(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("qp")
+    u = t.chi_u0.copy()
+    u[t.index("chi_u", "x_p")] += 2.0  # the person 2.25 m away: y7 >= 3.7 needs 1.45 m/s
+    ctrl.set_uncertainty(u)
+    ctrl.set_joint_limits(velocity=0.05)  # ... that the joints cannot give
+    ctrl.set_gain("y7", 10.0)
+    qd = ctrl.step(t.q_nominal, np.full(6, np.nan), 0.0)
+    d = ctrl.diagnostics()
+    assert d["status_text"] == "solver failed: safe command"
+    assert "infeasible" in d["qp_status_text"][0]
+    np.testing.assert_array_equal(qd, np.zeros(12))
+
+
+def test_velocity_limits_scale_the_pinv_command(tasks):
+    t = tasks["laser_tracing"]
+    ctrl = t.controller("pinv")
+    ctrl.set_joint_limits(velocity=0.01)
+    ctrl.set_target("spot_x", 0.3)
+    qd = ctrl.step(t.q_nominal, [np.nan], 0.0)
+    d = ctrl.diagnostics()
+    assert d["velocity_scaled"] and np.max(np.abs(qd)) == pytest.approx(0.01)
+
+
+def test_bounded_near_a_singular_configuration(tasks):
+    """Straighten the UR5's elbow under a downward beam (the arm points up; the laser
+    distance can no longer change): the smallest singular value goes to zero, damping takes
+    over, qdot stays bounded."""
+    t = tasks["laser_tracing"]
+    ctrl = t.controller("pinv")
+    ctrl.set_joint_limits(velocity=1e9)  # no scaling: the damping alone must bound qdot
+    ctrl.set_weight("q", 0.0)
+    lam = t.manifest["control"]["damping"]
+    seen = []
+    for e in (0.3, 1e-2, 1e-4, 1e-7, 0.0):
+        q = np.array([0.0, -np.pi / 2, e, -e, -np.pi / 2, 0.0])  # elbow angle e
+        ctrl.reset(q)
+        ctrl.set_target("distance", t.outputs(q, t.chi_u0)[2] - 0.1)
+        qd = ctrl.step(q, [np.nan], 0.0)
+        d = ctrl.diagnostics()
+        assert np.all(np.isfinite(qd))
+        seen.append((d["level_sigma_min"][0], d["level_damping"][0], np.linalg.norm(qd)))
+        seen[-1] += (d["level_rank"][0],)
+    sig = [s[0] for s in seen]
+    assert sig[3] < 1e-6 < sig[0] and sig[0] > sig[1] > sig[2] > sig[3]
+    assert seen[2][1] > 0.9 * lam and seen[3][1] > 0.9 * lam  # fully damped near it
+    assert seen[0][1] == 0.0  # and not at all away from it
+    assert seen[-1][3] == 4  # at it, the lost direction is left alone: rank 4 of 5
+    b_max = np.abs(ctrl.diagnostics()["b"]).max()
+    assert max(s[2] for s in seen) < 10 * b_max / (2 * lam)
+
+
+def test_setpoint_profiles_in_c(tasks):
+    t = tasks["laser_tracing"]
+    ctrl = t.controller("pinv")
+    z = [np.nan]
+    i = t.index("y", "spot_x")
+    cases = [({"kind": "ramp", "params": [0.1, 0.02, 0, 0]}, 1.5, 0.1 + 0.03, 0.02),
+             ({"kind": "sine", "params": [0.0, 0.05, 0.5, 0.2]}, 0.7,
+              0.05 * np.sin(np.pi * 0.7 + 0.2), 0.05 * np.pi * np.cos(np.pi * 0.7 + 0.2)),
+             ({"kind": "table", "table": [[0, 0.0], [1, 0.1], [3, -0.1]]}, 2.0, 0.0, -0.1),
+             ({"kind": "table", "table": [[0, 0.0], [1, 0.1], [3, -0.1]]}, 5.0, -0.1, 0.0),
+             (0.04, 9.0, 0.04, 0.0)]
+    for prof, tt, v, dv in cases:
+        ctrl.set_target("spot_x", prof)
+        ctrl.step(t.q_nominal, z, tt)
+        d = ctrl.diagnostics()
+        assert d["y_d"][i] == pytest.approx(v, abs=1e-14)
+        assert d["ydot_d"][i] == pytest.approx(dv, abs=1e-14)
+        gain = t.manifest["constraints"][0]["gain"]
+        assert d["b"][i] == pytest.approx(dv + gain * (v - d["y"][i]), abs=1e-14)
+
+
+def test_spec_profiles_reach_the_manifest(tmp_path):
+    from conftest import SPECS
+
+    text = (SPECS / "laser_tracing.yaml").read_text().replace(
+        "{output: spot_x, equal: 0.0, gain: 2.0}",
+        "{output: spot_x, equal: {sine: {amplitude: 0.05, frequency: 0.2}}, gain: 2.0}").replace(
+        "{output: spot_y, equal: 0.0, gain: 2.0}",
+        "{output: spot_y, equal: {table: [[0, 0], [2, 0.1]]}, gain: 2.0}")
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "ur5.urdf").write_text((SPECS / "robots" / "ur5.urdf").read_text())
+    p = tmp_path / "lt.yaml"
+    p.write_text(text)
+    from itascc.codegen import manifest_of
+    from itascc.compiler import analyse
+
+    m = manifest_of(analyse(p), "x", "-O2")
+    assert m["constraints"][0]["profile"] == {"kind": "sine", "params": [0.0, 0.05, 0.2, 0.0],
+                                              "table": []}
+    assert m["constraints"][1]["profile"]["table"] == [[0.0, 0.0], [2.0, 0.1]]
+    q_rows = [c for c in m["constraints"] if c["output"].startswith("q.")]
+    assert q_rows[0]["profile"]["params"][0] == pytest.approx(0.0)  # nominal shoulder_pan
+
+
+def test_runtime_settings(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    z = np.full(6, np.nan)
+    for name in ("y7", "y8", "y9", "y10"):  # the paper's experiment 2
+        ctrl.set_weight(name, 0.0)
+    ctrl.step(t.q_nominal, z, 0.0)
+    assert ctrl.diagnostics()["level_rows"] == [6, 12]
+    ctrl.set_gain("y3", 8.0)
+    ctrl.step(t.q_nominal, z, 0.0)
+    d = ctrl.diagnostics()
+    i3 = t.index("y", "y3")
+    assert d["b"][i3] == pytest.approx(8.0 * (0.006 - d["y"][i3]))
+    ctrl.set_damping(0.1, 0.05)
+    with pytest.raises(itascc.InputError, match="no constrained output named 'y11'"):
+        ctrl.set_weight("y11", 1.0)
+    with pytest.raises(itascc.InputError, match="expected a finite number >= 0"):
+        ctrl.set_gain("y3", -1.0)
+    with pytest.raises(itascc.InputError, match="unknown solver 'lu'"):
+        t.controller("lu")
+
+
+def test_step_input_errors(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    q = t.q_nominal
+    with pytest.raises(itascc.InputError, match=r"q: expected shape \(12,\)"):
+        ctrl.step(q[:5], np.full(6, np.nan), 0.0)
+    with pytest.raises(itascc.InputError, match="z: expected 6 measurements"):
+        ctrl.step(q, np.zeros(5), 0.0)
+    with pytest.raises(itascc.InputError, match="z\\[2\\] is infinite"):
+        ctrl.step(q, np.array([0, 0, np.inf, 0, 0, 0.0]), 0.0)
+    with pytest.raises(itascc.InputError, match="t is not finite"):
+        ctrl.step(q, np.full(6, np.nan), np.nan)
+    with pytest.raises(itascc.InputError, match="q\\[1\\] is not finite"):
+        ctrl.step(np.r_[0.0, np.nan, np.zeros(10)], np.full(6, np.nan), 0.0)
+    qd = ctrl.step(q, np.full(6, np.nan), 0.0)  # and it still works
+    assert np.all(np.isfinite(qd))
+
+
+def test_unclosable_loops_give_the_safe_command(tasks):
+    t = tasks["laser_tracing"]
+    ctrl = t.controller("pinv")
+    ctrl.set_uncertainty([0.0, np.pi / 2, 0.0])  # plane parallel to the beam
+    qd = ctrl.step(t.q_nominal, [np.nan], 0.0)
+    assert ctrl.diagnostics()["status_text"] == "loops not closed: safe command"
+    np.testing.assert_array_equal(qd, np.zeros(6))
