@@ -93,7 +93,8 @@ class Controller:
         self._a["prof_par"][4 * i:4 * i + 4] = prof.get("params", [0.0] * 4)
         if kind == "table":
             pts = np.asarray(prof["table"], dtype=float)
-            if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2 or np.any(np.diff(pts[:, 0]) <= 0):
+            if (pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2
+                    or np.any(np.diff(pts[:, 0]) <= 0)):
                 raise InputError("a table is [[t, value], ...] with increasing t, 2 points or more")
             self._a["tab_off"][i] = len(self._table) // 2
             self._a["tab_len"][i] = len(pts)
