@@ -69,6 +69,92 @@ def bench_jacobians(res: itascc.CompileResult, n: int) -> list[tuple[str, float]
             ("fixed q (loops already closed)", ext_fixed, ca_fixed)]
 
 
+class PythonReference:
+    """The pinv control law of templates/control.c.j2, written with the task's CasADi
+    Functions and numpy: the reference the generated step is measured against."""
+
+    def __init__(self, res: itascc.CompileResult, task: itascc.Task) -> None:
+        f = res.lowered.functions
+        self.gn, self.yAB = f["gn"], f["yAB"]
+        self.x = res.lowered.chi_f_nominal.copy()
+        self.u, self.p, self.udot = task.chi_u0, task.p0, np.zeros(task.dims["n_u"])
+        cons = task.manifest["constraints"]
+        ctl = task.manifest["control"]
+        self.rows = sorted(cons, key=lambda c: c["row"])
+        self.lam, self.eps = ctl["damping"], ctl["sigma_threshold"]
+        self.wq = np.ones(task.dims["n_q"])
+        self.active = {c["row"]: 0 for c in cons if c["kind"] == "inequality"}
+        self.levels = sorted({c["level_index"] for c in cons})
+
+    def step(self, q: np.ndarray, t: float) -> np.ndarray:
+        self.x, _, _ = solve_features(self.gn, q, self.x, self.u, self.p)
+        y, A, B = (np.asarray(m) for m in self.yAB(q, self.x, self.u, self.p)[:3])
+        y = y.ravel()
+        ff = B @ self.udot
+        b, w, lev = np.zeros(len(y)), np.zeros(len(y)), np.zeros(len(y), dtype=int)
+        for c in self.rows:
+            i = c["row"]
+            lev[i], w[i] = c["level_index"], c["weight"]
+            if c["kind"] == "equal":
+                b[i] = c["gain"] * (c["profile"]["params"][0] - y[i]) + ff[i]
+            elif c["kind"] == "rate":
+                b[i] = c["profile"]["params"][0] + ff[i]
+            else:
+                lo = c["lower"] if c["lower"] is not None else -np.inf
+                if y[i] < lo:
+                    self.active[i] = -1
+                elif self.active[i] == -1 and y[i] > lo + c["band"]:
+                    self.active[i] = 0
+                if self.active[i]:
+                    b[i] = c["gain"] * (lo - y[i]) + ff[i]
+                else:
+                    w[i] = 0.0
+        n = A.shape[1]
+        Z, xs = np.eye(n), np.zeros(n)
+        sq = 1.0 / np.sqrt(self.wq)
+        for lv in self.levels:
+            rows = np.flatnonzero((lev == lv) & (w > 0))
+            if rows.size == 0 or Z.shape[1] == 0:
+                continue
+            sw = np.sqrt(w[rows])
+            As = sw[:, None] * A[rows] * sq[None, :]
+            G = As @ Z
+            bt = sw * b[rows] - As @ xs
+            U, s, Vt = np.linalg.svd(G, full_matrices=True)
+            tol = 1e-10 * max(s.max(initial=0.0), 1.0)
+            keep = s > tol
+            smin = s[keep].min(initial=np.inf)
+            lam2 = self.lam ** 2 * (1 - (smin / self.eps) ** 2) if smin < self.eps else 0.0
+            k = int(keep.sum())
+            xs = xs + Z @ (Vt[:k].T @ ((s[:k] / (s[:k] ** 2 + lam2)) * (U[:, :k].T @ bt)))
+            Z = Z @ Vt[k:].T
+        return sq * xs
+
+
+def bench_step(res: itascc.CompileResult, n: int) -> list[tuple[str, float, float | None]]:
+    task = itascc.load(res.path)
+    qs = trajectory(task.q_nominal, n)
+    z = np.full(task.dims["n_z"], np.nan)
+    out = []
+    for solver in ("pinv", "qp"):
+        step = task.controller(solver).step
+        t_moving = best_per_call(lambda k, step=step: step(qs[k], z, 0.002 * k), n)
+        t_fixed = best_per_call(lambda k, step=step: step(qs[0], z, 0.0), n)
+        out.append((f"{solver}, moving q", t_moving, None))
+        out.append((f"{solver}, fixed q", t_fixed, None))
+    ref = PythonReference(res, task)
+    m = max(n // 20, 50)
+    t_ref = best_per_call(lambda k: ref.step(qs[k], 0.002 * k), m)
+    ctrl = task.controller("pinv")
+    ctrl.reset(qs[0])
+    check = [np.max(np.abs(ctrl.step(qs[k], z, 0.002 * k) - ref.step(qs[k], 0.002 * k)))
+             for k in range(50)]
+    out[0] = (out[0][0], out[0][1], t_ref)
+    out.append((f"(generated pinv vs reference: max |qdot difference| {max(check):.1e} rad/s)",
+                float("nan"), None))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m itascc.bench")
     ap.add_argument("-n", type=int, default=20000, help="calls per timing run")
@@ -92,6 +178,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {'case':<56} {'extension':>10} {'CasADi+Py':>10} {'ratio':>7}")
         for label, ext, ca_t in rows:
             print(f"  {label:<56} {ext * 1e6:8.2f} us {ca_t * 1e6:8.1f} us {ca_t / ext:6.1f}x")
+        print("\ncontroller.step(q, z, t) -> qdot of contour_following (10 + 12 rows, 2 levels), "
+              "per cycle:")
+        print(f"  {'case':<56} {'generated':>10} {'CasADi+numpy':>12} {'ratio':>7}")
+        for label, ext, ref in bench_step(results["contour_following"], args.n // 2):
+            if not np.isfinite(ext):
+                print(f"  {label}")
+            elif ref is None:
+                print(f"  {label:<56} {ext * 1e6:8.2f} us")
+            else:
+                print(f"  {label:<56} {ext * 1e6:8.2f} us {ref * 1e6:10.1f} us "
+                      f"{ref / ext:6.1f}x")
     return 0
 
 

@@ -10,6 +10,7 @@ X_q = J_f^-1 J_q and X_u = J_f^-1 J_u (J_f is block diagonal: one 6x6 solve per 
     B   = C_f X_u - C_u                  (= C_f J_f^-1 J_u when y does not name chi_u)
     H_u = D_u - D_f X_u                  (dz/dchi_u along the closure manifold)
     chi_f <- chi_f - J_f^-1 r            (Gauss-Newton re-solve of chi_f from q and chi_u)
+    dchi_f/dq = -X_q, dchi_f/dchi_u = -X_u   (the first-order predictor of chi_f)
 
 where C_* and D_* are the partial derivatives of y and z.
 """
@@ -103,7 +104,8 @@ def derive(model: TaskModel) -> dict[str, ca.Function]:
     return {
         "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
         "y": fn("y", [y], ["y"]),
-        "yAB": fn("yAB", [y, A, B], ["y", "A", "B"]),
+        # with dchi_f/dq = -X_q and dchi_f/dchi_u = -X_u: the controller's predictor of chi_f
+        "yAB": fn("yAB", [y, A, B, -X_q, -X_u], ["y", "A", "B", "dchi_f_dq", "dchi_f_du"]),
         "z": fn("z", [z], ["z"]),
         "Hu": fn("Hu", [H_u], ["H_u"]),
         "Jf": fn("Jf", [J_f], ["J_f"]),

@@ -112,7 +112,7 @@ def test_generated_c_equals_casadi(compiled, tasks, task):
         args = (q, x, u, t.p0)
         A, B = t.jacobians(q, u)
         np.testing.assert_array_equal(t.chi_f, x)
-        _, A_ca, B_ca = (np.asarray(m) for m in fns["yAB"](*args))
+        _, A_ca, B_ca = (np.asarray(m) for m in fns["yAB"](*args)[:3])
         checks = [(t.outputs(q, u), fns["y"](*args)), (A, A_ca), (B, B_ca),
                   (t.measurements(q, u), fns["z"](*args)),
                   (t.measurement_jacobian(q, u), fns["Hu"](*args)),

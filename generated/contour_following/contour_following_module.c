@@ -23,9 +23,9 @@
 #define NZ 6
 #define NLOOPS 4
 #define SZ_ARG 4
-#define SZ_RES 3
+#define SZ_RES 5
 #define SZ_IW 0
-#define SZ_W 373
+#define SZ_W 569
 #define GN_TOL 1e-14
 #define GN_FLOOR 1e-10
 #define GN_MAX_ITER 30
@@ -48,7 +48,7 @@ typedef struct {
     int solved;              /* chi_f is the closure solution for solved_{q,u,p} */
     int gn_iterations;
     double gn_residual;
-    double y_scratch[NY + 1];
+    double y_scratch[NY + 1], dfdq[NF * NQ + 1], dfdu[NF * NU + 1];
     const casadi_real* arg[SZ_ARG + 1];
     casadi_real* res[SZ_RES + 1];
     casadi_int iw[SZ_IW + 1];
@@ -221,6 +221,8 @@ static PyObject* Task_jacobians(TaskObject* self, PyObject* const* args, Py_ssiz
     s->res[0] = s->y_scratch;
     s->res[1] = (double*)PyArray_DATA((PyArrayObject*)A);
     s->res[2] = (double*)PyArray_DATA((PyArrayObject*)B);
+    s->res[3] = s->dfdq;
+    s->res[4] = s->dfdu;
     if (call(s, contour_following_yAB) < 0) { Py_DECREF(A); Py_DECREF(B); return NULL; }
     PyObject* out = PyTuple_Pack(2, A, B);
     Py_DECREF(A);
@@ -593,8 +595,9 @@ typedef struct {
     double chi_u[NU + 1], chi_u_dot[NU + 1];
     /* state */
     int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
-    int have_v1;
+    int have_v1, have_pred;
     double v1[NQ * NQ + 1];
+    double q_pred[NQ + 1], u_pred[NU + 1], f_pred[NF + 1];  /* where dfdq, dfdu were taken */
     double qdot[NQ + 1], qdot_good[NQ + 1];
     int steps;
     /* last cycle, for diagnostics */
@@ -809,19 +812,37 @@ static int solve_qp(ControllerObject* c) {
     return 0;
 }
 
-/* One control cycle: close the loops, evaluate y, A, B, form the setpoints, solve. */
+/* One control cycle: predict chi_f to first order from the last cycle's dchi_f/dq and
+ * dchi_f/dchi_u (so that Gauss-Newton starts within O(dq^2) of the solution), close the loops,
+ * evaluate y, A, B, form the setpoints, solve. */
 static int controller_cycle(ControllerObject* c, double t) {
     Model* s = &c->m;
+    if (c->have_pred) {
+        for (int i = 0; i < NF; ++i) {
+            double d = 0.0;
+            for (int j = 0; j < NQ; ++j) d += s->dfdq[i + (size_t)j * NF] * (s->q[j] - c->q_pred[j]);
+            for (int j = 0; j < NU; ++j) d += s->dfdu[i + (size_t)j * NF] * (c->chi_u[j] - c->u_pred[j]);
+            c->f_pred[i] = s->chi_f[i] + d;
+        }
+        int moved = memcmp(s->q, s->solved_q, sizeof(double) * NQ) != 0
+                    || memcmp(c->chi_u, s->solved_u, sizeof(double) * NU) != 0;
+        if (moved) memcpy(s->chi_f, c->f_pred, sizeof(double) * NF);
+    }
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
-    if (close_loops(s) < 0) return -1;
+    if (close_loops(s) < 0) { c->have_pred = 0; return -1; }
     set_args(s);
     s->res[0] = c->y;
     s->res[1] = c->A;
     s->res[2] = c->B;
+    s->res[3] = s->dfdq;
+    s->res[4] = s->dfdu;
     if (contour_following_yAB(s->arg, s->res, s->iw, s->w, 0) != 0) {
         PyErr_SetString(PyExc_RuntimeError, "generated function failed");
         return -1;
     }
+    memcpy(c->q_pred, s->q, sizeof(double) * NQ);
+    memcpy(c->u_pred, s->chi_u, sizeof(double) * NU);
+    c->have_pred = 1;
     c->t = t;
     setpoints(c, t);
     c->status = STATUS_OK;
@@ -895,6 +916,7 @@ static PyObject* Controller_reset(ControllerObject* c, PyObject* const* args, Py
     for (int i = 0; i < NY; ++i) c->active[i] = 0;
     for (int j = 0; j < NQ; ++j) { c->qdot[j] = 0.0; c->qdot_good[j] = 0.0; }
     c->have_v1 = 0;
+    c->have_pred = 0;
     c->steps = 0;
     c->status = STATUS_OK;
     memcpy(c->m.chi_u, c->chi_u, sizeof(double) * NU);
