@@ -26,7 +26,7 @@ import osqp
 
 from itascc._version import __version__
 from itascc.errors import CodegenError
-from itascc.lower import GN_FLOOR, GN_MAX_ITER, GN_TOL, LoweredTask
+from itascc.lower import GN_ACCEPT, GN_FLOOR, GN_MAX_ITER, GN_TOL, LoweredTask
 from itascc.qpgen import emit_level, levels
 from itascc.spec.schema import Constraint, Profile, TaskSpec
 
@@ -144,7 +144,8 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
         "measurements": [{"name": z.name, "sigma": z.sigma} for z in spec.measurements],
         "functions": {k: {"c_name": f.name(), "n_instructions": f.n_instructions()}
                       for k, f in lowered.functions.items()},
-        "gauss_newton": {"tol": GN_TOL, "floor": GN_FLOOR, "max_iter": GN_MAX_ITER},
+        "gauss_newton": {"tol": GN_TOL, "floor": GN_FLOOR, "accept": GN_ACCEPT,
+                         "max_iter": GN_MAX_ITER},
         "build": {"opt": opt},
     }
 
@@ -176,7 +177,8 @@ def emit(lowered: LoweredTask) -> Emitted:
     try:
         module_c = _env().get_template("module.c.j2").render(
             version=__version__, spec_name=m.spec.file.name, task=task, dims=m.dims, work=work,
-            gn_tol=repr(GN_TOL), gn_floor=repr(GN_FLOOR), gn_max_iter=GN_MAX_ITER, spec_hash=shash,
+            gn_tol=repr(GN_TOL), gn_floor=repr(GN_FLOOR), gn_accept=repr(GN_ACCEPT),
+            gn_max_iter=GN_MAX_ITER, spec_hash=shash,
             loop_names=[lp.name for lp in m.loops], loop_rows=loop_rows,
             chi_f_nominal=[repr(_r(v)) for v in lowered.chi_f_nominal],
             p0=[repr(_r(v)) for v in m.p0], n_levels=max(len(lidx), 1), tab_max=tab_max,

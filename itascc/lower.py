@@ -10,7 +10,6 @@ X_q = J_f^-1 J_q and X_u = J_f^-1 J_u (J_f is block diagonal: one 6x6 solve per 
     B   = C_f X_u - C_u                  (= C_f J_f^-1 J_u when y does not name chi_u)
     H_u = D_u - D_f X_u                  (dz/dchi_u along the closure manifold)
     chi_f <- chi_f - J_f^-1 r            (Gauss-Newton re-solve of chi_f from q and chi_u)
-    dchi_f/dq = -X_q, dchi_f/dchi_u = -X_u   (the first-order predictor of chi_f)
 
 where C_* and D_* are the partial derivatives of y and z.
 """
@@ -31,8 +30,11 @@ log = logging.getLogger(__name__)
 # Gauss-Newton stops when the max-norm of the loop-closure residual is below GN_TOL, or below
 # GN_FLOOR and no longer halving (the rounding floor of a large cell reached: quadratic
 # convergence has nothing left to gain).
+# Below GN_ACCEPT one more Newton step is taken without evaluating its residual: quadratic
+# convergence puts it at the rounding floor (about GN_ACCEPT^2 times the problem's curvature).
 GN_TOL = 1e-14
 GN_FLOOR = 1e-10
+GN_ACCEPT = 1e-8
 GN_MAX_ITER = 30
 RANK_RTOL = 1e-9  # singular values below this times the largest count as zero
 
@@ -104,8 +106,7 @@ def derive(model: TaskModel) -> dict[str, ca.Function]:
     return {
         "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
         "y": fn("y", [y], ["y"]),
-        # with dchi_f/dq = -X_q and dchi_f/dchi_u = -X_u: the controller's predictor of chi_f
-        "yAB": fn("yAB", [y, A, B, -X_q, -X_u], ["y", "A", "B", "dchi_f_dq", "dchi_f_du"]),
+        "yAB": fn("yAB", [y, A, B], ["y", "A", "B"]),
         "z": fn("z", [z], ["z"]),
         "Hu": fn("Hu", [H_u], ["H_u"]),
         "Jf": fn("Jf", [J_f], ["J_f"]),
@@ -126,6 +127,8 @@ def solve_features(gn: ca.Function, q: np.ndarray, chi_f0: np.ndarray, chi_u: np
             return x, res, it
         if not np.all(np.isfinite(x_next)):  # J_f singular
             return x, res, it
+        if res < GN_ACCEPT:  # the last step: its residual is at the rounding floor
+            return x_next, res, it + 1
         x, prev = x_next, res
     return x, res, max_iter
 

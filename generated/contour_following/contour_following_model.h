@@ -68,7 +68,7 @@ const casadi_int* contour_following_yAB_sparsity_out(casadi_int i);
 int contour_following_yAB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_yAB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define contour_following_yAB_SZ_ARG 4
-#define contour_following_yAB_SZ_RES 5
+#define contour_following_yAB_SZ_RES 3
 #define contour_following_yAB_SZ_IW 0
 #define contour_following_yAB_SZ_W 0
 int contour_following_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

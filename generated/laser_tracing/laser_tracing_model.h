@@ -68,7 +68,7 @@ const casadi_int* laser_tracing_yAB_sparsity_out(casadi_int i);
 int laser_tracing_yAB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int laser_tracing_yAB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define laser_tracing_yAB_SZ_ARG 4
-#define laser_tracing_yAB_SZ_RES 5
+#define laser_tracing_yAB_SZ_RES 3
 #define laser_tracing_yAB_SZ_IW 0
 #define laser_tracing_yAB_SZ_W 0
 int laser_tracing_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

@@ -23,11 +23,12 @@
 #define NZ 1
 #define NLOOPS 1
 #define SZ_ARG 4
-#define SZ_RES 5
+#define SZ_RES 3
 #define SZ_IW 0
-#define SZ_W 183
+#define SZ_W 177
 #define GN_TOL 1e-14
 #define GN_FLOOR 1e-10
+#define GN_ACCEPT 1e-08
 #define GN_MAX_ITER 30
 
 static const char SPEC_HASH[] = "4d7e4dd75afef050cce0c8af8de0c8ab3f6979834e245210892f98f4d120a4c3";
@@ -48,7 +49,7 @@ typedef struct {
     int solved;              /* chi_f is the closure solution for solved_{q,u,p} */
     int gn_iterations;
     double gn_residual;
-    double y_scratch[NY + 1], dfdq[NF * NQ + 1], dfdu[NF * NU + 1];
+    double y_scratch[NY + 1];
     const casadi_real* arg[SZ_ARG + 1];
     casadi_real* res[SZ_RES + 1];
     casadi_int iw[SZ_IW + 1];
@@ -138,8 +139,9 @@ static void set_args(Model* s) {
 
 /* Gauss-Newton on the position loop closure, warm-started from the last solution:
  * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
- * rounding floor). Returns 0 on success; on failure chi_f is restored and LoopClosureError
- * is set. */
+ * rounding floor), or, below GN_ACCEPT, after one more step (quadratic convergence puts it on
+ * the floor). gn_residual is the last residual evaluated. Returns 0 on success; on failure
+ * chi_f is restored and LoopClosureError is set. */
 static int close_loops(Model* s) {
     if (s->solved && memcmp(s->q, s->solved_q, sizeof(double) * NQ) == 0
         && memcmp(s->chi_u, s->solved_u, sizeof(double) * NU) == 0
@@ -169,6 +171,18 @@ static int close_loops(Model* s) {
         }
         if (!isfinite(m) || it == GN_MAX_ITER) break;
         memcpy(s->chi_f, s->chi_f_next, sizeof(double) * NF);
+        if (m < GN_ACCEPT) {  /* one Newton step from here lands on the rounding floor */
+            int finite = 1;
+            for (int i = 0; i < NF; ++i) finite &= isfinite(s->chi_f[i]);
+            if (finite) {
+                memcpy(s->solved_q, s->q, sizeof(double) * NQ);
+                memcpy(s->solved_u, s->chi_u, sizeof(double) * NU);
+                memcpy(s->solved_p, s->p, sizeof(double) * NP);
+                s->solved = 1;
+                s->gn_iterations = it + 1;
+                return 0;
+            }
+        }
         prev = m;
     }
     int loop_index = 0;
@@ -221,8 +235,6 @@ static PyObject* Task_jacobians(TaskObject* self, PyObject* const* args, Py_ssiz
     s->res[0] = s->y_scratch;
     s->res[1] = (double*)PyArray_DATA((PyArrayObject*)A);
     s->res[2] = (double*)PyArray_DATA((PyArrayObject*)B);
-    s->res[3] = s->dfdq;
-    s->res[4] = s->dfdu;
     if (call(s, laser_tracing_yAB) < 0) { Py_DECREF(A); Py_DECREF(B); return NULL; }
     PyObject* out = PyTuple_Pack(2, A, B);
     Py_DECREF(A);
@@ -597,7 +609,7 @@ typedef struct {
     int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
     int have_v1, have_pred;
     double v1[NQ * NQ + 1];
-    double q_pred[NQ + 1], u_pred[NU + 1], f_pred[NF + 1];  /* where dfdq, dfdu were taken */
+    double f_pred[NF + 1];  /* chi_f of the cycle before the last */
     double qdot[NQ + 1], qdot_good[NQ + 1];
     int steps;
     /* last cycle, for diagnostics */
@@ -812,21 +824,22 @@ static int solve_qp(ControllerObject* c) {
     return 0;
 }
 
-/* One control cycle: predict chi_f to first order from the last cycle's dchi_f/dq and
- * dchi_f/dchi_u (so that Gauss-Newton starts within O(dq^2) of the solution), close the loops,
- * evaluate y, A, B, form the setpoints, solve. */
+/* One control cycle: predict chi_f by extrapolating the last two cycles' solutions (a
+ * control loop moves smoothly: Gauss-Newton then starts within O(dt^2) of the solution), close
+ * the loops, evaluate y, A, B, form the setpoints, solve. */
+#define PRED_MAX_STEP 0.05  /* no extrapolation past jumps larger than this (rad or m) */
 static int controller_cycle(ControllerObject* c, double t) {
     Model* s = &c->m;
-    if (c->have_pred) {
+    int moved = memcmp(s->q, s->solved_q, sizeof(double) * NQ) != 0
+                || memcmp(c->chi_u, s->solved_u, sizeof(double) * NU) != 0;
+    if (c->have_pred && moved) {
+        double big = 0.0;
+        for (int i = 0; i < NF; ++i) big = fmax(big, fabs(s->chi_f[i] - c->f_pred[i]));
         for (int i = 0; i < NF; ++i) {
-            double d = 0.0;
-            for (int j = 0; j < NQ; ++j) d += s->dfdq[i + (size_t)j * NF] * (s->q[j] - c->q_pred[j]);
-            for (int j = 0; j < NU; ++j) d += s->dfdu[i + (size_t)j * NF] * (c->chi_u[j] - c->u_pred[j]);
-            c->f_pred[i] = s->chi_f[i] + d;
+            double x = s->chi_f[i];
+            if (big < PRED_MAX_STEP) s->chi_f[i] = 2.0 * x - c->f_pred[i];
+            c->f_pred[i] = x;
         }
-        int moved = memcmp(s->q, s->solved_q, sizeof(double) * NQ) != 0
-                    || memcmp(c->chi_u, s->solved_u, sizeof(double) * NU) != 0;
-        if (moved) memcpy(s->chi_f, c->f_pred, sizeof(double) * NF);
     }
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
     if (close_loops(s) < 0) { c->have_pred = 0; return -1; }
@@ -834,15 +847,14 @@ static int controller_cycle(ControllerObject* c, double t) {
     s->res[0] = c->y;
     s->res[1] = c->A;
     s->res[2] = c->B;
-    s->res[3] = s->dfdq;
-    s->res[4] = s->dfdu;
     if (laser_tracing_yAB(s->arg, s->res, s->iw, s->w, 0) != 0) {
         PyErr_SetString(PyExc_RuntimeError, "generated function failed");
         return -1;
     }
-    memcpy(c->q_pred, s->q, sizeof(double) * NQ);
-    memcpy(c->u_pred, s->chi_u, sizeof(double) * NU);
-    c->have_pred = 1;
+    if (!c->have_pred || moved) {
+        if (!c->have_pred) memcpy(c->f_pred, s->chi_f, sizeof(double) * NF);
+        c->have_pred = 1;
+    }
     c->t = t;
     setpoints(c, t);
     c->status = STATUS_OK;
