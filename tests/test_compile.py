@@ -127,8 +127,11 @@ def test_solve_features_closes_every_loop(tasks):
     t.reset()
     q = t.q_nominal + 0.1
     chi_f = t.solve_features(q, t.chi_u0)
-    assert t.gn_residual < 1e-12 and 1 <= t.gn_iterations <= 8
+    assert 1 <= t.gn_iterations <= 8
     np.testing.assert_array_equal(chi_f, t.chi_f)
+    t.chi_f = chi_f  # forget the cache: evaluate the residual at the solution itself
+    np.testing.assert_array_equal(t.solve_features(q, t.chi_u0), chi_f)
+    assert t.gn_iterations == 0 and t.gn_residual < 1e-14
 
 
 def test_dims_and_names(tasks):
