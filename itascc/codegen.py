@@ -98,6 +98,13 @@ def _profile(c: Constraint, y0: float) -> dict | None:
             "table": [[_r(a), _r(b)] for a, b in t.table]}
 
 
+def table_capacity(spec: TaskSpec) -> int:
+    """Points of piecewise-linear tables the controller holds (the spec's, and room for more
+    set at run time)."""
+    return max(64, 2 * sum(len(c.target.table) for c in spec.constraints
+                           if isinstance(c.target, Profile)))
+
+
 def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
     m = lowered.model
     spec = m.spec
@@ -124,10 +131,13 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                    "rank": c.rank, "sigma_min": _r(min(c.singular_values))}
                   for c in lowered.checks],
         "contours": [{"loop": c.loop, "params": list(c.params), "along": c.along,
-                      "absorb": list(c.absorb)} for c in m.contours],
+                      "along_index": m.f_names.index(c.along),
+                      "absorb": [[k, n, m.u_names.index(n)] for k, n in c.absorb]}
+                     for c in m.contours],
         "uncertainty": [{"name": g.name, "coords": list(g.coords), "model": g.model,
                          "mean0": list(g.mean0), "sigma0": list(g.sigma0),
-                         "process_noise": list(g.process_noise), "external": g.external}
+                         "process_noise": list(g.process_noise), "external": g.external,
+                         "reset_after": g.reset_after}
                         for g in spec.uncertainty],
         "constraints": [{"output": c.output, "row": m.y_names.index(c.output), "kind": c.kind,
                          "level": c.level, "level_index": lidx[c.level], "gain": c.gain,
@@ -140,14 +150,39 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                     "damping": ctl.damping, "sigma_threshold": ctl.sigma_threshold,
                     "limit_gain": ctl.limit_gain, "velocity_scale": ctl.velocity_scale,
                     "qp_regularization": ctl.qp_regularization, "qp_eps": ctl.qp_eps,
-                    "qp_max_iter": ctl.qp_max_iter, "safe_command": ctl.safe_command},
-        "measurements": [{"name": z.name, "sigma": z.sigma} for z in spec.measurements],
+                    "qp_max_iter": ctl.qp_max_iter, "safe_command": ctl.safe_command,
+                    "table_capacity": table_capacity(spec)},
+        "measurements": [{"name": z.name, "sigma": z.sigma, "gate": z.gate}
+                         for z in spec.measurements],
         "functions": {k: {"c_name": f.name(), "n_instructions": f.n_instructions()}
                       for k, f in lowered.functions.items()},
         "gauss_newton": {"tol": GN_TOL, "floor": GN_FLOOR, "accept": GN_ACCEPT,
                          "max_iter": GN_MAX_ITER},
         "build": {"opt": opt},
     }
+
+
+def _estimator_layout(m) -> dict:
+    """State layout of the EKF: (chi_u, rates of the constant-velocity coordinates)."""
+    vel, group_of = [], []
+    n_v = 0
+    for gi, g in enumerate(m.spec.uncertainty):
+        for _ in g.coords:
+            group_of.append(gi)
+            if g.model == "constant_velocity":
+                vel.append(m.dims["n_u"] + n_v)
+                n_v += 1
+            else:
+                vel.append(-1)
+    kinds = {"tx": 0, "ty": 1, "rz": 2}
+    contours = [{"p": c.params[0], "along": m.f_names.index(c.along),
+                 "absorb": c.absorb, "kinds": [kinds[k] for k, _ in c.absorb],
+                 "us": [m.u_names.index(n) for _, n in c.absorb]} for c in m.contours]
+    for c in contours:
+        if len(c["absorb"]) > 4:
+            raise CodegenError("a contour motion absorbs at most 4 motions")
+    return {"n_x": m.dims["n_u"] + n_v, "n_groups": max(len(m.spec.uncertainty), 1),
+            "vel_index": vel, "group_of": group_of, "contours": contours}
 
 
 def emit(lowered: LoweredTask) -> Emitted:
@@ -172,8 +207,7 @@ def emit(lowered: LoweredTask) -> Emitted:
     nq = m.dims["n_q"]
     for lv in qp:
         files.update(emit_level(lv, nq, m.spec.control.qp_eps, m.spec.control.qp_max_iter))
-    tab_max = max(64, sum(len(c.target.table) for c in m.spec.constraints
-                          if isinstance(c.target, Profile)))
+    tab_max = table_capacity(m.spec)
     try:
         module_c = _env().get_template("module.c.j2").render(
             version=__version__, spec_name=m.spec.file.name, task=task, dims=m.dims, work=work,
@@ -183,7 +217,7 @@ def emit(lowered: LoweredTask) -> Emitted:
             chi_f_nominal=[repr(_r(v)) for v in lowered.chi_f_nominal],
             p0=[repr(_r(v)) for v in m.p0], n_levels=max(len(lidx), 1), tab_max=tab_max,
             qp_levels=[{"prefix": lv.prefix, "n_eq": lv.n_eq, "n_ineq": lv.n_ineq} for lv in qp],
-            qp_max_m=max([lv.n_dense for lv in qp] + [1]))
+            qp_max_m=max([lv.n_dense for lv in qp] + [1]), **_estimator_layout(m))
     except jinja2.TemplateError as e:
         raise CodegenError(f"template rendering failed: {e}") from e
     files[f"{task}_module.c"] = module_c.encode()

@@ -49,7 +49,8 @@ class Controller:
             "weight": np.zeros(ny), "lower": np.full(ny, -np.inf), "upper": np.full(ny, np.inf),
             "band": np.zeros(ny), "prof_par": np.zeros(4 * ny),
         }
-        self._table: list[float] = []
+        self._tables: dict[int, np.ndarray] = {}  # row -> its (t, v) points
+        self._capacity = int(mf["control"]["table_capacity"])
         for c in mf["constraints"]:
             i = c["row"]
             self._a["kind"][i] = _KIND[c["kind"]]
@@ -63,9 +64,9 @@ class Controller:
                 self._a["upper"][i] = c["upper"]
             if c["profile"] is not None:
                 self._put_profile(i, c["profile"])
+        self._send_tables()
         for k, v in self._a.items():
             self._impl._set(k, v)
-        self._impl._set("tab", np.array(self._table or [0.0]))
         ctl = mf["control"]
         lim = mf["joint_limits"]
         self.joint_weights = np.array(ctl["joint_weights"] or [1.0] * nq, dtype=float)
@@ -78,8 +79,19 @@ class Controller:
         self._impl._set("v_max", self.v_max)
         self._scalars = np.array([ctl["damping"], ctl["sigma_threshold"], ctl["limit_gain"],
                                   ctl["qp_regularization"],
-                                  1.0 if ctl["safe_command"] == "last" else 0.0])
+                                  1.0 if ctl["safe_command"] == "last" else 0.0, 1.0, 1e-3])
         self._impl._set("scalars", self._scalars)
+        groups = mf["uncertainty"]
+        self._impl._set("u_mean0", np.array([v for g in groups for v in g["mean0"]] or [0.0]))
+        self._impl._set("u_sigma0", np.array([v for g in groups for v in g["sigma0"]] or [1.0]))
+        self._impl._set("u_qn", np.array([v for g in groups for v in g["process_noise"]]
+                                         or [0.0]))
+        self._impl._set("reset_after", np.array([g["reset_after"] or 0.0 for g in groups]
+                                                or [0.0]))
+        self.z_names: list[str] = task.names["z"]
+        self.z_sigma = np.array([z["sigma"] for z in mf["measurements"]] or [1.0])
+        self._impl._set("z_sigma", self.z_sigma)
+        self._impl._set("z_gate", np.array([z["gate"] for z in mf["measurements"]] or [3.5]))
         self.set_uncertainty(task.chi_u0, np.zeros(task.dims["n_u"]))
         self._impl._set("p", task.p0)
 
@@ -89,16 +101,37 @@ class Controller:
         kind = prof["kind"]
         if kind not in _PROFILE:
             raise InputError(f"unknown profile {kind!r}", value=kind, choices=list(_PROFILE))
-        self._a["prof"][i] = _PROFILE[kind]
-        self._a["prof_par"][4 * i:4 * i + 4] = prof.get("params", [0.0] * 4)
+        params = np.asarray(prof.get("params", [0.0] * 4), dtype=float)
+        if params.shape != (4,) or not np.all(np.isfinite(params)):
+            raise InputError("profile params: 4 finite numbers")
         if kind == "table":
             pts = np.asarray(prof["table"], dtype=float)
             if (pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2
-                    or np.any(np.diff(pts[:, 0]) <= 0)):
+                    or np.any(np.diff(pts[:, 0]) <= 0) or not np.all(np.isfinite(pts))):
                 raise InputError("a table is [[t, value], ...] with increasing t, 2 points or more")
-            self._a["tab_off"][i] = len(self._table) // 2
-            self._a["tab_len"][i] = len(pts)
-            self._table.extend(pts.ravel().tolist())
+            used = sum(len(v) for r, v in self._tables.items() if r != i)
+            if used + len(pts) > self._capacity:
+                raise InputError(f"tables hold at most {self._capacity} points in all "
+                                 f"(this one {len(pts)}, others {used})")
+            self._tables[i] = pts
+        else:
+            self._tables.pop(i, None)
+        self._a["prof"][i] = _PROFILE[kind]
+        self._a["prof_par"][4 * i:4 * i + 4] = params
+
+    def _send_tables(self) -> None:
+        """Pack every row's table into the controller's buffer, before the offsets that
+        point into it (the C side never reads past its capacity either)."""
+        flat, off = [], 0
+        for i in sorted(self._tables):
+            pts = self._tables[i]
+            self._a["tab_off"][i], self._a["tab_len"][i] = off, len(pts)
+            flat.extend(pts.ravel().tolist())
+            off += len(pts)
+        for i in range(len(self._a["tab_len"])):
+            if i not in self._tables:
+                self._a["tab_off"][i] = self._a["tab_len"][i] = 0
+        self._impl._set("tab", np.array(flat or [0.0]))
 
     def rows(self, name: str) -> list[int]:
         """Rows of an output name, of ``q`` (every joint row) or of a level ("level:2")."""
@@ -132,13 +165,14 @@ class Controller:
         """Desired value: a number, or a profile {"kind": "ramp"|"sine"|"table", ...}."""
         prof = value if isinstance(value, dict) else {"kind": "constant",
                                                       "params": [float(value), 0, 0, 0]}
-        for i in self.rows(name):
-            if self._a["kind"][i] == _KIND["inequality"]:
-                raise InputError(f"{name} is an inequality: use set_bounds")
+        rows = self.rows(name)
+        if any(self._a["kind"][i] == _KIND["inequality"] for i in rows):
+            raise InputError(f"{name} is an inequality: use set_bounds")
+        for i in rows:
             self._put_profile(i, prof)
+        self._send_tables()
         for k in ("prof", "prof_par", "tab_off", "tab_len"):
             self._impl._set(k, self._a[k])
-        self._impl._set("tab", np.array(self._table or [0.0]))
 
     def set_bounds(self, name: str, lower: float | None = None, upper: float | None = None) -> None:
         for i in self.rows(name):
@@ -180,13 +214,54 @@ class Controller:
             self._impl._set("chi_u_dot", np.asarray(chi_u_dot, dtype=float))
 
     def set_frame_state(self, p: Any) -> None:
-        """Parameters of the velocity-level feature frames (the contour state)."""
+        """Parameters of the velocity-level feature frames (the contour state); reset()
+        restores the spec's start, so call this after it."""
         self._impl._set("p", np.asarray(p, dtype=float))
+
+    def set_measurement_sigma(self, name: str, sigma: float) -> None:
+        """Noise level of one measurement from now on (an external estimator such as the
+        people tracker gives its own covariance each cycle)."""
+        if name not in self.z_names:
+            raise InputError(f"no measurement named {name!r}", value=name, choices=self.z_names)
+        if not (np.isfinite(sigma) and sigma > 0):
+            raise InputError(f"sigma of {name}: expected a number > 0, got {sigma!r}")
+        self.z_sigma[self.z_names.index(name)] = float(sigma)
+        self._impl._set("z_sigma", self.z_sigma)
+
+    def set_estimation(self, enabled: bool) -> None:
+        """Switch the estimator off (chi_u then stays where set_uncertainty puts it)."""
+        self._scalars[5] = 1.0 if enabled else 0.0
+        self._impl._set("scalars", self._scalars)
 
     # -------------------------------------------------------------- running
 
     def reset(self, q0: Any = None) -> None:
         self._impl.reset(self.task.q_nominal if q0 is None else q0)
+
+    def estimate(self) -> dict[str, Any]:
+        """The estimator after the last cycle: mean ``chi_u`` and rates ``chi_u_dot``, their
+        covariance ``P`` (state: chi_u, then the rates of the constant-velocity coordinates),
+        the innovation of every measurement (NaN where absent) and, for the rows used, its
+        covariance ``S`` and ``nis`` = nu' S^-1 nu (chi-square with ``n_used`` dof), which
+        rows were ``used`` (1), ``gated`` (2) or absent (0), and the contour state."""
+        e = self._impl._estimate()
+        e["used_names"] = [n for n, u in zip(self.z_names, e["used"]) if u == 1]
+        e["gated_names"] = [n for n, u in zip(self.z_names, e["used"]) if u == 2]
+        return e
+
+    def contour(self, window: float = 0.01) -> dict[str, np.ndarray]:
+        """The trail of the velocity-level feature frame in o1's plane (the estimated
+        contour): arc length ``s``, ``x``, ``y``, tangent ``angle``, and ``curvature`` as the
+        change of angle over arc length across a window of ``window`` metres."""
+        tr = self._impl._estimate()["trail"]
+        s, x, y, a = (tr[:, k] for k in range(4)) if len(tr) else (np.zeros(0),) * 4
+        curv = np.full(len(s), np.nan)
+        if len(s) > 2:
+            lo = np.searchsorted(s, s - window / 2)
+            hi = np.minimum(np.searchsorted(s, s + window / 2), len(s) - 1)
+            ok = s[hi] - s[lo] > 0.5 * window
+            curv[ok] = (a[hi] - a[lo])[ok] / (s[hi] - s[lo])[ok]
+        return {"s": s, "x": x, "y": y, "angle": a, "curvature": curv}
 
     def diagnostics(self) -> dict[str, Any]:
         """The last cycle: y_hat, y_d, ydot_d, the active inequality rows, each level's
@@ -194,18 +269,9 @@ class Controller:
         iterations, whether the command was scaled to the joint velocity limits."""
         d = self._impl._diagnostics()
         kind = self._a["kind"]
-        ineq = [i for i in range(len(kind)) if kind[i] == _KIND["inequality"]]
-        if self.solver == "pinv":
-            active = [self.y_names[i] for i in ineq if d["active"][i] != 0]
-        else:  # binding rows: A_i qdot at its lower or upper bound
-            Aq = d["A"] @ d["qdot"]
-            active = []
-            for i in ineq:
-                lo = self._a["gain"][i] * (self._a["lower"][i] - d["y"][i])
-                hi = self._a["gain"][i] * (self._a["upper"][i] - d["y"][i])
-                if Aq[i] <= lo + 1e-6 or Aq[i] >= hi - 1e-6:
-                    active.append(self.y_names[i])
-        d["active_inequalities"] = active
+        # pinv: the rows switched on (hysteresis); qp: the rows binding at the solution
+        d["active_inequalities"] = [self.y_names[i] for i in range(len(kind))
+                                    if kind[i] == _KIND["inequality"] and d["active"][i] != 0]
         d["status_text"] = STATUS.get(d["status"], str(d["status"]))
         d["qp_status_text"] = [OSQP_STATUS.get(s, str(s)) for s in d["qp_status"]]
         d["solver"] = self.solver

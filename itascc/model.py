@@ -43,7 +43,7 @@ class ContourInfo:
     loop: str
     params: tuple[int, int, int]
     along: str
-    absorb: tuple[str, ...]
+    absorb: tuple[tuple[str, str], ...]  # (tx | ty | rz, uncertainty coordinate), in order
 
 
 @dataclass
@@ -207,7 +207,7 @@ def build_model(spec: TaskSpec) -> TaskModel:
             pl = p[k0:k0 + 3]
             chain_i = lp.sub[0].motions
             after = chain_i[chain_i.index(mo) + 1:]
-            absorb = tuple(n.name for m in after for n in ex.names(m.amount.ast)
+            absorb = tuple((m.kind, n.name) for m in after for n in ex.names(m.amount.ast)
                            if n.name in u_names)
             along = [n.name for n in ex.names(mo.amount.ast)]
             contours.append(ContourInfo(lp.name, (k0, k0 + 1, k0 + 2),

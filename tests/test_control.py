@@ -168,16 +168,17 @@ def test_paper_task_reaches_its_setpoints(tasks, solver):
     rng = np.random.default_rng(3)
     q0 = t.q_nominal + 0.03 * rng.standard_normal(12)
     log = []
-    closed_loop(t, ctrl, q0, 6.0, record=lambda tt, d: log.append((tt, d["y"], d["y_d"])))
+    arc = []
+    closed_loop(t, ctrl, q0, 6.0, record=lambda tt, d: (log.append((tt, d["y"], d["y_d"])),
+                                                       arc.append(ctrl.estimate()["s_total"][0])))
     d = ctrl.diagnostics()
     idx = [t.index("y", n) for n in EQUALITY]
     err0 = np.abs(log[0][1][idx] - log[0][2][idx])
     err = np.abs(d["y"][idx] - d["y_d"][idx])
     assert np.all(err < 0.02 * err0 + 1e-5), dict(zip(EQUALITY, err))
     assert d["status"] == 0
-    # y2 = s_dot = 0.01 m/s: the arc length grows by 1 cm a second
-    s = np.array([y[t.index("y", "y2")] for _, y, _ in log])
-    rate = np.diff(s[-500:]) / DT
+    # y2 = s_dot = 0.01 m/s: the contour frame advances 1 cm a second
+    rate = np.diff(np.array(arc[-500:])) / DT
     np.testing.assert_allclose(rate, 0.01, atol=2e-4)
 
 
@@ -279,9 +280,9 @@ def test_qp_level_matches_osqp_python(tasks):
     ctrl = t.controller("qp")
     u = t.chi_u0.copy()
     u[t.index("chi_u", "x_p")] += 0.7  # y7 bound in play
-    ctrl.set_uncertainty(u)
     q = t.q_nominal + 0.02
     ctrl.reset(q)
+    ctrl.set_uncertainty(u)
     ctrl.set_weight("q", 0.0)  # compare the first level alone
     ctrl.set_gain("y7", 5.0)  # back off at 0.7 m/s: more than the equalities alone give
     qd = ctrl.step(q, np.full(6, np.nan), 0.0)

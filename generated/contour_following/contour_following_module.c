@@ -67,7 +67,8 @@ typedef struct {
  * float64 (any strides); raises InputError naming the argument for anything else. */
 static int read_vec(PyObject* obj, double* dst, npy_intp n, const char* name) {
     PyArrayObject* arr;
-    if (PyArray_Check(obj) && PyArray_TYPE((PyArrayObject*)obj) == NPY_DOUBLE) {
+    if (PyArray_Check(obj) && PyArray_TYPE((PyArrayObject*)obj) == NPY_DOUBLE
+        && PyArray_ISNOTSWAPPED((PyArrayObject*)obj) && PyArray_ISALIGNED((PyArrayObject*)obj)) {
         arr = (PyArrayObject*)obj;
         Py_INCREF(arr);
     } else {
@@ -148,6 +149,8 @@ static int close_loops(Model* s) {
         && memcmp(s->p, s->solved_p, sizeof(double) * NP) == 0)
         return 0;
     memcpy(s->chi_f_prev, s->chi_f, sizeof(double) * NF);
+    s->gn_residual = INFINITY;
+    s->gn_iterations = 0;
     int worst = 0;
     double prev = INFINITY;
     for (int it = 0; it <= GN_MAX_ITER; ++it) {
@@ -591,6 +594,218 @@ static const int QP_NEQ[NLEV] = { 0, 9 };
 static const int QP_NINEQ[NLEV] = { 1, 1 };
 #define QP_MAXM 10
 
+/* ==================================================================== model update and estimation
+ *
+ * The "M+E" block of the iTASC scheme, inside the same cycle as the control law:
+ *   predict   chi_u with each group's motion model (constant: random walk; constant velocity:
+ *             chi_u_dot a random walk), P <- F P F' + Q;
+ *   correct   with the measurements present this cycle (NaN: no row), z_hat = h(q, chi_f, chi_u)
+ *             and H_u = dh/dchi_u - dh/dchi_f J_f^-1 J_u from the generated functions; rows whose
+ *             innovation exceeds their Mahalanobis gate are rejected; Joseph-form update;
+ *   update    chi_f re-solved from q and the new chi_u (Gauss-Newton), then the velocity-level
+ *             contour frames absorb their slide and the estimated contour error, which restart
+ *             from zero; the frame's trail is the estimated contour.
+ * A group that no used measurement informed for reset_after seconds returns to its prior.
+ */
+#define NX 9
+#define NGROUPS 3
+#define NCONT 1
+#define TRAIL_MAX 16384
+
+/* chi_u coordinate -> index of its rate in the state (NU + k), or -1 (constant model) */
+static const int VEL_INDEX[NU + 1] = { -1, -1, -1, -1, -1, 7, 8, -1 };
+static const int GROUP_OF[NU + 1] = { 0, 0, 1, 1, 1, 2, 2, -1 };
+static const int CONT_P[NCONT] = { 0 };
+static const int CONT_ALONG[NCONT] = { 1 };
+static const int CONT_NABS[NCONT] = { 2 };
+/* absorbed motions: kind (0 tx, 1 ty, 2 rz) and chi_u index, 4 at most a contour */
+static const int CONT_ABS_KIND[NCONT][4] = { { 1, 2, -1 } };
+static const int CONT_ABS_U[NCONT][4] = { { 0, 1, -1 } };
+
+typedef struct {
+    int enabled;
+    double xv[NU + 1];                 /* rates of the constant-velocity coordinates */
+    double P[NX * NX + 1];             /* covariance of (chi_u, rates), column-major */
+    double mean0[NU + 1], sigma0[NU + 1], qn[NU + 1], reset_after[NGROUPS + 1];
+    double z_sigma[NZ + 1], z_gate[NZ + 1];
+    double last_info[NGROUPS + 1];
+    double t_prev;
+    int have_t;
+    /* the last correction */
+    double zhat[NZ + 1], H[NZ * NU + 1], innov[NZ + 1], S[NZ * NZ + 1], nis;
+    int used[NZ + 1], n_used, resets;
+    /* contour trails: (arc length, x, y, angle) in the plane of o1 */
+    double s_total[NCONT + 1];
+    double trail[4 * TRAIL_MAX + 4];
+    int trail_n;
+    double trail_ds, trail_last;
+} Estimator;
+
+static void est_prior(Estimator* e, double* chi_u, int only_group) {
+    for (int i = 0; i < NU; ++i) {
+        if (only_group >= 0 && GROUP_OF[i] != only_group) continue;
+        chi_u[i] = e->mean0[i];
+        e->xv[i] = 0.0;
+        int a[2] = {i, VEL_INDEX[i]};
+        for (int k = 0; k < 2; ++k) {
+            if (a[k] < 0) continue;
+            for (int j = 0; j < NX; ++j) { e->P[a[k] + (size_t)j * NX] = 0.0; e->P[j + (size_t)a[k] * NX] = 0.0; }
+            e->P[a[k] + (size_t)a[k] * NX] = e->sigma0[i] * e->sigma0[i];
+        }
+    }
+}
+
+/* x <- F x, P <- F P F' + Q with F = I + dt E, E: rate -> value */
+static void est_predict(Estimator* e, double* chi_u, double dt) {
+    if (dt <= 0.0) return;
+    for (int i = 0; i < NU; ++i) {
+        int v = VEL_INDEX[i];
+        if (v >= 0) chi_u[i] += dt * e->xv[i];
+    }
+    for (int i = 0; i < NU; ++i) {  /* rows: P <- F P */
+        int v = VEL_INDEX[i];
+        if (v < 0) continue;
+        for (int j = 0; j < NX; ++j) e->P[i + (size_t)j * NX] += dt * e->P[v + (size_t)j * NX];
+    }
+    for (int i = 0; i < NU; ++i) {  /* columns: P <- P F' */
+        int v = VEL_INDEX[i];
+        if (v < 0) continue;
+        for (int j = 0; j < NX; ++j) e->P[j + (size_t)i * NX] += dt * e->P[j + (size_t)v * NX];
+    }
+    for (int i = 0; i < NU; ++i) {
+        double q2 = e->qn[i] * e->qn[i];
+        int v = VEL_INDEX[i];
+        if (v < 0) {
+            e->P[i + (size_t)i * NX] += q2 * dt;
+        } else {  /* white noise on the rate: the discretised constant-velocity model */
+            e->P[i + (size_t)i * NX] += q2 * dt * dt * dt / 3.0;
+            e->P[i + (size_t)v * NX] += q2 * dt * dt / 2.0;
+            e->P[v + (size_t)i * NX] += q2 * dt * dt / 2.0;
+            e->P[v + (size_t)v * NX] += q2 * dt;
+        }
+    }
+}
+
+/* Cholesky of the m x m SPD matrix A (column-major) in place; 0 on success. */
+static int chol(double* A, int m) {
+    for (int j = 0; j < m; ++j) {
+        double d = A[j + j * m];
+        for (int k = 0; k < j; ++k) d -= A[j + k * m] * A[j + k * m];
+        if (!(d > 0.0)) return -1;
+        d = sqrt(d);
+        A[j + j * m] = d;
+        for (int i = j + 1; i < m; ++i) {
+            double s = A[i + j * m];
+            for (int k = 0; k < j; ++k) s -= A[i + k * m] * A[j + k * m];
+            A[i + j * m] = s / d;
+        }
+    }
+    return 0;
+}
+
+/* x <- (L L')^-1 x */
+static void chol_solve(const double* L, int m, double* x) {
+    for (int i = 0; i < m; ++i) {
+        double s = x[i];
+        for (int k = 0; k < i; ++k) s -= L[i + k * m] * x[k];
+        x[i] = s / L[i + i * m];
+    }
+    for (int i = m - 1; i >= 0; --i) {
+        double s = x[i];
+        for (int k = i + 1; k < m; ++k) s -= L[k + i * m] * x[k];
+        x[i] = s / L[i + i * m];
+    }
+}
+
+/* The correction with the rows of z that are present and pass their gate. e->zhat and e->H
+ * hold h and H_u at the predicted state. Returns -1 if S is not positive definite. */
+static int est_correct(Estimator* e, double* chi_u, const double* z, double t) {
+    int rows[NZ + 1];
+    int m = 0;
+    e->nis = 0.0;
+    for (int i = 0; i < NZ; ++i) {
+        e->innov[i] = NAN;
+        if (isnan(z[i])) { e->used[i] = 0; continue; }
+        double nu = z[i] - e->zhat[i];
+        double s = e->z_sigma[i] * e->z_sigma[i];
+        for (int a = 0; a < NU; ++a)
+            for (int b = 0; b < NU; ++b)
+                s += e->H[i + (size_t)a * NZ] * e->P[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
+        e->innov[i] = nu;
+        if (nu * nu > e->z_gate[i] * e->z_gate[i] * s) { e->used[i] = 2; continue; }
+        e->used[i] = 1;
+        rows[m++] = i;
+    }
+    e->n_used = m;
+    if (m == 0) return 0;
+    /* PHt = P H_m' (NX x m); S = H_m P H_m' + R */
+    double PHt[NX * NZ + 1], S[NZ * NZ + 1], L[NZ * NZ + 1], K[NX * NZ + 1], nu[NZ + 1];
+    for (int k = 0; k < m; ++k)
+        for (int a = 0; a < NX; ++a) {
+            double s = 0.0;
+            for (int b = 0; b < NU; ++b) s += e->P[a + (size_t)b * NX] * e->H[rows[k] + (size_t)b * NZ];
+            PHt[a + (size_t)k * NX] = s;
+        }
+    for (int k = 0; k < m; ++k)
+        for (int l = 0; l < m; ++l) {
+            double s = (k == l) ? e->z_sigma[rows[k]] * e->z_sigma[rows[k]] : 0.0;
+            for (int b = 0; b < NU; ++b) s += e->H[rows[k] + (size_t)b * NZ] * PHt[b + (size_t)l * NX];
+            S[k + l * m] = s;
+        }
+    memcpy(e->S, S, sizeof(double) * m * m);
+    memcpy(L, S, sizeof(double) * m * m);
+    if (chol(L, m) < 0) return -1;
+    for (int k = 0; k < m; ++k) nu[k] = e->innov[rows[k]];
+    double w[NZ + 1];
+    memcpy(w, nu, sizeof(double) * m);
+    chol_solve(L, m, w);
+    for (int k = 0; k < m; ++k) e->nis += nu[k] * w[k];
+    /* K = PHt S^-1, row by row */
+    for (int a = 0; a < NX; ++a) {
+        double r[NZ + 1];
+        for (int k = 0; k < m; ++k) r[k] = PHt[a + (size_t)k * NX];
+        chol_solve(L, m, r);
+        for (int k = 0; k < m; ++k) K[a + (size_t)k * NX] = r[k];
+    }
+    for (int a = 0; a < NX; ++a) {
+        double dx = 0.0;
+        for (int k = 0; k < m; ++k) dx += K[a + (size_t)k * NX] * nu[k];
+        if (a < NU) chi_u[a] += dx;
+        else for (int i = 0; i < NU; ++i) if (VEL_INDEX[i] == a) e->xv[i] += dx;
+    }
+    /* Joseph form: P <- (I - K H) P (I - K H)' + K R K' */
+    double IKH[NX * NX + 1], T[NX * NX + 1];
+    for (int a = 0; a < NX; ++a)
+        for (int b = 0; b < NX; ++b) {
+            double s = (a == b) ? 1.0 : 0.0;
+            if (b < NU)
+                for (int k = 0; k < m; ++k) s -= K[a + (size_t)k * NX] * e->H[rows[k] + (size_t)b * NZ];
+            IKH[a + (size_t)b * NX] = s;
+        }
+    for (int a = 0; a < NX; ++a)
+        for (int b = 0; b < NX; ++b) {
+            double s = 0.0;
+            for (int k = 0; k < NX; ++k) s += IKH[a + (size_t)k * NX] * e->P[k + (size_t)b * NX];
+            T[a + (size_t)b * NX] = s;
+        }
+    for (int a = 0; a < NX; ++a)
+        for (int b = 0; b <= a; ++b) {
+            double s = 0.0;
+            for (int k = 0; k < NX; ++k) s += T[a + (size_t)k * NX] * IKH[b + (size_t)k * NX];
+            for (int k = 0; k < m; ++k) {
+                double r2 = e->z_sigma[rows[k]] * e->z_sigma[rows[k]];
+                s += K[a + (size_t)k * NX] * r2 * K[b + (size_t)k * NX];
+            }
+            e->P[a + (size_t)b * NX] = s;
+            e->P[b + (size_t)a * NX] = s;
+        }
+    /* which groups this correction informed */
+    for (int k = 0; k < m; ++k)
+        for (int b = 0; b < NU; ++b)
+            if (e->H[rows[k] + (size_t)b * NZ] != 0.0) e->last_info[GROUP_OF[b]] = t;
+    return 0;
+}
+
 /* ------------------------------------------------------------------ the Controller object */
 
 typedef struct {
@@ -623,6 +838,7 @@ typedef struct {
     /* work */
     double wZ[NQ * NQ + 1], wZn[MAXR * NQ + 1], wG[MAXR * NQ + 1], wV[NQ * NQ + 1];
     double wbt[MAXR + 1], wxs[NQ + 1], wv[2 * NQ + 2], was[NQ + 1];
+    Estimator est;
 } ControllerObject;
 
 static void profile_eval(const ControllerObject* c, int i, double t, double* v, double* dv) {
@@ -638,8 +854,12 @@ static void profile_eval(const ControllerObject* c, int i, double t, double* v, 
         break;
     }
     case PROF_TABLE: {
-        const double* T = c->tab + 2 * c->tab_off[i];
         int n = c->tab_len[i];
+        if (n < 2 || c->tab_off[i] < 0 || c->tab_off[i] + n > TAB_MAX) {  /* never read past */
+            *v = NAN; *dv = NAN;
+            break;
+        }
+        const double* T = c->tab + 2 * c->tab_off[i];
         if (t <= T[0]) { *v = T[1]; *dv = 0.0; }
         else if (t >= T[2 * (n - 1)]) { *v = T[2 * n - 1]; *dv = 0.0; }
         else {
@@ -688,7 +908,11 @@ static void setpoints(ControllerObject* c, double t) {
             if (!(c->weight[i] > 0.0)) a = 0;
             c->active[i] = a;
             double target = a < 0 ? lo : hi;
-            c->b[i] = a != 0 ? c->gain[i] * (target - y) + ff : 0.0;
+            /* the feed-forward only resists the environment pushing y through its bound: a
+             * person walking away must be let go, or the row would hold y at the bound and
+             * never release */
+            double ffi = a < 0 ? fmax(ff, 0.0) : fmin(ff, 0.0);
+            c->b[i] = a != 0 ? c->gain[i] * (target - y) + ffi : 0.0;
             c->yd[i] = a != 0 ? target : NAN;
             if (c->solver == SOLVER_PINV && a == 0) c->w_eff[i] = 0.0;
             break;
@@ -741,9 +965,15 @@ static int qp_level(ControllerObject* c, int l, const double* xprev, double* x,
     int rowsel[QP_MAXM + 1];
     int d = 0;
     for (int r = 0; r < NY; ++r)
-        if (c->kind[r] != ROW_INEQ && c->kind[r] != ROW_NONE && c->level[r] < l) rowsel[d++] = r;
+        if (c->kind[r] != ROW_INEQ && c->kind[r] != ROW_NONE && c->level[r] < l) {
+            if (d >= QP_MAXM) return -1;
+            rowsel[d++] = r;
+        }
     for (int r = 0; r < NY; ++r)
-        if (c->kind[r] == ROW_INEQ && c->level[r] <= l) rowsel[d++] = r;
+        if (c->kind[r] == ROW_INEQ && c->level[r] <= l) {
+            if (d >= QP_MAXM) return -1;
+            rowsel[d++] = r;
+        }
     int nd = d;
     if (nd != QP_NEQ[l] + QP_NINEQ[l]) return -1;  /* the structure fixed at codegen */
     for (int i = 0; i < nd; ++i) {
@@ -759,12 +989,13 @@ static int qp_level(ControllerObject* c, int l, const double* xprev, double* x,
             double ff = 0.0;
             for (int j = 0; j < NU; ++j) ff += c->B[r + (size_t)j * NY] * c->chi_u_dot[j];
             int on = c->weight[r] > 0.0;
-            lb[i] = (on && isfinite(c->lower[r])) ? c->gain[r] * (c->lower[r] - c->y[r]) + ff : -OSQP_INFTY;
-            ub[i] = (on && isfinite(c->upper[r])) ? c->gain[r] * (c->upper[r] - c->y[r]) + ff : OSQP_INFTY;
+            lb[i] = (on && isfinite(c->lower[r])) ? c->gain[r] * (c->lower[r] - c->y[r]) + fmax(ff, 0.0) : -OSQP_INFTY;
+            ub[i] = (on && isfinite(c->upper[r])) ? c->gain[r] * (c->upper[r] - c->y[r]) + fmin(ff, 0.0) : OSQP_INFTY;
         }
     }
     for (int j = 0; j < n; ++j) {
-        double lo = -c->v_max[j], hi = c->v_max[j];
+        double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -OSQP_INFTY;
+        double hi = c->v_max[j] > 0.0 ? c->v_max[j] : OSQP_INFTY;
         if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
         if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
         if (lo > hi) lo = hi = 0.5 * (lo + hi);
@@ -808,6 +1039,18 @@ static int solve_qp(ControllerObject* c) {
         memcpy(xprev, x, sizeof(double) * NQ);
     }
     memcpy(c->qdot, xprev, sizeof(double) * NQ);
+    for (int i = 0; i < NY; ++i) {  /* the binding inequality rows */
+        if (c->kind[i] != ROW_INEQ) continue;
+        double ax = 0.0, ff = 0.0;
+        for (int j = 0; j < NQ; ++j) ax += c->A[i + (size_t)j * NY] * c->qdot[j];
+        for (int j = 0; j < NU; ++j) ff += c->B[i + (size_t)j * NY] * c->chi_u_dot[j];
+        double lo = c->gain[i] * (c->lower[i] - c->y[i]) + fmax(ff, 0.0);
+        double hi = c->gain[i] * (c->upper[i] - c->y[i]) + fmin(ff, 0.0);
+        double tol = 1e-6 * (1.0 + fabs(ax));
+        c->active[i] = !(c->weight[i] > 0.0) ? 0
+                       : (isfinite(c->lower[i]) && ax <= lo + tol) ? -1
+                       : (isfinite(c->upper[i]) && ax >= hi - tol) ? 1 : 0;
+    }
     for (int l = 0; l < NLEV; ++l) {
         double res = 0.0;
         int rows = 0;
@@ -828,11 +1071,14 @@ static int solve_qp(ControllerObject* c) {
  * control loop moves smoothly: Gauss-Newton then starts within O(dt^2) of the solution), close
  * the loops, evaluate y, A, B, form the setpoints, solve. */
 #define PRED_MAX_STEP 0.05  /* no extrapolation past jumps larger than this (rad or m) */
-static int controller_cycle(ControllerObject* c, double t) {
+static void predict_features(ControllerObject* c) {
     Model* s = &c->m;
     int moved = memcmp(s->q, s->solved_q, sizeof(double) * NQ) != 0
                 || memcmp(c->chi_u, s->solved_u, sizeof(double) * NU) != 0;
-    if (c->have_pred && moved) {
+    if (!c->have_pred) {
+        memcpy(c->f_pred, s->chi_f, sizeof(double) * NF);
+        c->have_pred = 1;
+    } else if (moved) {
         double big = 0.0;
         for (int i = 0; i < NF; ++i) big = fmax(big, fabs(s->chi_f[i] - c->f_pred[i]));
         for (int i = 0; i < NF; ++i) {
@@ -841,8 +1087,84 @@ static int controller_cycle(ControllerObject* c, double t) {
             c->f_pred[i] = x;
         }
     }
+}
+
+/* The velocity-level feature frames absorb, in chain order, their slide along the tangent
+ * (the arc-length feature coordinate) and the estimated contour error; these restart from
+ * zero and the loop stays closed exactly. The frame's origin is appended to the trail. */
+static void absorb_contours(ControllerObject* c) {
+    Model* s = &c->m;
+    Estimator* e = &c->est;
+    for (int k = 0; k < NCONT; ++k) {
+        double* p = s->p + CONT_P[k];
+        double ds = s->chi_f[CONT_ALONG[k]];
+        p[0] += ds * cos(p[2]);
+        p[1] += ds * sin(p[2]);
+        s->chi_f[CONT_ALONG[k]] = 0.0;
+        for (int a = 0; a < CONT_NABS[k]; ++a) {
+            int u = CONT_ABS_U[k][a];
+            double v = c->chi_u[u];
+            if (CONT_ABS_KIND[k][a] == 0) { p[0] += v * cos(p[2]); p[1] += v * sin(p[2]); }
+            else if (CONT_ABS_KIND[k][a] == 1) { p[0] -= v * sin(p[2]); p[1] += v * cos(p[2]); }
+            else p[2] += v;
+            c->chi_u[u] = 0.0;
+        }
+        e->s_total[k] += ds;
+        if (k == 0 && (e->trail_n == 0 || fabs(e->s_total[0] - e->trail_last) >= e->trail_ds)
+            && e->trail_n < TRAIL_MAX) {
+            double* row = e->trail + 4 * e->trail_n++;
+            row[0] = e->s_total[0]; row[1] = p[0]; row[2] = p[1]; row[3] = p[2];
+            e->trail_last = e->s_total[0];
+        }
+    }
+    /* the closure holds as before: mark it solved for the new (p, chi_u) */
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
-    if (close_loops(s) < 0) { c->have_pred = 0; return -1; }
+    memcpy(s->solved_u, s->chi_u, sizeof(double) * NU);
+    memcpy(s->solved_p, s->p, sizeof(double) * NP);
+}
+
+/* Predict, correct, re-close the loops, absorb the contour frames. */
+static int estimate_cycle(ControllerObject* c, const double* z, double t) {
+    Estimator* e = &c->est;
+    Model* s = &c->m;
+    if (!e->enabled) return 0;
+    if (!e->have_t) {
+        for (int g = 0; g < NGROUPS; ++g) e->last_info[g] = t;
+        e->t_prev = t;
+        e->have_t = 1;
+    }
+    double dt = t - e->t_prev;
+    e->t_prev = t;
+    est_predict(e, c->chi_u, dt);
+    for (int g = 0; g < NGROUPS; ++g)
+        if (e->reset_after[g] > 0.0 && t - e->last_info[g] > e->reset_after[g]) {
+            est_prior(e, c->chi_u, g);
+            e->last_info[g] = t;
+            e->resets++;
+        }
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    if (close_loops(s) < 0) return -1;
+    set_args(s);
+    s->res[0] = e->zhat;
+    if (contour_following_z(s->arg, s->res, s->iw, s->w, 0) != 0) goto fail;
+    s->res[0] = e->H;
+    if (contour_following_Hu(s->arg, s->res, s->iw, s->w, 0) != 0) goto fail;
+    if (est_correct(e, c->chi_u, z, t) < 0) e->n_used = -1;  /* S singular: prediction only */
+    for (int i = 0; i < NU; ++i)
+        if (VEL_INDEX[i] >= 0) c->chi_u_dot[i] = e->xv[i];
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    if (close_loops(s) < 0) return -1;
+    absorb_contours(c);
+    return 0;
+fail:
+    PyErr_SetString(PyExc_RuntimeError, "generated function failed");
+    return -1;
+}
+
+static int controller_cycle(ControllerObject* c, double t) {
+    Model* s = &c->m;
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    if (close_loops(s) < 0) return -1;
     set_args(s);
     s->res[0] = c->y;
     s->res[1] = c->A;
@@ -850,10 +1172,6 @@ static int controller_cycle(ControllerObject* c, double t) {
     if (contour_following_yAB(s->arg, s->res, s->iw, s->w, 0) != 0) {
         PyErr_SetString(PyExc_RuntimeError, "generated function failed");
         return -1;
-    }
-    if (!c->have_pred || moved) {
-        if (!c->have_pred) memcpy(c->f_pred, s->chi_f, sizeof(double) * NF);
-        c->have_pred = 1;
     }
     c->t = t;
     setpoints(c, t);
@@ -902,7 +1220,6 @@ static PyObject* Controller_step(ControllerObject* c, PyObject* const* args, Py_
         }
         Py_DECREF(za);
     }
-    (void)z;
     double t = PyFloat_AsDouble(args[2]);
     if (t == -1.0 && PyErr_Occurred()) {
         PyErr_Clear();
@@ -910,7 +1227,11 @@ static PyObject* Controller_step(ControllerObject* c, PyObject* const* args, Py_
         return NULL;
     }
     if (!isfinite(t)) { PyErr_SetString(InputError, "t is not finite"); return NULL; }
-    if (controller_cycle(c, t) < 0) {
+    predict_features(c);
+    if (estimate_cycle(c, z, t) < 0 || controller_cycle(c, t) < 0) {
+        if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);  /* last solution */
+        c->m.solved = 0;
+        c->have_pred = 0;
         if (!PyErr_ExceptionMatches(LoopClosureError)) return NULL;
         PyErr_Clear();  /* a cycle that cannot close the loops commands the safe velocity */
         c->status = STATUS_CLOSURE_FAILED;
@@ -931,6 +1252,15 @@ static PyObject* Controller_reset(ControllerObject* c, PyObject* const* args, Py
     c->have_pred = 0;
     c->steps = 0;
     c->status = STATUS_OK;
+    est_prior(&c->est, c->chi_u, -1);
+    for (int i = 0; i < NU; ++i) c->chi_u_dot[i] = 0.0;
+    c->est.have_t = 0;
+    c->est.n_used = 0;
+    c->est.resets = 0;
+    c->est.nis = 0.0;
+    c->est.trail_n = 0;
+    for (int k = 0; k < NCONT + 1; ++k) c->est.s_total[k] = 0.0;
+    for (int i = 0; i < NZ; ++i) { c->est.used[i] = 0; c->est.innov[i] = NAN; }
     memcpy(c->m.chi_u, c->chi_u, sizeof(double) * NU);
     if (close_loops(&c->m) < 0) return NULL;
     Py_RETURN_NONE;
@@ -948,6 +1278,9 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
         {"tab", c->tab, 2 * TAB_MAX}, {"wq", c->wq, NQ}, {"q_lo", c->q_lo, NQ},
         {"q_hi", c->q_hi, NQ}, {"v_max", c->v_max, NQ}, {"chi_u", c->chi_u, NU},
         {"chi_u_dot", c->chi_u_dot, NU}, {"p", c->m.p, NP},
+        {"u_mean0", c->est.mean0, NU}, {"u_sigma0", c->est.sigma0, NU}, {"u_qn", c->est.qn, NU},
+        {"reset_after", c->est.reset_after, NGROUPS}, {"z_sigma", c->est.z_sigma, NZ},
+        {"z_gate", c->est.z_gate, NZ}, {"P", c->est.P, NX * NX},
     };
     struct { const char* name; int* dst; int n; } ints[] = {
         {"kind", c->kind, NY}, {"level", c->level, NY}, {"prof", c->prof, NY},
@@ -958,9 +1291,11 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
         PyArrayObject* a = (PyArrayObject*)PyArray_FROMANY(args[1], NPY_DOUBLE, 1, 1, NPY_ARRAY_CARRAY);
         if (a == NULL) return NULL;
         Py_ssize_t len = PyArray_DIM(a, 0);
-        if (len > dbl[k].n) {
+        int exact = strcmp(key, "tab") != 0;
+        if (len > dbl[k].n || (exact && len != dbl[k].n && dbl[k].n > 0)) {
             Py_DECREF(a);
-            return PyErr_Format(InputError, "%s: at most %d values, got %zd", key, dbl[k].n, len);
+            return PyErr_Format(InputError, "%s: expected %s%d values, got %zd", key,
+                                exact ? "" : "at most ", dbl[k].n, len);
         }
         for (Py_ssize_t i = 0; i < len; ++i) {
             double v = ((double*)PyArray_DATA(a))[i];
@@ -969,6 +1304,8 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
         memcpy(dbl[k].dst, PyArray_DATA(a), sizeof(double) * len);
         Py_DECREF(a);
         if (strcmp(key, "p") == 0) c->m.solved = 0;
+        if (strcmp(key, "chi_u_dot") == 0)  /* the estimator's rates too */
+            for (int i = 0; i < NU; ++i) if (VEL_INDEX[i] >= 0) c->est.xv[i] = c->chi_u_dot[i];
         Py_RETURN_NONE;
     }
     for (size_t k = 0; k < sizeof ints / sizeof ints[0]; ++k) {
@@ -976,19 +1313,22 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
         PyArrayObject* a = (PyArrayObject*)PyArray_FROMANY(args[1], NPY_INT, 1, 1, NPY_ARRAY_CARRAY);
         if (a == NULL) return NULL;
         Py_ssize_t len = PyArray_DIM(a, 0);
-        if (len > ints[k].n) {
+        if (len != ints[k].n) {
             Py_DECREF(a);
-            return PyErr_Format(InputError, "%s: at most %d values, got %zd", key, ints[k].n, len);
+            return PyErr_Format(InputError, "%s: expected %d values, got %zd", key, ints[k].n, len);
         }
         memcpy(ints[k].dst, PyArray_DATA(a), sizeof(int) * len);
         Py_DECREF(a);
         Py_RETURN_NONE;
     }
-    if (strcmp(key, "scalars") == 0) {  /* lam_max, eps_sigma, limit_gain, qp_reg, safe_last */
-        double v[5];
-        if (read_vec(args[1], v, 5, "scalars") < 0) return NULL;
+    if (strcmp(key, "scalars") == 0) {
+        /* lam_max, eps_sigma, limit_gain, qp_reg, safe_last, estimation on, trail spacing */
+        double v[7];
+        if (read_vec(args[1], v, 7, "scalars") < 0) return NULL;
         c->lam_max = v[0]; c->eps_sigma = v[1]; c->limit_gain = v[2]; c->qp_reg = v[3];
         c->safe_last = v[4] != 0.0;
+        c->est.enabled = v[5] != 0.0;
+        c->est.trail_ds = v[6];
         Py_RETURN_NONE;
     }
     return PyErr_Format(PyExc_KeyError, "unknown controller setting '%s'", key);
@@ -996,7 +1336,11 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
 
 static PyObject* ivec(const int* v, int n) {
     PyObject* l = PyList_New(n);
-    for (int i = 0; l && i < n; ++i) PyList_SET_ITEM(l, i, PyLong_FromLong(v[i]));
+    for (int i = 0; l && i < n; ++i) {
+        PyObject* x = PyLong_FromLong(v[i]);
+        if (x == NULL) { Py_DECREF(l); return NULL; }
+        PyList_SET_ITEM(l, i, x);
+    }
     return l;
 }
 
@@ -1031,7 +1375,43 @@ static PyObject* Controller_raw_diagnostics(ControllerObject* c, PyObject* Py_UN
     };
     for (size_t k = 0; k < sizeof items / sizeof items[0]; ++k) {
         if (items[k].v == NULL || PyDict_SetItemString(d, items[k].k, items[k].v) < 0) {
-            Py_XDECREF(items[k].v);
+            for (size_t j = k; j < sizeof items / sizeof items[0]; ++j) Py_XDECREF(items[j].v);
+            Py_DECREF(d);
+            return NULL;
+        }
+        Py_DECREF(items[k].v);
+    }
+    return d;
+}
+
+static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSED(ignored)) {
+    Estimator* e = &c->est;
+    PyObject* d = PyDict_New();
+    if (d == NULL) return NULL;
+    PyObject* P = new_mat(NX, NX);
+    if (P) memcpy(PyArray_DATA((PyArrayObject*)P), e->P, sizeof(double) * NX * NX);
+    int m = e->n_used > 0 ? e->n_used : 0;
+    PyObject* S = new_mat(m, m);
+    if (S && m) memcpy(PyArray_DATA((PyArrayObject*)S), e->S, sizeof(double) * m * m);
+    double xv[NU + 1];
+    for (int i = 0; i < NU; ++i) xv[i] = VEL_INDEX[i] >= 0 ? e->xv[i] : 0.0;
+    npy_intp td[2] = {e->trail_n, 4};
+    PyObject* trail = PyArray_SimpleNew(2, td, NPY_DOUBLE);
+    if (trail && e->trail_n) memcpy(PyArray_DATA((PyArrayObject*)trail), e->trail, sizeof(double) * 4 * e->trail_n);
+    struct { const char* k; PyObject* v; } items[] = {
+        {"chi_u", get_vec(c->chi_u, NU)}, {"chi_u_dot", get_vec(xv, NU)}, {"P", P},
+        {"z_hat", get_vec(e->zhat, NZ)}, {"H_u", NULL}, {"innovation", get_vec(e->innov, NZ)},
+        {"S", S}, {"nis", PyFloat_FromDouble(e->nis)}, {"used", ivec(e->used, NZ)},
+        {"n_used", PyLong_FromLong(e->n_used)}, {"resets", PyLong_FromLong(e->resets)},
+        {"s_total", get_vec(e->s_total, NCONT)}, {"trail", trail},
+        {"p", get_vec(c->m.p, NP)}, {"enabled", PyBool_FromLong(e->enabled)},
+    };
+    PyObject* H = new_mat(NZ, NU);
+    if (H) memcpy(PyArray_DATA((PyArrayObject*)H), e->H, sizeof(double) * NZ * NU);
+    items[4].v = H;
+    for (size_t k = 0; k < sizeof items / sizeof items[0]; ++k) {
+        if (items[k].v == NULL || PyDict_SetItemString(d, items[k].k, items[k].v) < 0) {
+            for (size_t j = k; j < sizeof items / sizeof items[0]; ++j) Py_XDECREF(items[j].v);
             Py_DECREF(d);
             return NULL;
         }
@@ -1049,6 +1429,8 @@ static PyMethodDef Controller_methods[] = {
      "_set(name, values): configuration (use itascc.Controller's methods)"},
     {"_diagnostics", (PyCFunction)Controller_raw_diagnostics, METH_NOARGS,
      "the last cycle's internals as a dict"},
+    {"_estimate", (PyCFunction)Controller_raw_estimate, METH_NOARGS,
+     "the estimator's state and last correction as a dict"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1068,6 +1450,11 @@ static PyObject* Controller_new(PyTypeObject* type, PyObject* args, PyObject* kw
     for (int i = 0; i < NY; ++i) { c->lower[i] = -INFINITY; c->upper[i] = INFINITY; c->level[i] = 0; }
     c->lam_max = 0.05; c->eps_sigma = 0.02; c->limit_gain = 5.0; c->qp_reg = 1e-6;
     c->qp_failed_level = -1;
+    c->est.enabled = 1;
+    c->est.trail_ds = 1e-3;
+    for (int i = 0; i < NU; ++i) c->est.sigma0[i] = 1.0;
+    for (int i = 0; i < NZ; ++i) { c->est.z_sigma[i] = 1.0; c->est.z_gate[i] = 3.5; }
+    est_prior(&c->est, c->chi_u, -1);
     c->scale = 1.0;
     return (PyObject*)c;
 }
@@ -1096,22 +1483,37 @@ static PyObject* py_solve_levels(PyObject* self, PyObject* args) {
     PyArrayObject* wq = (PyArrayObject*)PyArray_FROMANY(owq, NPY_DOUBLE, 1, 1, NPY_ARRAY_CARRAY);
     PyObject* out = NULL;
     if (A && b && lev && w && wq) {
-        int rows = (int)PyArray_DIM(A, 0), n = (int)PyArray_DIM(A, 1);
-        if (PyArray_DIM(b, 0) != rows || PyArray_DIM(lev, 0) != rows || PyArray_DIM(w, 0) != rows
-            || PyArray_DIM(wq, 0) != n) {
+        npy_intp rows_ = PyArray_DIM(A, 0), n_ = PyArray_DIM(A, 1);
+        if (rows_ > 4096 || n_ > 512 || rows_ < 1 || n_ < 1)
+            PyErr_SetString(InputError, "solve_levels: 1 to 4096 rows and 1 to 512 columns");
+        else if (PyArray_DIM(b, 0) != rows_ || PyArray_DIM(lev, 0) != rows_
+                 || PyArray_DIM(w, 0) != rows_ || PyArray_DIM(wq, 0) != n_)
             PyErr_SetString(InputError, "solve_levels: inconsistent shapes");
-        } else {
-            int nlev = 0;
-            for (int i = 0; i < rows; ++i) nlev = ((int*)PyArray_DATA(lev))[i] + 1 > nlev ? ((int*)PyArray_DATA(lev))[i] + 1 : nlev;
-            int mr = rows > n ? rows : n;
-            double* buf = PyMem_Calloc((size_t)(4 * n * n + 2 * mr * n + mr + 5 * n + 4), sizeof(double));
-            LevelDiag* diag = PyMem_Calloc((size_t)(nlev + 1), sizeof(LevelDiag));
+        int rows = (int)rows_, n = (int)n_, nlev = 0;
+        for (int i = 0; !PyErr_Occurred() && i < rows; ++i) {
+            int lv = ((int*)PyArray_DATA(lev))[i];
+            if (lv >= rows) PyErr_SetString(InputError, "solve_levels: levels count from 0, fewer than the rows");
+            else if (lv + 1 > nlev) nlev = lv + 1;
+        }
+        for (int j = 0; !PyErr_Occurred() && j < n; ++j)
+            if (!(((double*)PyArray_DATA(wq))[j] > 0.0))
+                PyErr_SetString(InputError, "solve_levels: joint weights must be > 0");
+        if (!PyErr_Occurred()) {
+            size_t nn = (size_t)n, mr = (size_t)(rows > n ? rows : n);
+            double* buf = PyMem_Calloc(4 * nn * nn + 2 * mr * nn + mr + 5 * nn + 4, sizeof(double));
+            LevelDiag* diag = PyMem_Calloc((size_t)nlev + 1, sizeof(LevelDiag));
             out = new_vec(n);
             if (buf && diag && out) {
-                LevelWork ws = {buf, buf + n * n, buf + n * n + mr * n, buf + n * n + 2 * mr * n,
-                                buf + 2 * n * n + 2 * mr * n, buf + 2 * n * n + 2 * mr * n + mr,
-                                buf + 2 * n * n + 2 * mr * n + mr + n,
-                                buf + 2 * n * n + 2 * mr * n + mr + 3 * n + 2};
+                double* p = buf;
+                LevelWork ws;
+                ws.Z = p; p += nn * nn;
+                ws.Znew = p; p += mr * nn;
+                ws.G = p; p += mr * nn;
+                ws.V = p; p += nn * nn;
+                ws.bt = p; p += mr;
+                ws.xs = p; p += nn;
+                ws.v = p; p += 2 * nn + 2;
+                ws.as = p;
                 solve_levels((double*)PyArray_DATA(A), rows, rows, n, (double*)PyArray_DATA(b),
                              (int*)PyArray_DATA(lev), (double*)PyArray_DATA(w), nlev,
                              (double*)PyArray_DATA(wq), lam_max, eps,

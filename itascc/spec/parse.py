@@ -242,8 +242,8 @@ def _uncertainty(node: YNode | None) -> list[UncertaintyGroup]:
     for name, gn in m.items():
         _key_ident(m, name, "uncertainty group")
         g = gn.as_map()
-        g.check_keys(("coords", "model", "mean0", "sigma0", "process_noise", "external"),
-                     required=("coords",))
+        g.check_keys(("coords", "model", "mean0", "sigma0", "process_noise", "external",
+                      "reset_after"), required=("coords",))
         cn = g.req("coords")
         coords = tuple(_ident(c, "uncertainty coordinate") for c in cn.as_seq())
         if not coords:
@@ -269,9 +269,10 @@ def _uncertainty(node: YNode | None) -> list[UncertaintyGroup]:
             return tuple(vals)
 
         ext = g.req("external").as_bool() if "external" in g else False
+        reset = _positive(g.req("reset_after"), "reset_after") if "reset_after" in g else None
         out.append(UncertaintyGroup(name, coords, model, vec("mean0", 0.0, nonneg=False),
                                     vec("sigma0", 1.0, nonneg=True),
-                                    vec("process_noise", 0.0, nonneg=True), ext, g.loc))
+                                    vec("process_noise", 0.0, nonneg=True), ext, g.loc, reset))
     return out
 
 
@@ -472,9 +473,10 @@ def _measurements(node: YNode | None) -> list[Measurement]:
     for name, mn in m.items():
         _key_ident(m, name, "measurement name")
         mm = mn.as_map()
-        mm.check_keys(("expr", "sigma"), required=("expr", "sigma"))
+        mm.check_keys(("expr", "sigma", "gate"), required=("expr", "sigma"))
+        gate = _positive(mm.req("gate"), "a gate") if "gate" in mm else 3.5
         out.append(Measurement(name, _expr(mm.req("expr"), f"measurement {name}"),
-                               _positive(mm.req("sigma"), "a noise level"), mm.loc))
+                               _positive(mm.req("sigma"), "a noise level"), mm.loc, gate))
     return out
 
 
@@ -597,6 +599,22 @@ def parse_spec(path: Path | str) -> TaskSpec:
         if ncontour > 1:
             raise SpecError(f"loops.{lp.name}: at most one contour motion per loop",
                             location=lp.loc)
+        if ncontour:
+            chain = lp.sub[0].motions
+            k = next(i for i, mo in enumerate(chain) if mo.kind == "contour")
+            amount = chain[k].amount.ast
+            if not (isinstance(amount, ex.Name) and amount.name in own):
+                raise SpecError(f"loops.{lp.name}: the contour's amount is the arc length, one "
+                                "of the loop's feature coordinates", location=chain[k].loc,
+                                choices=sorted(own))
+            for mo in chain[k + 1:]:  # absorbed into the contour state each cycle
+                a = mo.amount.ast
+                if mo.kind not in ("tx", "ty", "rz") or not (isinstance(a, ex.Name)
+                                                              and a.name in unc):
+                    raise SpecError(f"loops.{lp.name}: after a contour motion only tx, ty or rz "
+                                    "by an uncertainty coordinate may follow (the estimated "
+                                    "contour error is absorbed into the contour state)",
+                                    location=mo.loc, value=mo.kind, choices=("tx", "ty", "rz"))
         if len(lp.features) != 6:
             raise SpecError(f"loops.{lp.name}: a loop needs exactly 6 feature coordinates "
                             f"(minimal: they parametrise the relative pose o1 -> o2); got "

@@ -86,9 +86,10 @@ class UncertaintyGroup:
     model: str
     mean0: tuple[float, ...]
     sigma0: tuple[float, ...]
-    process_noise: tuple[float, ...]
-    external: bool
+    process_noise: tuple[float, ...]  # random-walk intensity: of the value (constant) or of
+    external: bool                    # its rate (constant_velocity), units per sqrt(s)
     loc: Location
+    reset_after: float | None = None  # s without an informative measurement: back to the prior
 
 
 @dataclass(frozen=True)
@@ -172,6 +173,7 @@ class Measurement:
     expr: Expr
     sigma: float
     loc: Location
+    gate: float = 3.5  # Mahalanobis gate in standard deviations of the innovation
 
 
 @dataclass(frozen=True)
