@@ -134,20 +134,34 @@ class PythonReference:
 def bench_step(res: itascc.CompileResult, n: int) -> list[tuple[str, float, float | None]]:
     task = itascc.load(res.path)
     qs = trajectory(task.q_nominal, n)
-    z = np.full(task.dims["n_z"], np.nan)
+    none = np.full(task.dims["n_z"], np.nan)
+    # measurements as the sensors would give them (laser distance and camera tangent absent)
+    rng = np.random.default_rng(0)
+    zs = np.array([task.measurements(q, task.chi_u0) for q in qs[:: max(n // 200, 1)]])
+    zs = zs + 0.001 * rng.standard_normal(zs.shape)
+    zs[:, [2, 5]] = np.nan
     out = []
     for solver in ("pinv", "qp"):
-        step = task.controller(solver).step
-        t_moving = best_per_call(lambda k, step=step: step(qs[k], z, 0.002 * k), n)
-        t_fixed = best_per_call(lambda k, step=step: step(qs[0], z, 0.0), n)
-        out.append((f"{solver}, moving q", t_moving, None))
-        out.append((f"{solver}, fixed q", t_fixed, None))
+        ctrl = task.controller(solver)
+        ctrl.set_estimation(False)
+        step = ctrl.step
+        t_moving = best_per_call(lambda k, step=step: step(qs[k], none, 0.002 * k), n)
+        t_fixed = best_per_call(lambda k, step=step: step(qs[0], none, 0.0), n)
+        out.append((f"{solver}, control only, moving q", t_moving, None))
+        out.append((f"{solver}, control only, fixed q", t_fixed, None))
+        ctrl = task.controller(solver)
+        step = ctrl.step
+        t_cycle = best_per_call(
+            lambda k, step=step: step(qs[k], zs[k % len(zs)], 0.002 * k), n)
+        out.append((f"{solver}, whole cycle: EKF (4 of 6 z) + model update + control",
+                    t_cycle, None))
     ref = PythonReference(res, task)
     m = max(n // 20, 50)
     t_ref = best_per_call(lambda k: ref.step(qs[k], 0.002 * k), m)
     ctrl = task.controller("pinv")
+    ctrl.set_estimation(False)
     ctrl.reset(qs[0])
-    check = [np.max(np.abs(ctrl.step(qs[k], z, 0.002 * k) - ref.step(qs[k], 0.002 * k)))
+    check = [np.max(np.abs(ctrl.step(qs[k], none, 0.002 * k) - ref.step(qs[k], 0.002 * k)))
              for k in range(50)]
     out[0] = (out[0][0], out[0][1], t_ref)
     out.append((f"(generated pinv vs reference: max |qdot difference| {max(check):.1e} rad/s)",
