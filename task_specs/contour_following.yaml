@@ -53,6 +53,7 @@ uncertainty:
     coords: [h_u, alpha_u, beta_u]
     model: constant
     sigma0: [0.003, 0.02, 0.02]
+    reset_after: 0.5       # no laser distance for 0.5 s: back to zero, as the paper does
   person:                  # closest person's position on the floor, world frame
     coords: [x_p, y_p]
     model: constant_velocity

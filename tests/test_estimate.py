@@ -312,3 +312,44 @@ def test_contour_frame_reproduces_a_known_contour(tasks, case):
     k = k[np.isfinite(k)]
     expected = -1.0 / rho if case == "circle" else 0.0
     assert np.median(k) == pytest.approx(expected, abs=1.5)
+
+
+def test_external_estimate_weighs_by_its_own_covariance(tasks):
+    """z4, z5 come from the people tracker with its covariance each cycle: a confident
+    tracker moves the person estimate further than an unsure one."""
+    t = tasks["contour_following"]
+    ix = t.index("chi_u", "x_p")
+    moved = {}
+    for sigma in (0.01, 1.0):
+        ctrl = t.controller("pinv")
+        ctrl.set_measurement_sigma("z4", sigma)
+        ctrl.set_measurement_sigma("z5", sigma)
+        z = np.full(6, np.nan)
+        z[3], z[4] = t.chi_u0[ix] + 0.3, t.chi_u0[ix + 1]
+        ctrl.step(t.q_nominal, z, 0.0)
+        e = ctrl.estimate()
+        assert e["used_names"] == ["z4", "z5"]
+        moved[sigma] = e["chi_u"][ix] - t.chi_u0[ix]
+    prior = t.manifest["uncertainty"][2]["sigma0"][0] ** 2
+    assert moved[0.01] == pytest.approx(0.3 * prior / (prior + 0.01 ** 2), rel=1e-9)
+    assert moved[1.0] == pytest.approx(0.3 * prior / (prior + 1.0), rel=1e-9)
+    with pytest.raises(itascc.InputError, match="no measurement named 'z9'"):
+        ctrl.set_measurement_sigma("z9", 1.0)
+
+
+def test_front_plane_returns_to_zero_without_the_laser(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    ih = t.index("chi_u", "h_u")
+    q = t.q_nominal
+    z = np.full(6, np.nan)
+    z6 = t.measurements(q, t.chi_u0)[5]
+    for k in range(50):  # the laser says the plane is 2 mm off
+        z[5] = z6 - 0.002
+        ctrl.step(q, z, k * DT)
+    assert abs(ctrl.estimate()["chi_u"][ih]) > 1e-3
+    z[5] = np.nan
+    for k in range(50, 50 + int(0.6 / DT)):
+        ctrl.step(q, z, k * DT)
+    e = ctrl.estimate()
+    assert e["resets"] >= 1 and e["chi_u"][ih] == 0.0

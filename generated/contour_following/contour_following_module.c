@@ -31,7 +31,7 @@
 #define GN_ACCEPT 1e-08
 #define GN_MAX_ITER 30
 
-static const char SPEC_HASH[] = "e3d169457752892b1f442d328bcef23864aacaa449fa7b5c1af0ad366fcd65e5";
+static const char SPEC_HASH[] = "20358eec28445d1b0d02bb969ab9d095cde9153bcaf6b122af5ddce2c8265a47";
 static const char ITASCC_VERSION[] = "0.1.0";
 static const char* const LOOP_NAMES[NLOOPS] = { "a", "b", "c", "d" };
 static const int LOOP_ROW0[NLOOPS] = { 0, 6, 12, 18 };
