@@ -179,8 +179,11 @@ def _estimator_layout(m) -> dict:
                  "absorb": c.absorb, "kinds": [kinds[k] for k, _ in c.absorb],
                  "us": [m.u_names.index(n) for _, n in c.absorb]} for c in m.contours]
     for c in contours:
-        if len(c["absorb"]) > 4:
-            raise CodegenError("a contour motion absorbs at most 4 motions")
+        if len(c["absorb"]) > 3:
+            raise CodegenError("a contour motion absorbs at most 3 motions")
+    if m.dims["n_u"] + n_v > 64 or m.dims["n_z"] > 64:
+        raise CodegenError("the estimator holds at most 64 states and 64 measurements "
+                           f"(this task: {m.dims['n_u'] + n_v} and {m.dims['n_z']})")
     return {"n_x": m.dims["n_u"] + n_v, "n_groups": max(len(m.spec.uncertainty), 1),
             "vel_index": vel, "group_of": group_of, "contours": contours}
 

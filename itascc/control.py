@@ -82,18 +82,18 @@ class Controller:
                                   1.0 if ctl["safe_command"] == "last" else 0.0, 1.0, 1e-3])
         self._impl._set("scalars", self._scalars)
         groups = mf["uncertainty"]
-        self._impl._set("u_mean0", np.array([v for g in groups for v in g["mean0"]] or [0.0]))
-        self._impl._set("u_sigma0", np.array([v for g in groups for v in g["sigma0"]] or [1.0]))
-        self._impl._set("u_qn", np.array([v for g in groups for v in g["process_noise"]]
-                                         or [0.0]))
+        self._impl._set("u_mean0", np.array([v for g in groups for v in g["mean0"]], float))
+        self._impl._set("u_sigma0", np.array([v for g in groups for v in g["sigma0"]], float))
+        self._impl._set("u_qn", np.array([v for g in groups for v in g["process_noise"]], float))
+        # one entry a group (the C side keeps one even for a task without uncertainty)
         self._impl._set("reset_after", np.array([g["reset_after"] or 0.0 for g in groups]
                                                 or [0.0]))
         self.z_names: list[str] = task.names["z"]
-        self.z_sigma = np.array([z["sigma"] for z in mf["measurements"]] or [1.0])
+        self.z_sigma = np.array([z["sigma"] for z in mf["measurements"]], float)
         self._impl._set("z_sigma", self.z_sigma)
-        self._impl._set("z_gate", np.array([z["gate"] for z in mf["measurements"]] or [3.5]))
-        self.set_uncertainty(task.chi_u0, np.zeros(task.dims["n_u"]))
+        self._impl._set("z_gate", np.array([z["gate"] for z in mf["measurements"]], float))
         self._impl._set("p", task.p0)
+        self.reset(task.q_nominal)  # the estimator on its prior, the loops closed
 
     # -------------------------------------------------------------- configuration
 
@@ -257,9 +257,11 @@ class Controller:
         s, x, y, a = (tr[:, k] for k in range(4)) if len(tr) else (np.zeros(0),) * 4
         curv = np.full(len(s), np.nan)
         if len(s) > 2:
-            lo = np.searchsorted(s, s - window / 2)
-            hi = np.minimum(np.searchsorted(s, s + window / 2), len(s) - 1)
-            ok = s[hi] - s[lo] > 0.5 * window
+            # path length along the trail: monotonic even where the frame went back
+            ell = np.r_[0.0, np.cumsum(np.abs(np.diff(s)))]
+            lo = np.searchsorted(ell, ell - window / 2)
+            hi = np.minimum(np.searchsorted(ell, ell + window / 2), len(s) - 1)
+            ok = ell[hi] - ell[lo] > 0.5 * window
             curv[ok] = (a[hi] - a[lo])[ok] / (s[hi] - s[lo])[ok]
         return {"s": s, "x": x, "y": y, "angle": a, "curvature": curv}
 

@@ -100,15 +100,22 @@ class ReferenceEKF:
         H = np.zeros((len(zh), self.nx))
         H[:, :self.nu] = self.task.measurement_jacobian(q, u)
         rows = []
+        self.gated = []
+        self.innov = z - zh
         for i in range(len(z)):
             if np.isnan(z[i]):
                 continue
             s = H[i] @ self.P @ H[i] + self.R[i]
             if (z[i] - zh[i]) ** 2 <= self.gate[i] ** 2 * s:
                 rows.append(i)
+            else:
+                self.gated.append(i)
+        self.nis = 0.0
         if rows:
             Hm, Rm = H[rows], np.diag(self.R[rows])
             S = Hm @ self.P @ Hm.T + Rm
+            nu = z[rows] - zh[rows]
+            self.nis = float(nu @ np.linalg.solve(S, nu))
             K = self.P @ Hm.T @ np.linalg.inv(S)
             self.x = self.x + K @ (z[rows] - zh[rows])
             IKH = np.eye(self.nx) - K @ Hm
@@ -125,16 +132,26 @@ def test_generated_ekf_matches_numpy(tasks, moving_plane, which):
     truth = t.chi_u0 + np.array([0.01, 0.02, -0.015])
     ctrl.reset(circle_q(t, 0))
     ctrl.set_estimation(True)
+    gated = 0
     for k in range(400):
         q = circle_q(t, k)
         z = t.measurements(q, truth) + 0.0005 * rng.standard_normal(1)
         if k % 7 == 3:
             z[:] = np.nan  # missing now and then
+        if k in (200, 201):
+            z += 0.05  # a spike: gated
         ctrl.step(q, z, k * DT)
         ref.step(q, z, k * DT)
         e = ctrl.estimate()
-        np.testing.assert_allclose(e["chi_u"], ref.x[:t.dims["n_u"]], rtol=0, atol=1e-9)
+        nu = t.dims["n_u"]
+        np.testing.assert_allclose(e["chi_u"], ref.x[:nu], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(e["chi_u_dot"][list(ref.iv)], ref.x[nu:], rtol=0, atol=1e-9)
         np.testing.assert_allclose(e["P"], ref.P, rtol=1e-7, atol=1e-12)
+        np.testing.assert_allclose(e["innovation"], ref.innov, rtol=0, atol=1e-9)
+        assert e["nis"] == pytest.approx(ref.nis, rel=1e-6, abs=1e-12)
+        assert [i for i, u in enumerate(e["used"]) if u == 2] == ref.gated
+        gated += len(ref.gated)
+    assert gated == 2
 
 
 def test_plane_recovered_from_a_wrong_guess(tasks):
@@ -353,3 +370,65 @@ def test_front_plane_returns_to_zero_without_the_laser(tasks):
         ctrl.step(q, z, k * DT)
     e = ctrl.estimate()
     assert e["resets"] >= 1 and e["chi_u"][ih] == 0.0
+
+
+def test_switching_the_estimator_off_and_on_does_not_jump(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    ix = t.index("chi_u", "x_p")
+    z = np.full(6, np.nan)
+    z[3], z[4] = t.chi_u0[ix] + 0.02, t.chi_u0[ix + 1]
+    for k in range(100):  # the person walks at 1 m/s ... as the tracker says
+        z[3] += 1.0 * DT
+        ctrl.step(t.q_nominal, z, k * DT)
+    ctrl.set_estimation(False)
+    before = ctrl.estimate()
+    for k in range(100, 1100):  # two seconds off
+        ctrl.step(t.q_nominal, np.full(6, np.nan), k * DT)
+    ctrl.set_estimation(True)
+    ctrl.step(t.q_nominal, np.full(6, np.nan), 1100 * DT)
+    after = ctrl.estimate()
+    assert abs(after["chi_u"][ix] - before["chi_u"][ix]) < 1e-9  # no 2 s of prediction at once
+    assert after["P"][ix, ix] == pytest.approx(before["P"][ix, ix], rel=1e-9)
+
+
+def test_task_without_uncertainty_or_measurements(tmp_path):
+    text = (SPECS / "laser_tracing.yaml").read_text()
+    text = text.replace("task: laser_tracing", "task: no_uncertainty")
+    text = text[:text.index("uncertainty:")] + text[text.index("loops:"):]
+    for m in ("      - {tz: h_u}\n", "      - {rx: alpha_u}\n", "      - {ry: beta_u}\n"):
+        text = text.replace(m, "")
+    text = text[:text.index("measurements:")]
+    t = compile_variant(tmp_path, text, "no_uncertainty")
+    assert t.dims["n_u"] == 0 and t.dims["n_z"] == 0
+    ctrl = t.controller("pinv")
+    qd = ctrl.step(t.q_nominal, [], 0.0)
+    assert np.all(np.isfinite(qd)) and ctrl.estimate()["P"].shape == (0, 0)
+
+
+def test_contour_trail_going_back(tasks):
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    q = t.q_nominal.copy()
+    for rate, n in ((0.01, 400), (-0.01, 400)):
+        ctrl.set_target("y2", rate)
+        for k in range(n):
+            q = q + DT * ctrl.step(q, np.full(6, np.nan), k * DT)
+    c = ctrl.contour()
+    assert len(c["s"]) > 10 and c["s"].max() > c["s"][-1] + 0.003  # it went back
+    assert np.all(np.abs(c["curvature"][np.isfinite(c["curvature"])]) < 1.0)  # a straight edge
+
+
+def test_absorbed_coordinates_are_used_nowhere_else(tmp_path):
+    text = (SPECS / "contour_following.yaml").read_text()
+    bad = text.replace("      - {euler_zxy: [theta_d, phi_d, psi_d]}",
+                       "      - {euler_zxy: [theta_d, phi_d, psi_d]}\n      - {rz: theta_u}")
+    p = tmp_path / "bad.yaml"
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "ur5.urdf").write_text((SPECS / "robots" / "ur5.urdf").read_text())
+    p.write_text(bad)
+    with pytest.raises(itascc.SpecError, match="'theta_u' is absorbed into the contour state"):
+        itascc.parse_spec(p)
+    p.write_text(text.replace("  y4: theta_a ", "  y4: theta_a + theta_u "))
+    with pytest.raises(itascc.SpecError, match="outputs.y4: 'theta_u' is absorbed"):
+        itascc.parse_spec(p)

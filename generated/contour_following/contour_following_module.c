@@ -754,7 +754,10 @@ static int est_correct(Estimator* e, double* chi_u, const double* z, double t) {
         }
     memcpy(e->S, S, sizeof(double) * m * m);
     memcpy(L, S, sizeof(double) * m * m);
-    if (chol(L, m) < 0) return -1;
+    if (chol(L, m) < 0) {
+        for (int k = 0; k < m; ++k) e->used[rows[k]] = 0;  /* nothing applied */
+        return -1;
+    }
     for (int k = 0; k < m; ++k) nu[k] = e->innov[rows[k]];
     double w[NZ + 1];
     memcpy(w, nu, sizeof(double) * m);
@@ -1198,8 +1201,7 @@ static int controller_cycle(ControllerObject* c, double t) {
 static PyObject* Controller_step(ControllerObject* c, PyObject* const* args, Py_ssize_t nargs) {
     if (check_nargs(nargs, 3, "step", "(q, z, t)") < 0) return NULL;
     if (read_vec(args[0], c->m.q, NQ, "q") < 0) return NULL;
-    /* z: NaN marks a measurement absent this cycle; the estimator (not yet in the loop)
-     * is its consumer, so z is only checked for shape and for infinities here */
+    /* z: NaN marks a measurement absent this cycle (no row in the correction) */
     double z[NZ + 1];
     if (NZ > 0 || args[1] != Py_None) {
         PyArrayObject* za = (PyArrayObject*)PyArray_FROMANY(args[1], NPY_DOUBLE, 1, 1, NPY_ARRAY_ALIGNED);
@@ -1306,6 +1308,8 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
         if (strcmp(key, "p") == 0) c->m.solved = 0;
         if (strcmp(key, "chi_u_dot") == 0)  /* the estimator's rates too */
             for (int i = 0; i < NU; ++i) if (VEL_INDEX[i] >= 0) c->est.xv[i] = c->chi_u_dot[i];
+        if (strcmp(key, "u_mean0") == 0 || strcmp(key, "u_sigma0") == 0)
+            est_prior(&c->est, c->chi_u, -1);  /* a new prior restarts the estimate */
         Py_RETURN_NONE;
     }
     for (size_t k = 0; k < sizeof ints / sizeof ints[0]; ++k) {
@@ -1327,7 +1331,9 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
         if (read_vec(args[1], v, 7, "scalars") < 0) return NULL;
         c->lam_max = v[0]; c->eps_sigma = v[1]; c->limit_gain = v[2]; c->qp_reg = v[3];
         c->safe_last = v[4] != 0.0;
-        c->est.enabled = v[5] != 0.0;
+        int on = v[5] != 0.0;
+        if (on && !c->est.enabled) c->est.have_t = 0;  /* no prediction across the time off */
+        c->est.enabled = on;
         c->est.trail_ds = v[6];
         Py_RETURN_NONE;
     }
@@ -1393,8 +1399,8 @@ static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSE
     int m = e->n_used > 0 ? e->n_used : 0;
     PyObject* S = new_mat(m, m);
     if (S && m) memcpy(PyArray_DATA((PyArrayObject*)S), e->S, sizeof(double) * m * m);
-    double xv[NU + 1];
-    for (int i = 0; i < NU; ++i) xv[i] = VEL_INDEX[i] >= 0 ? e->xv[i] : 0.0;
+    double xv[NU + 1];  /* the rates the control law uses: estimated or set */
+    for (int i = 0; i < NU; ++i) xv[i] = VEL_INDEX[i] >= 0 ? e->xv[i] : c->chi_u_dot[i];
     npy_intp td[2] = {e->trail_n, 4};
     PyObject* trail = PyArray_SimpleNew(2, td, NPY_DOUBLE);
     if (trail && e->trail_n) memcpy(PyArray_DATA((PyArrayObject*)trail), e->trail, sizeof(double) * 4 * e->trail_n);

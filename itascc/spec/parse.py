@@ -575,6 +575,7 @@ def parse_spec(path: Path | str) -> TaskSpec:
     for f in frames:
         for mo in f.motions:
             _check_names(mo.amount, unc | consts, f"frames.{f.name}.motion")
+    absorbed: dict[str, tuple[str, Motion]] = {}  # coordinate -> (loop, motion) absorbing it
     for lp in loops:
         own = {n for n, _ in lp.features}
         for key in ("o1", "o2", "f1", "f2"):
@@ -615,6 +616,7 @@ def parse_spec(path: Path | str) -> TaskSpec:
                                     "by an uncertainty coordinate may follow (the estimated "
                                     "contour error is absorbed into the contour state)",
                                     location=mo.loc, value=mo.kind, choices=("tx", "ty", "rz"))
+                absorbed[a.name] = (lp.name, mo)
         if len(lp.features) != 6:
             raise SpecError(f"loops.{lp.name}: a loop needs exactly 6 feature coordinates "
                             f"(minimal: they parametrise the relative pose o1 -> o2); got "
@@ -626,6 +628,22 @@ def parse_spec(path: Path | str) -> TaskSpec:
                                 "but not used in any of the loop's motions", location=lp.loc,
                                 value=fname)
 
+    # an absorbed coordinate restarts from zero each cycle: nothing else may depend on it
+    for name, (lname, mo0) in absorbed.items():
+        uses = [(f"frames.{f.name}", m) for f in frames for m in f.motions]
+        uses += [(f"loops.{lp.name}", m) for lp in loops for sub in lp.sub for m in sub.motions]
+        for where, m in uses:
+            if m is not mo0 and name in {n.name for n in ex.names(m.amount.ast)}:
+                raise SpecError(f"{where}: '{name}' is absorbed into the contour state of loop "
+                                f"{lname} each cycle and cannot be used elsewhere",
+                                location=m.loc, value=name)
+        for what, e in [(f"outputs.{o.name}", o.expr) for o in outputs] + \
+                       [(f"measurements.{z.name}", z.expr) for z in meas]:
+            for n in ex.names(e.ast):
+                if n.name == name:
+                    raise SpecError(f"{what}: '{name}' is absorbed into the contour state of "
+                                    f"loop {lname} each cycle and cannot be used elsewhere",
+                                    location=e.loc_at(n.offset), value=name)
     feats = {n for lp in loops for n, _ in lp.features}
     joints = {f"{r.name}.{j}" for r in robots for j in r.joints or ()}
     expr_names = feats | unc | consts | joints
