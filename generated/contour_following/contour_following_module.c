@@ -1350,6 +1350,21 @@ static PyObject* ivec(const int* v, int n) {
     return l;
 }
 
+typedef struct { const char* k; PyObject* v; } DictItem;
+
+/* Put the new references items[].v into d; on any NULL or failure release them all and d. */
+static PyObject* fill_dict(PyObject* d, DictItem* items, size_t n) {
+    for (size_t k = 0; k < n; ++k) {
+        if (items[k].v == NULL || PyDict_SetItemString(d, items[k].k, items[k].v) < 0) {
+            for (size_t j = k; j < n; ++j) Py_XDECREF(items[j].v);
+            Py_DECREF(d);
+            return NULL;
+        }
+        Py_DECREF(items[k].v);
+    }
+    return d;
+}
+
 static PyObject* Controller_raw_diagnostics(ControllerObject* c, PyObject* Py_UNUSED(ignored)) {
     PyObject* d = PyDict_New();
     if (d == NULL) return NULL;
@@ -1363,7 +1378,7 @@ static PyObject* Controller_raw_diagnostics(ControllerObject* c, PyObject* Py_UN
     PyObject* B = new_mat(NY, NU);
     if (A) memcpy(PyArray_DATA((PyArrayObject*)A), c->A, sizeof(double) * NY * NQ);
     if (B) memcpy(PyArray_DATA((PyArrayObject*)B), c->B, sizeof(double) * NY * NU);
-    struct { const char* k; PyObject* v; } items[] = {
+    DictItem items[] = {
         {"t", PyFloat_FromDouble(c->t)}, {"y", get_vec(c->y, NY)}, {"y_d", get_vec(c->yd, NY)},
         {"ydot_d", get_vec(c->ydd, NY)}, {"b", get_vec(c->b, NY)}, {"qdot", get_vec(c->qdot, NQ)},
         {"weight_used", get_vec(c->w_eff, NY)}, {"active", ivec(c->active, NY)},
@@ -1379,15 +1394,7 @@ static PyObject* Controller_raw_diagnostics(ControllerObject* c, PyObject* Py_UN
         {"gn_residual", PyFloat_FromDouble(c->m.gn_residual)},
         {"chi_f", get_vec(c->m.chi_f, NF)}, {"A", A}, {"B", B},
     };
-    for (size_t k = 0; k < sizeof items / sizeof items[0]; ++k) {
-        if (items[k].v == NULL || PyDict_SetItemString(d, items[k].k, items[k].v) < 0) {
-            for (size_t j = k; j < sizeof items / sizeof items[0]; ++j) Py_XDECREF(items[j].v);
-            Py_DECREF(d);
-            return NULL;
-        }
-        Py_DECREF(items[k].v);
-    }
-    return d;
+    return fill_dict(d, items, sizeof items / sizeof items[0]);
 }
 
 static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSED(ignored)) {
@@ -1404,7 +1411,7 @@ static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSE
     npy_intp td[2] = {e->trail_n, 4};
     PyObject* trail = PyArray_SimpleNew(2, td, NPY_DOUBLE);
     if (trail && e->trail_n) memcpy(PyArray_DATA((PyArrayObject*)trail), e->trail, sizeof(double) * 4 * e->trail_n);
-    struct { const char* k; PyObject* v; } items[] = {
+    DictItem items[] = {
         {"chi_u", get_vec(c->chi_u, NU)}, {"chi_u_dot", get_vec(xv, NU)}, {"P", P},
         {"z_hat", get_vec(e->zhat, NZ)}, {"H_u", NULL}, {"innovation", get_vec(e->innov, NZ)},
         {"S", S}, {"nis", PyFloat_FromDouble(e->nis)}, {"used", ivec(e->used, NZ)},
@@ -1415,15 +1422,7 @@ static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSE
     PyObject* H = new_mat(NZ, NU);
     if (H) memcpy(PyArray_DATA((PyArrayObject*)H), e->H, sizeof(double) * NZ * NU);
     items[4].v = H;
-    for (size_t k = 0; k < sizeof items / sizeof items[0]; ++k) {
-        if (items[k].v == NULL || PyDict_SetItemString(d, items[k].k, items[k].v) < 0) {
-            for (size_t j = k; j < sizeof items / sizeof items[0]; ++j) Py_XDECREF(items[j].v);
-            Py_DECREF(d);
-            return NULL;
-        }
-        Py_DECREF(items[k].v);
-    }
-    return d;
+    return fill_dict(d, items, sizeof items / sizeof items[0]);
 }
 
 static PyMethodDef Controller_methods[] = {
