@@ -1,0 +1,85 @@
+"""The 2.5D workpiece's contour: a closed convex curve of straight parts and arcs.
+
+A rounded rectangle with a different radius at each corner: curvature jumps between 0 on the
+straight parts and 1/r_i on the arcs, as in the paper's Fig. 6. Coordinates are in the plane
+of the workpiece frame o1 (z along the front face's normal), traversed clockwise seen from +z,
+so that the frame with x along the tangent has its y axis along the outward normal (the
+task's convention).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Contour:
+    xmin: float
+    xmax: float
+    ymin: float
+    ymax: float
+    # corner radii, in the order (xmin, ymin), (xmin, ymax), (xmax, ymax), (xmax, ymin)
+    radii: tuple[float, float, float, float]
+
+    @property
+    def perimeter(self) -> float:
+        w, h = self.xmax - self.xmin, self.ymax - self.ymin
+        return 2 * (w + h) - (2 - np.pi / 2) * sum(self.radii)
+
+    def sample(self, ds: float = 0.001) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Points (n, 2), tangent angles (n,) and curvatures (n,) every ``ds`` of arc,
+        starting in the middle of the bottom edge and heading in -x (clockwise)."""
+        segs = self._segments()
+        total = sum(s[0] for s in segs)
+        n = int(np.ceil(total / ds))
+        s = np.linspace(0.0, total, n, endpoint=False)
+        pts, ang, kap = np.zeros((n, 2)), np.zeros(n), np.zeros(n)
+        s0 = 0.0
+        for length, fn in segs:
+            m = (s >= s0) & (s < s0 + length)
+            p, a, k = fn(s[m] - s0)
+            pts[m], ang[m], kap[m] = p, a, k
+            s0 += length
+        return pts, ang, kap
+
+    def _segments(self):
+        (r0, r1, r2, r3) = self.radii
+        x0, x1, y0, y1 = self.xmin, self.xmax, self.ymin, self.ymax
+        xm = 0.5 * (x0 + x1)
+
+        def line(p, heading):
+            d = np.array([np.cos(heading), np.sin(heading)])
+            return lambda u: (p + u[:, None] * d, np.full(len(u), heading), np.zeros(len(u)))
+
+        def arc(c, r, a0):  # clockwise: the tangent turns by -pi/2
+            def f(u):
+                phi = a0 - u / r  # polar angle of the point about c
+                pts = c + r * np.c_[np.cos(phi), np.sin(phi)]
+                return pts, phi - np.pi / 2, np.full(len(u), -1.0 / r)
+            return f
+
+        return [
+            (xm - (x0 + r0), line(np.array([xm, y0]), np.pi)),
+            (np.pi / 2 * r0, arc(np.array([x0 + r0, y0 + r0]), r0, -np.pi / 2)),
+            (y1 - r1 - (y0 + r0), line(np.array([x0, y0 + r0]), np.pi / 2)),
+            (np.pi / 2 * r1, arc(np.array([x0 + r1, y1 - r1]), r1, np.pi)),
+            (x1 - r2 - (x0 + r1), line(np.array([x0 + r1, y1]), 0.0)),
+            (np.pi / 2 * r2, arc(np.array([x1 - r2, y1 - r2]), r2, np.pi / 2)),
+            (y1 - r2 - (y0 + r3), line(np.array([x1, y1 - r2]), -np.pi / 2)),
+            (np.pi / 2 * r3, arc(np.array([x1 - r3, y0 + r3]), r3, 0.0)),
+            (x1 - r3 - xm, line(np.array([x1 - r3, y0]), np.pi)),
+        ]
+
+    def distance(self, p: np.ndarray) -> float:
+        """Signed distance of a point from the contour, positive outside."""
+        pts, _, _ = self.sample(0.0005)
+        d = np.min(np.linalg.norm(pts - p, axis=1))
+        inside = (self.xmin < p[0] < self.xmax) and (self.ymin < p[1] < self.ymax)
+        return -d if inside else d
+
+
+def default_contour() -> Contour:
+    """About 1.2 m around, through the task's contour start (0, -0.1) on the bottom edge."""
+    return Contour(-0.19, 0.19, -0.10, 0.18, (0.03, 0.06, 0.10, 0.045))

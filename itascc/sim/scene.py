@@ -1,0 +1,217 @@
+"""The MuJoCo cell, built from the task spec itself: the robots are the URDF files the compiler
+read (MuJoCo imports them; nothing is modelled twice), placed at the spec's base poses; the
+workpiece, probe, laser and cameras sit at the spec's frames.
+
+- each arm joint has an industrial velocity interface: MuJoCo's integrated-velocity servo
+  (the command integrates into a position reference, held by force = kp (q_ref - q) - kv qdot),
+  with gravity compensation in the arm bodies;
+- robot 1 holds a plate whose contour is ``Contour`` (unknown to the controller) and whose
+  front face is offset and tilted from the modelled ``workpiece`` frame by ``front_plane_error``
+  (height, rotation about x, about y: the task's front-plane uncertainty, same order);
+- robot 2 holds the probe (a cylinder of the spec's radius R) through a 6-axis force/torque
+  sensor and a compliant mount: two slide joints across the probe axis with stiffness K (the
+  spec's contact stiffness, 5000 N/m) and critical damping. The contact itself is stiff, so
+  the mount sets the contact stiffness, as a compliant probe does on a real robot;
+- a rangefinder at the ``laser`` frame measures along the beam to the front face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from itascc import se3
+from itascc.sim.contour import Contour, default_contour
+from itascc.spec.schema import TaskSpec
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    timestep: float = 0.001
+    servo_kp: float = 100000.0  # N m / rad (an industrial arm is stiff in position)
+    servo_kv: float = 2000.0  # N m s / rad
+    armature: float = 0.05  # kg m^2, rotor inertia at each joint
+    contour: Contour = field(default_factory=default_contour)
+    thickness: float = 0.03  # m, plate behind its front face
+    front_plane_error: tuple[float, float, float] = (0.002, 0.01, -0.008)  # m, rad, rad
+    probe_length: float = 0.08
+    probe_mass: float = 0.2
+    friction: float = 0.05
+    # frame roles: names of the spec's frames
+    workpiece: str = "workpiece"
+    probe: str = "probe"
+    laser: str = "laser"
+    camera1: str = "camera1"
+    camera2: str = "camera2"
+    holder: str = "robot1"
+    prober: str = "robot2"
+
+
+@dataclass
+class Scene:
+    model: mujoco.MjModel
+    spec: TaskSpec
+    config: SceneConfig
+    qpos_adr: np.ndarray  # (n_q,) qpos address of each task joint, in the task's q order
+    qvel_adr: np.ndarray
+    actuators: np.ndarray  # (n_q,) actuator of each task joint
+    sensors: dict[str, tuple[int, int]]  # name -> (address, dimension) in sensordata
+
+    def read(self, data: mujoco.MjData, name: str) -> np.ndarray:
+        adr, dim = self.sensors[name]
+        return data.sensordata[adr:adr + dim].copy()
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
+    return q
+
+
+def _frame(spec: TaskSpec, name: str):
+    for f in spec.frames:
+        if f.name == name:
+            return f
+    raise KeyError(f"the task has no frame {name!r}")
+
+
+def _const_pose(spec: TaskSpec, name: str) -> tuple[str, np.ndarray]:
+    """(robot/link parent, T_link_frame) of a frame fixed to a robot link by constants."""
+    f = _frame(spec, name)
+    T = se3.pose_matrix(f.offset.xyz, f.offset.rpy)
+    if f.motions:
+        raise ValueError(f"frame {name} moves with uncertainty coordinates; the scene places "
+                         "only constant frames")
+    if "/" not in f.parent:
+        parent, T_pp = _const_pose(spec, f.parent)
+        return parent, T_pp @ T
+    return f.parent, T
+
+
+def plate_mesh(contour: Contour, thickness: float, ds: float = 0.004) -> tuple[list, list]:
+    """Vertices and faces of the plate: the contour at z = 0 and at z = -thickness."""
+    pts, _, _ = contour.sample(ds)
+    top = np.c_[pts, np.zeros(len(pts))]
+    bot = np.c_[pts, -thickness * np.ones(len(pts))]
+    return np.vstack([top, bot]).ravel().tolist(), []
+
+
+def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
+    cfg = config or SceneConfig()
+    s = mujoco.MjSpec()
+    s.compiler.degree = False
+    s.option.timestep = cfg.timestep
+    s.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    s.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    s.visual.global_.offwidth = 640
+    s.visual.global_.offheight = 480
+    w = s.worldbody
+    w.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[8, 8, 0.1],
+               rgba=[0.55, 0.55, 0.5, 1], contype=0, conaffinity=0)
+    w.add_light(pos=[0, 0, 4], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
+    for r in spec.robots:
+        arm = mujoco.MjSpec.from_file(str(r.urdf))
+        T = se3.pose_matrix(r.base.xyz, r.base.rpy)
+        frame = w.add_frame(pos=T[:3, 3], quat=_quat(T[:3, :3]))
+        root = arm.worldbody.first_body()
+        frame.attach_body(root, f"{r.name}/", "")
+    for b in s.bodies:
+        if "/" in b.name:
+            b.gravcomp = 1.0
+    for g in s.geoms:  # the arms do not collide (the task keeps them apart)
+        if "/" in g.name or g.name == "":
+            g.contype = 0
+            g.conaffinity = 0
+
+    # the workpiece on robot 1, with its front-plane error
+    parent, T_lw = _const_pose(spec, cfg.workpiece)
+    dz, ax, ay = cfg.front_plane_error
+    T_err = se3.pose_matrix((0, 0, dz), (0, 0, 0))
+    T_err[:3, :3] = se3.rpy_matrix((ax, 0, 0)) @ se3.rpy_matrix((0, ay, 0))
+    T_plate = T_lw @ T_err
+    holder = s.body(parent)
+    plate = holder.add_body(name="plate", pos=T_plate[:3, 3], quat=_quat(T_plate[:3, :3]))
+    verts, _ = plate_mesh(cfg.contour, cfg.thickness)
+    s.add_mesh(name="plate_mesh", uservert=verts)
+    plate.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="plate_mesh",
+                   rgba=[0.75, 0.55, 0.3, 1], friction=[cfg.friction, 0.005, 0.0001],
+                   solref=[0.002, 1.0], solimp=[0.99, 0.999, 0.0005, 0.5, 2], mass=0.8)
+    plate.add_site(name="front_face", pos=[0, 0, 0])
+
+    # the probe on robot 2: F/T sensor, compliant mount, cylinder
+    K = float(spec.constants.get("K", 5000.0))
+    R = float(spec.constants.get("R", 0.01))
+    parent, T_lp = _const_pose(spec, cfg.probe)
+    flange = s.body(parent)
+    mount = flange.add_body(name="probe_mount", pos=[0, 0, 0])
+    mount.add_site(name="ft", pos=[0, 0, 0])
+    c = 2.0 * np.sqrt(K * cfg.probe_mass)  # critical damping
+    probe = mount.add_body(name="probe", pos=[0, 0, 0])
+    for axis, jn in ((T_lp[:3, 0], "probe_x"), (T_lp[:3, 1], "probe_y")):
+        jnt = probe.add_joint(name=jn, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
+                              range=[-0.03, 0.03])
+        jnt.stiffness = [K, 0.0, 0.0] if np.ndim(jnt.stiffness) else K
+        jnt.damping = [c, 0.0, 0.0] if np.ndim(jnt.damping) else c
+    probe.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                   pos=T_lp[:3, 3], quat=_quat(T_lp[:3, :3]),
+                   size=[R, cfg.probe_length / 2], rgba=[0.2, 0.2, 0.25, 1],
+                   friction=[cfg.friction, 0.005, 0.0001], mass=cfg.probe_mass,
+                   solref=[0.002, 1.0], solimp=[0.99, 0.999, 0.0005, 0.5, 2])
+    probe.add_site(name="probe_tip", pos=T_lp[:3, 3], quat=_quat(T_lp[:3, :3]))
+    mount.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.03, 0.01], mass=0.3,
+                   contype=0, conaffinity=0, rgba=[0.5, 0.5, 0.55, 1])
+
+    # laser distance sensor: MuJoCo's rangefinder looks along its site's +z (the task's laser
+    # frame has z back along the beam)
+    parent, T_ll = _const_pose(spec, cfg.laser)
+    T_beam = T_ll @ se3.pose_matrix((0, 0, 0), (np.pi, 0, 0))
+    s.body(parent).add_site(name="laser", pos=T_beam[:3, 3], quat=_quat(T_beam[:3, :3]))
+
+    # cameras: the task's camera frames have z along the ray and x up in the image; MuJoCo's
+    # look along -z with y up
+    for name in (cfg.camera1, cfg.camera2):
+        parent, T_lc = _const_pose(spec, name)
+        Rm = np.column_stack([T_lc[:3, 1], T_lc[:3, 0], -T_lc[:3, 2]])
+        s.body(parent).add_camera(name=name, pos=T_lc[:3, 3], quat=_quat(Rm), fovy=50.0)
+
+    # velocity servos on the task's joints
+    q_names = [(r.name, j) for r in spec.robots for j in r.joints or ()]
+    for rname, j in q_names:
+        jt = s.joint(f"{rname}/{j}")
+        jt.armature = cfg.armature
+        act = s.add_actuator(name=f"{rname}/{j}", target=f"{rname}/{j}",
+                             trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR  # act = q_ref, d/dt q_ref = ctrl
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        act.gainprm[0] = cfg.servo_kp
+        act.biasprm[:3] = [0.0, -cfg.servo_kp, -cfg.servo_kv]
+        act.actlimited = True
+        act.actrange = [-2 * np.pi, 2 * np.pi]
+        act.forcelimited = True
+        act.forcerange = [-600.0, 600.0]
+
+    s.add_sensor(name="ft_force", type=mujoco.mjtSensor.mjSENS_FORCE, objname="ft",
+                 objtype=mujoco.mjtObj.mjOBJ_SITE)
+    s.add_sensor(name="ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objname="ft",
+                 objtype=mujoco.mjtObj.mjOBJ_SITE)
+    rf = s.add_sensor(name="laser", type=mujoco.mjtSensor.mjSENS_RANGEFINDER, objname="laser",
+                      objtype=mujoco.mjtObj.mjOBJ_SITE)
+    rf.intprm[0] = 1  # data: the distance
+    model = s.compile()
+    qpos = np.array([model.joint(f"{r}/{j}").qposadr[0] for r, j in q_names])
+    qvel = np.array([model.joint(f"{r}/{j}").dofadr[0] for r, j in q_names])
+    acts = np.array([model.actuator(f"{r}/{j}").id for r, j in q_names])
+    sensors = {model.sensor(i).name: (int(model.sensor_adr[i]), int(model.sensor_dim[i]))
+               for i in range(model.nsensor)}
+    return Scene(model, spec, cfg, qpos, qvel, acts, sensors)
+
+
+def reset(scene: Scene, data: mujoco.MjData, q: np.ndarray) -> None:
+    """Joints at q, their servos holding q."""
+    mujoco.mj_resetData(scene.model, data)
+    data.qpos[scene.qpos_adr] = q
+    data.act[scene.model.actuator_actadr[scene.actuators]] = q
+    mujoco.mj_forward(scene.model, data)
