@@ -31,7 +31,9 @@ test: setup
 
 demo: setup
 	@for s in $(SPECS); do echo "== itascc compile $$s"; $(VENV)/bin/itascc compile $$s || exit 1; done
-	@for s in $(SPECS); do echo "== itascc check $$s --json"; $(VENV)/bin/itascc check $$s --json || exit 1; done
+	@echo "== itascc simulate task_specs/contour_following.yaml --scenario experiment1 (122 s of the paper's experiment 1)"
+	@MUJOCO_GL=egl $(VENV)/bin/itascc simulate task_specs/contour_following.yaml --scenario experiment1 --out out/experiment1
+	@echo "== plots, log and summary: $$(pwd)/out/experiment1/ (fig6_contour.png fig7_persons.png fig8_outputs.png run.gif log.csv summary.json)"
 
 bench: setup
 	$(PY) -m itascc.bench

@@ -26,6 +26,12 @@ def _parser() -> argparse.ArgumentParser:
     k = sub.add_parser("check", help="report the degree-of-freedom budget and the rank check")
     k.add_argument("spec")
     k.add_argument("--json", action="store_true", help="print the report as JSON")
+    s = sub.add_parser("simulate", help="run a scenario of the task on the MuJoCo plant")
+    s.add_argument("spec")
+    s.add_argument("--scenario", required=True, help="a name in <spec>.scenarios.yaml")
+    s.add_argument("--out", required=True, help="folder for log.csv, summary.json, plots")
+    s.add_argument("--generated", help="the compiled task (default generated/<task>)")
+    s.add_argument("--frames", type=int, default=120, help="frames of run.gif (0: none)")
     return p
 
 
@@ -53,6 +59,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             rep = report(analyse(args.spec, strict=False))
             print(json.dumps(rep, indent=2) if args.json else format_report(rep))
             return 0 if rep["rank_ok"] else 1
+        if args.command == "simulate":
+            import os
+
+            os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
+            from itascc.sim.run import simulate
+
+            summary = simulate(args.spec, args.scenario, args.out, args.generated,
+                               progress=sys.stderr.isatty() or True, frames=args.frames)
+            files = summary.pop("files")
+            print(json.dumps(summary, indent=2))
+            print("wrote " + ", ".join(files))
+            return 0
     except ItasccError as e:
         print(f"itascc: error: {e}", file=sys.stderr)
         return 1

@@ -146,6 +146,7 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                          "profile": _profile(c, lowered.y_nominal[m.y_names.index(c.output)])}
                         for c in spec.constraints],
         "levels": len(lidx),
+        "estimation": {"regain_after": spec.estimation_regain},
         "control": {"joint_weights": list(ctl.joint_weights) if ctl.joint_weights else None,
                     "damping": ctl.damping, "sigma_threshold": ctl.sigma_threshold,
                     "limit_gain": ctl.limit_gain, "velocity_scale": ctl.velocity_scale,

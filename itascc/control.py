@@ -79,7 +79,8 @@ class Controller:
         self._impl._set("v_max", self.v_max)
         self._scalars = np.array([ctl["damping"], ctl["sigma_threshold"], ctl["limit_gain"],
                                   ctl["qp_regularization"],
-                                  1.0 if ctl["safe_command"] == "last" else 0.0, 1.0, 1e-3])
+                                  1.0 if ctl["safe_command"] == "last" else 0.0, 1.0, 1e-3,
+                                  float(mf["estimation"]["regain_after"])])
         self._impl._set("scalars", self._scalars)
         groups = mf["uncertainty"]
         self._impl._set("u_mean0", np.array([v for g in groups for v in g["mean0"]], float))

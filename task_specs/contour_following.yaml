@@ -48,7 +48,7 @@ uncertainty:
     coords: [y_u, theta_u]
     model: constant
     sigma0: [0.002, 0.05]
-    process_noise: [0.001, 0.02]
+    process_noise: [0.005, 0.3]  # the contour turns up to 1 cm/s / 3 cm = 0.33 rad/s
   front_plane:             # real front plane = modelled * Tz(h_u) Rx(alpha_u) Ry(beta_u)
     coords: [h_u, alpha_u, beta_u]
     model: constant
@@ -141,8 +141,8 @@ constraints:
   - {output: q, equal: nominal, gain: 0.5, weight: 0.01, level: secondary}
 
 measurements:
-  z1: {expr: K * (R - y_a), sigma: 0.5}     # contact force magnitude, F/T sensor (N)
-  z2: {expr: theta_a, sigma: 0.02}          # tangent from the force direction (rad)
+  z1: {expr: K * (R - y_a), sigma: 0.5, gate: 8}   # contact force magnitude, F/T sensor (N)
+  z2: {expr: theta_a, sigma: 0.02, gate: 8}        # tangent from the force direction (rad)
   z3: {expr: theta_a, sigma: 0.01}          # tangent from camera 2 (rad)
   z4: {expr: x_p, sigma: 0.05}              # closest person, people tracker (m)
   z5: {expr: y_p, sigma: 0.05}

@@ -31,7 +31,7 @@
 #define GN_ACCEPT 1e-08
 #define GN_MAX_ITER 30
 
-static const char SPEC_HASH[] = "20358eec28445d1b0d02bb969ab9d095cde9153bcaf6b122af5ddce2c8265a47";
+static const char SPEC_HASH[] = "ce0cb27f70eda55f5f3cd2337efaf287078dff5d3e2ce40c5cd980832ae95039";
 static const char ITASCC_VERSION[] = "0.1.0";
 static const char* const LOOP_NAMES[NLOOPS] = { "a", "b", "c", "d" };
 static const int LOOP_ROW0[NLOOPS] = { 0, 6, 12, 18 };
@@ -628,6 +628,8 @@ typedef struct {
     double P[NX * NX + 1];             /* covariance of (chi_u, rates), column-major */
     double mean0[NU + 1], sigma0[NU + 1], qn[NU + 1], reset_after[NGROUPS + 1];
     double z_sigma[NZ + 1], z_gate[NZ + 1];
+    int gated_run[NZ + 1];  /* consecutive cycles each row was gated */
+    int regain;             /* after this many, a gated row is taken again (the world moved) */
     double last_info[NGROUPS + 1];
     double t_prev;
     int have_t;
@@ -732,7 +734,13 @@ static int est_correct(Estimator* e, double* chi_u, const double* z, double t) {
             for (int b = 0; b < NU; ++b)
                 s += e->H[i + (size_t)a * NZ] * e->P[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
         e->innov[i] = nu;
-        if (nu * nu > e->z_gate[i] * e->z_gate[i] * s) { e->used[i] = 2; continue; }
+        if (nu * nu > e->z_gate[i] * e->z_gate[i] * s
+            && (e->regain <= 0 || e->gated_run[i] < e->regain)) {
+            e->used[i] = 2;
+            e->gated_run[i]++;
+            continue;
+        }
+        e->gated_run[i] = 0;
         e->used[i] = 1;
         rows[m++] = i;
     }
@@ -1262,7 +1270,7 @@ static PyObject* Controller_reset(ControllerObject* c, PyObject* const* args, Py
     c->est.nis = 0.0;
     c->est.trail_n = 0;
     for (int k = 0; k < NCONT + 1; ++k) c->est.s_total[k] = 0.0;
-    for (int i = 0; i < NZ; ++i) { c->est.used[i] = 0; c->est.innov[i] = NAN; }
+    for (int i = 0; i < NZ; ++i) { c->est.used[i] = 0; c->est.innov[i] = NAN; c->est.gated_run[i] = 0; }
     memcpy(c->m.chi_u, c->chi_u, sizeof(double) * NU);
     if (close_loops(&c->m) < 0) return NULL;
     Py_RETURN_NONE;
@@ -1326,9 +1334,11 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
         Py_RETURN_NONE;
     }
     if (strcmp(key, "scalars") == 0) {
-        /* lam_max, eps_sigma, limit_gain, qp_reg, safe_last, estimation on, trail spacing */
-        double v[7];
-        if (read_vec(args[1], v, 7, "scalars") < 0) return NULL;
+        /* lam_max, eps_sigma, limit_gain, qp_reg, safe_last, estimation on, trail spacing,
+         * cycles after which a gated measurement is taken again */
+        double v[8];
+        if (read_vec(args[1], v, 8, "scalars") < 0) return NULL;
+        c->est.regain = (int)v[7];
         c->lam_max = v[0]; c->eps_sigma = v[1]; c->limit_gain = v[2]; c->qp_reg = v[3];
         c->safe_last = v[4] != 0.0;
         int on = v[5] != 0.0;

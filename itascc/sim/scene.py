@@ -38,6 +38,9 @@ class SceneConfig:
     front_plane_error: tuple[float, float, float] = (0.002, 0.01, -0.008)  # m, rad, rad
     probe_length: float = 0.08
     probe_mass: float = 0.2
+    # contacts are found this far out (sliding contact would flicker without) and MuJoCo pushes
+    # from there: the collision cylinder is that much thinner, so the probe acts with radius R
+    contact_margin: float = 0.002
     friction: float = 0.05
     # frame roles: names of the spec's frames
     workpiece: str = "workpiece"
@@ -47,6 +50,7 @@ class SceneConfig:
     camera2: str = "camera2"
     holder: str = "robot1"
     prober: str = "robot2"
+    n_persons: int = 3
 
 
 @dataclass
@@ -90,7 +94,7 @@ def _const_pose(spec: TaskSpec, name: str) -> tuple[str, np.ndarray]:
     return f.parent, T
 
 
-def plate_mesh(contour: Contour, thickness: float, ds: float = 0.004) -> tuple[list, list]:
+def plate_mesh(contour: Contour, thickness: float, ds: float = 0.002) -> tuple[list, list]:
     """Vertices and faces of the plate: the contour at z = 0 and at z = -thickness."""
     pts, _, _ = contour.sample(ds)
     top = np.c_[pts, np.zeros(len(pts))]
@@ -156,9 +160,10 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
         jnt.damping = [c, 0.0, 0.0] if np.ndim(jnt.damping) else c
     probe.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                    pos=T_lp[:3, 3], quat=_quat(T_lp[:3, :3]),
-                   size=[R, cfg.probe_length / 2], rgba=[0.2, 0.2, 0.25, 1],
+                   size=[R - cfg.contact_margin, cfg.probe_length / 2], rgba=[0.2, 0.2, 0.25, 1],
                    friction=[cfg.friction, 0.005, 0.0001], mass=cfg.probe_mass,
-                   solref=[0.002, 1.0], solimp=[0.99, 0.999, 0.0005, 0.5, 2])
+                   solref=[0.004, 1.0], solimp=[0.99, 0.999, 0.0005, 0.5, 2],
+                   margin=cfg.contact_margin, gap=cfg.contact_margin)
     probe.add_site(name="probe_tip", pos=T_lp[:3, 3], quat=_quat(T_lp[:3, :3]))
     mount.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.03, 0.01], mass=0.3,
                    contype=0, conaffinity=0, rgba=[0.5, 0.5, 0.55, 1])
@@ -175,6 +180,19 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
         parent, T_lc = _const_pose(spec, name)
         Rm = np.column_stack([T_lc[:3, 1], T_lc[:3, 0], -T_lc[:3, 2]])
         s.body(parent).add_camera(name=name, pos=T_lc[:3, 3], quat=_quat(Rm), fovy=50.0)
+
+    # persons: mocap bodies (legs, body, head) moved along their scripted paths
+    for i in range(cfg.n_persons):
+        body = w.add_body(name=f"person{i}", mocap=True, pos=[-6.0 - i, 0.0, 0.0])
+        for side in (-0.1, 0.1):
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, side, 0.05, 0, side, 0.85],
+                          size=[0.07, 0, 0], rgba=[0.2, 0.25, 0.5, 1], contype=0, conaffinity=0)
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0.95, 0, 0, 1.45],
+                      size=[0.18, 0, 0], rgba=[0.7, 0.3, 0.25, 1], contype=0, conaffinity=0)
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, 1.7], size=[0.11, 0, 0],
+                      rgba=[0.9, 0.75, 0.6, 1], contype=0, conaffinity=0)
+    w.add_camera(name="overview", pos=[3.2, -3.6, 2.6], xyaxes=[0.75, 0.66, 0, -0.3, 0.34, 0.89],
+                 fovy=60.0)
 
     # velocity servos on the task's joints
     q_names = [(r.name, j) for r in spec.robots for j in r.joints or ()]

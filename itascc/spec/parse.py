@@ -44,7 +44,7 @@ C_KEYWORDS = frozenset(
     "_Generic _Noreturn _Static_assert _Thread_local casadi PyInit NULL".split())
 RESERVED = frozenset(set(ex.FUNCTIONS) | set(ex.BUILTIN_CONSTANTS) | {"q", "world", "nominal"})
 TOP_KEYS = ("task", "description", "robots", "constants", "frames", "uncertainty", "loops",
-            "outputs", "constraints", "measurements", "control")
+            "outputs", "constraints", "measurements", "control", "estimation")
 WORLD = "world"
 
 
@@ -686,6 +686,16 @@ def parse_spec(path: Path | str) -> TaskSpec:
         resolved_robots.append(Robot(r.name, urdf, r.base, r.joints, r.q_nominal, r.loc))
         sources.append(urdf)
     control = _control(root.get("control"))
+    regain = 25
+    if "estimation" in root:
+        em = root.req("estimation").as_map()
+        em.check_keys(("regain_after",))
+        if "regain_after" in em:
+            regain = em.req("regain_after").as_scalar().as_int()
+            if regain < 0:
+                raise em.req("regain_after").error("estimation.regain_after: cycles >= 0 "
+                                                   "(0: a gated measurement stays gated)",
+                                                   value=regain)
     nq = sum(len(r.joints or ()) for r in robots)
     if control.joint_weights is not None and len(control.joint_weights) != nq:
         raise root.req("control").as_map().req("joint_weights").error(
@@ -693,4 +703,4 @@ def parse_spec(path: Path | str) -> TaskSpec:
             f"{len(control.joint_weights)}", value=len(control.joint_weights))
     return TaskSpec(task, path, tuple(resolved_robots), constants, tuple(frames), tuple(groups),
                     tuple(loops), tuple(expanded), tuple(constraints), tuple(meas),
-                    tuple(dict.fromkeys(sources)), control)
+                    tuple(dict.fromkeys(sources)), control, regain)

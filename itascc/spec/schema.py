@@ -189,7 +189,11 @@ class TaskSpec:
     constraints: tuple[Constraint, ...]
     measurements: tuple[Measurement, ...]
     sources: tuple[Path, ...]
-    control: ControlSpec = ControlSpec()  # the files the task depends on (spec, URDFs), for hashing
+    control: ControlSpec = ControlSpec()
+    # cycles a measurement may stay gated before it is taken again: a gate rejects outliers,
+    # but a persistent innovation means the world moved (the closest person switched, the
+    # probe came back onto a contour that turned away); 0 gates for ever
+    estimation_regain: int = 25  # the files the task depends on (spec, URDFs), for hashing
 
     @property
     def uncertainty_coords(self) -> list[str]:

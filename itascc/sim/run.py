@@ -1,0 +1,304 @@
+"""`itascc simulate`: the compiled controller and estimator in closed loop with the MuJoCo
+plant, at 500 Hz control and 1 kHz physics, with the ground truth logged beside the estimates.
+
+Ground truth (for evaluation only, never fed to the controller): the contact force between
+probe and plate (MuJoCo's contact forces), the contact point on the true contour, the true
+probe orientation against the true tangent, the persons' true positions.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+import itascc
+from itascc.sim.scenario import Scenario, load_scenario
+from itascc.sim.scene import Scene, SceneConfig, build_scene, reset
+from itascc.sim.sensors import SensorNoise, measure
+
+log = logging.getLogger(__name__)
+
+CONTROL_DT = 0.002
+LOG_EVERY = 5  # log at 100 Hz
+SETTLE_S = 2.0  # metrics skip the first seconds (contact being established)
+PRELOAD_S = 0.3  # before t = 0 the servos hold q_nominal: the probe's mount settles into contact
+
+
+@dataclass
+class Truth:
+    """Geometry of the true contour, sampled finely once."""
+
+    pts: np.ndarray
+    ang: np.ndarray
+    kap: np.ndarray
+    s: np.ndarray
+
+    @classmethod
+    def of(cls, scene: Scene) -> Truth:
+        pts, ang, kap = scene.config.contour.sample(0.0005)
+        return cls(pts, ang, kap, np.arange(len(pts)) * 0.0005)
+
+    def closest(self, p: np.ndarray) -> int:
+        return int(np.argmin(np.sum((self.pts - p) ** 2, axis=1)))
+
+
+def _plate_frame(scene: Scene, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    b = scene.model.body("plate").id
+    return data.xpos[b].copy(), data.xmat[b].reshape(3, 3).copy()
+
+
+def contact_force(scene: Scene, data: mujoco.MjData) -> float:
+    m = scene.model
+    gp, gl = m.geom("probe").id, m.geom("plate").id
+    f = np.zeros(6)
+    total = 0.0
+    for i in range(data.ncon):
+        c = data.contact[i]
+        if {c.geom1, c.geom2} == {gp, gl}:
+            mujoco.mj_contactForce(m, data, i, f)
+            total += f[0]
+    return total
+
+
+def _workpiece_xy(scene: Scene, data: mujoco.MjData) -> np.ndarray:
+    return _plate_frame(scene, data)[0][:2]
+
+
+class Simulation:
+    def __init__(self, spec_path: Path, scenario: Scenario, generated: Path,
+                 config: SceneConfig | None = None) -> None:
+        self.spec_path = Path(spec_path)
+        self.scenario = scenario
+        self.spec = itascc.parse_spec(spec_path)
+        self.scene = build_scene(self.spec, config)
+        self.task = itascc.load(generated, spec=spec_path)
+        self.ctrl = self.task.controller(scenario.solver)
+        for name, w in scenario.weights.items():
+            self.ctrl.set_weight(name, w)
+        self.data = mujoco.MjData(self.scene.model)
+        self.truth = Truth.of(self.scene)
+        self.rng = np.random.default_rng(scenario.seed)
+        self.noise = SensorNoise()
+        self.mocap = [self.scene.model.body(f"person{i}").mocapid[0]
+                      for i in range(len(scenario.persons))]
+
+    def persons_at(self, t: float) -> np.ndarray:
+        return np.array([p.at(t) for p in self.scenario.persons]).reshape(-1, 2)
+
+    def run(self, progress: bool = False, frames: int = 0) -> dict[str, Any]:
+        sc, m, d, task, ctrl = self.scene, self.scene.model, self.data, self.task, self.ctrl
+        q0 = task.q_nominal.copy()
+        reset(sc, d, q0)
+        for _ in range(int(PRELOAD_S / m.opt.timestep)):  # contact established, as the paper
+            mujoco.mj_step(m, d)
+        d.time = 0.0
+        ctrl.reset(d.qpos[sc.qpos_adr].copy())
+        n = int(round(self.scenario.duration / CONTROL_DT))
+        sub = int(round(CONTROL_DT / m.opt.timestep))
+        rec: dict[str, list] = {k: [] for k in (
+            "t", "q", "qdot", "y", "y_d", "z", "chi_u", "P_diag", "force_true", "contact_xy",
+            "contact_s", "y4_true", "persons", "closest", "dist_true", "y7_weight", "arc")}
+        renderer = None
+        images = []
+        if frames:
+            renderer = mujoco.Renderer(m, 240, 320)
+        i7 = task.index("y", "y7") if "y7" in task.names["y"] else None
+        t_wall = time.perf_counter()
+        for k in range(n):
+            t = k * CONTROL_DT
+            persons = self.persons_at(t)
+            for j, mid in enumerate(self.mocap):
+                d.mocap_pos[mid] = [persons[j, 0], persons[j, 1], 0.0]
+            wp = _workpiece_xy(sc, d)
+            dist = np.linalg.norm(persons - wp, axis=1) if len(persons) else np.zeros(0)
+            closest = int(np.argmin(dist)) if len(dist) else -1
+            person_xy = persons[closest] if closest >= 0 else None
+            z = measure(sc, d, person_xy, self.rng, self.noise)
+            q = d.qpos[sc.qpos_adr].copy()
+            qd = ctrl.step(q, z, t)
+            d.ctrl[sc.actuators] = qd
+            for _ in range(sub):
+                mujoco.mj_step(m, d)
+            if k % LOG_EVERY == 0:
+                self._record(rec, t, q, qd, z, persons, closest, dist, i7)
+            if renderer is not None and k % max(n // frames, 1) == 0:
+                renderer.update_scene(d, camera="overview")
+                images.append(renderer.render().copy())
+            if progress and k % max(n // 50, 1) == 0:
+                bar = "#" * int(50 * k / n)
+                sys.stderr.write(f"\r[{bar:<50}] {t:6.1f}/{self.scenario.duration:.0f} s")
+                sys.stderr.flush()
+        wall = time.perf_counter() - t_wall
+        if progress:
+            sys.stderr.write("\n")
+        out = {k: np.array(v) for k, v in rec.items()}
+        out["wall_s"] = wall
+        out["images"] = images
+        out["trail"] = ctrl.contour()
+        return out
+
+    def _record(self, rec, t, q, qd, z, persons, closest, dist, i7) -> None:
+        sc, d, ctrl = self.scene, self.data, self.ctrl
+        diag = ctrl.diagnostics()
+        est = ctrl.estimate()
+        pos, R = _plate_frame(sc, d)
+        tip = d.site_xpos[sc.model.site("probe_tip").id]
+        p_plate = R.T @ (tip - pos)
+        i = self.truth.closest(p_plate[:2])
+        # the probe's x axis in the plate plane against the true tangent (y4's true value)
+        x_probe = R.T @ d.site_xmat[sc.model.site("probe_tip").id].reshape(3, 3)[:, 0]
+        heading = np.arctan2(x_probe[1], x_probe[0])
+        y4 = (heading - self.truth.ang[i] + np.pi) % (2 * np.pi) - np.pi
+        rec["t"].append(t)
+        rec["q"].append(q)
+        rec["qdot"].append(qd)
+        rec["y"].append(diag["y"])
+        rec["y_d"].append(diag["y_d"])
+        rec["z"].append(z)
+        rec["chi_u"].append(est["chi_u"])
+        rec["P_diag"].append(np.diag(est["P"]))
+        rec["force_true"].append(contact_force(sc, d))
+        rec["contact_xy"].append(self.truth.pts[i])
+        rec["contact_s"].append(self.truth.s[i])
+        rec["y4_true"].append(y4)
+        rec["persons"].append(persons.ravel())
+        rec["closest"].append(closest)
+        rec["dist_true"].append(dist[closest] if closest >= 0 else np.nan)
+        rec["y7_weight"].append(diag["weight_used"][i7] if i7 is not None else 0.0)
+        rec["arc"].append(est["s_total"][0] if len(est["s_total"]) else 0.0)
+
+
+def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
+    t = out["t"]
+    late = t >= SETTLE_S
+    f = out["force_true"]
+    task = sim.task
+    perim = sim.scene.config.contour.perimeter
+    s_true = np.unwrap(out["contact_s"] * 2 * np.pi / perim) * perim / (2 * np.pi)
+    dt = np.diff(t)
+    speed = np.abs(np.gradient(s_true, t))
+    # smooth over 0.1 s: the contact point jumps between samples of the true contour
+    k = max(int(0.1 / (dt.mean() if len(dt) else 1)), 1)
+    speed_s = np.convolve(speed, np.ones(k) / k, mode="same")
+    trail = out["trail"]
+    contour_err = np.array([sim.scene.config.contour.distance(np.array([x, y]))
+                            for x, y in zip(trail["x"], trail["y"])]) if len(trail["x"]) else \
+        np.zeros(1)
+    ix = task.index("chi_u", "x_p")
+    persons = out["persons"].reshape(len(t), -1, 2)
+    closest_xy = persons[np.arange(len(t)), out["closest"]]
+    est_xy = out["chi_u"][:, ix:ix + 2]
+    constraint_on = out["y7_weight"] > 0 if sim.scenario.weights.get("y7", 1.0) > 0 else \
+        np.zeros(len(t), bool)
+    # y8, y9 with the true person position: the head's offset in camera 1's image plane
+    centering = []
+    u_true = task.chi_u0.copy()
+    for j in range(0, len(t), 10):
+        u_true[ix:ix + 2] = closest_xy[j]
+        y = task.outputs(out["q"][j], u_true)
+        centering.append(np.hypot(y[task.index("y", "y8")], y[task.index("y", "y9")]))
+    # contact lost: the true force under 1 N for 20 ms or more; shorter drops (a sample at
+    # 100 Hz) are the stiff contact's bounces, counted apart
+    contact = f > 1.0
+    first = np.argmax(contact) if contact.any() else len(f)
+    dt_log = t[1] - t[0] if len(t) > 1 else 0.0
+    runs, run = [], 0
+    for c in contact[first:]:
+        if not c:
+            run += 1
+        elif run:
+            runs.append(run)
+            run = 0
+    if run:
+        runs.append(run)
+    min_run = max(int(round(0.02 / dt_log)), 2) if dt_log else 1
+    lost = float(sum(r for r in runs if r >= min_run) * dt_log)
+    flicker = int(sum(1 for r in runs if r < min_run))
+    return {
+        "scenario": sim.scenario.name,
+        "solver": sim.scenario.solver,
+        "duration_s": float(sim.scenario.duration),
+        "force_rms_error_N": float(np.sqrt(np.mean((f[late] - 30.0) ** 2))) if late.any() else None,
+        "contact_lost_s": lost,
+        "contact_bounces": flicker,
+        "tangential_speed_rms_error_mps": float(np.sqrt(np.mean((speed_s[late] - 0.01) ** 2)))
+        if late.any() else None,
+        "y4_rms_deg": float(np.degrees(np.sqrt(np.mean(out["y4_true"][late] ** 2))))
+        if late.any() else None,
+        "contour_rms_error_m": float(np.sqrt(np.mean(contour_err ** 2))),
+        "min_person_distance_m": float(np.nanmin(out["dist_true"])),
+        "person_distance_violation_s": float(np.sum((out["dist_true"] < 3.7) & constraint_on)
+                                             * (t[1] - t[0])) if len(t) > 1 else 0.0,
+        "image_centering_rms_m": float(np.sqrt(np.mean(np.square(centering)))),
+        "arc_length_m": float(out["arc"][-1]),
+        "person_source": sim.scenario.person_source,
+        "closest_person_rms_error_m": float(np.sqrt(np.mean(np.sum((est_xy - closest_xy) ** 2,
+                                                                   axis=1)))),
+        "realtime_factor": float(sim.scenario.duration / out["wall_s"]),
+        "max_abs_qdot": float(np.max(np.abs(out["qdot"]))),
+        "all_commands_finite": bool(np.all(np.isfinite(out["qdot"]))),
+    }
+
+
+def write_outputs(sim: Simulation, out: dict[str, Any], summary: dict[str, Any],
+                  out_dir: Path) -> list[Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    task = sim.task
+    cols, blocks = ["t"], [out["t"][:, None]]
+    for key, names in (("q", task.names["q"]), ("qdot", [f"qdot.{n}" for n in task.names["q"]]),
+                       ("y", [f"y_hat.{n}" for n in task.names["y"]]),
+                       ("y_d", [f"y_d.{n}" for n in task.names["y"]]),
+                       ("z", [f"z.{n}" for n in task.names["z"]]),
+                       ("chi_u", [f"chi_u.{n}" for n in task.names["chi_u"]]),
+                       ("P_diag", [f"P.{i}" for i in range(out["P_diag"].shape[1])])):
+        cols += names
+        blocks.append(out[key])
+    cols += ["true.force_N", "true.contact_x", "true.contact_y", "true.contact_s", "true.y4"]
+    blocks += [out["force_true"][:, None], out["contact_xy"], out["contact_s"][:, None],
+               out["y4_true"][:, None]]
+    for p in sim.scenario.persons:
+        cols += [f"true.{p.name}.x", f"true.{p.name}.y"]
+    blocks.append(out["persons"])
+    cols += ["true.closest_person", "true.closest_distance_m"]
+    blocks += [out["closest"][:, None], out["dist_true"][:, None]]
+    table = np.hstack([np.asarray(b, float).reshape(len(out["t"]), -1) for b in blocks])
+    files = [out_dir / "log.csv", out_dir / "summary.json"]
+    header = ",".join(cols) + f"\n# person_source: {sim.scenario.person_source}"
+    np.savetxt(files[0], table, delimiter=",", header=header, comments="", fmt="%.9g")
+    files[1].write_text(json.dumps(summary, indent=2) + "\n")
+    from itascc.sim.plots import plot_all
+
+    files += plot_all(sim, out, out_dir)
+    if out["images"]:
+        from PIL import Image
+
+        imgs = [Image.fromarray(a) for a in out["images"]]
+        gif = out_dir / "run.gif"
+        imgs[0].save(gif, save_all=True, append_images=imgs[1:], duration=100, loop=0)
+        files.append(gif)
+    return files
+
+
+def simulate(spec_path: str | Path, scenario: str, out_dir: str | Path,
+             generated: str | Path | None = None, progress: bool = False,
+             frames: int = 120) -> dict[str, Any]:
+    spec_path = Path(spec_path)
+    spec = itascc.parse_spec(spec_path)
+    gen = Path(generated) if generated else Path("generated") / spec.name
+    if not (gen / "manifest.json").exists():
+        itascc.compile(spec_path, gen.parent)
+    sim = Simulation(spec_path, load_scenario(spec_path, scenario), gen)
+    out = sim.run(progress=progress, frames=frames)
+    summary = summarize(sim, out)
+    summary["files"] = [str(p) for p in write_outputs(sim, out, summary, Path(out_dir))]
+    (Path(out_dir) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

@@ -1,0 +1,106 @@
+"""Scenarios beside a task spec (``<task>.scenarios.yaml``): duration, solver, person source,
+constraint weights, and the persons' scripted paths. Read with the spec's located YAML, so a
+bad scenario is reported at its file:line:column too."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from itascc.errors import SpecError
+from itascc.sim.sensors import PERSON_SOURCES
+from itascc.spec.yamlsrc import YMap, load_yaml
+
+SOLVERS = ("pinv", "qp")
+
+
+@dataclass(frozen=True)
+class Person:
+    name: str
+    path: np.ndarray  # (k, 3): t, x, y waypoints
+
+    def at(self, t: float) -> np.ndarray:
+        p = self.path
+        return np.array([np.interp(t, p[:, 0], p[:, 1]), np.interp(t, p[:, 0], p[:, 2])])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration: float
+    solver: str
+    person_source: str
+    seed: int
+    weights: dict[str, float]
+    persons: tuple[Person, ...] = field(default_factory=tuple)
+
+
+def scenario_file(spec_path: Path) -> Path:
+    spec_path = Path(spec_path)
+    return spec_path.with_name(spec_path.stem + ".scenarios.yaml")
+
+
+def load_scenario(spec_path: Path, name: str) -> Scenario:
+    path = scenario_file(spec_path)
+    if not path.exists():
+        raise SpecError(f"no scenarios for {spec_path}: expected {path}", value=str(path))
+    root = load_yaml(path).as_map()
+    root.check_keys(("scenarios",), required=("scenarios",))
+    table = root.req("scenarios").as_map()
+    if name not in table:
+        raise table.error(f"unknown scenario '{name}'", value=name, choices=table.keys())
+    return _resolve(table, name, set())
+
+
+def _resolve(table: YMap, name: str, seen: set[str]) -> Scenario:
+    if name in seen:
+        raise table.error(f"scenario '{name}' extends itself", value=name)
+    node = table.req(name).as_map()
+    node.check_keys(("description", "extends", "duration", "solver", "person_source", "seed",
+                     "weights", "persons"))
+    base = None
+    if "extends" in node:
+        parent = node.req("extends").as_str()
+        if parent not in table:
+            raise node.req("extends").error(f"unknown scenario '{parent}'", value=parent,
+                                            choices=table.keys())
+        base = _resolve(table, parent, seen | {name})
+    kw = {} if base is None else dict(base.__dict__)
+    kw["name"] = name
+    kw.setdefault("description", "")
+    if "description" in node:
+        kw["description"] = node.req("description").as_str()
+    if "duration" in node:
+        kw["duration"] = node.req("duration").as_float()
+        if kw["duration"] <= 0:
+            raise node.req("duration").error("duration must be > 0", value=kw["duration"])
+    for key, choices in (("solver", SOLVERS), ("person_source", PERSON_SOURCES)):
+        if key in node:
+            v = node.req(key).as_str()
+            if v not in choices:
+                raise node.req(key).error(f"unknown {key} '{v}'", value=v, choices=choices)
+            kw[key] = v
+    if "seed" in node:
+        kw["seed"] = node.req("seed").as_scalar().as_int()
+    if "weights" in node:
+        wm = node.req("weights").as_map()
+        kw["weights"] = {**kw.get("weights", {}), **{k: v.as_float() for k, v in wm.items()}}
+    if "persons" in node:
+        persons = []
+        for pn in node.req("persons").as_seq():
+            pm = pn.as_map()
+            pm.check_keys(("name", "path"), required=("name", "path"))
+            pts = np.array([item.as_floats(3) for item in pm.req("path").as_seq()])
+            if len(pts) == 0 or np.any(np.diff(pts[:, 0]) <= 0):
+                raise pm.req("path").error("a path is [[t, x, y], ...] with increasing t")
+            persons.append(Person(pm.req("name").as_str(), pts))
+        kw["persons"] = tuple(persons)
+    missing = [k for k in ("duration", "solver", "person_source", "seed") if k not in kw]
+    if missing:
+        raise node.error(f"scenario '{name}' does not set {', '.join(missing)}")
+    kw.setdefault("weights", {})
+    kw.setdefault("persons", ())
+    return Scenario(**kw)

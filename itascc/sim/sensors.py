@@ -1,0 +1,65 @@
+"""Sensor models: MuJoCo readings -> the task's measurements z, with noise.
+
+- z1, z2 from the 6-axis F/T sensor between robot 2's flange and the probe mount: the force
+  across the probe axis, in the probe frame, gives the contact force magnitude (z1) and, being
+  along the contour's normal, the tangent angle of the contour relative to the probe (z2:
+  theta_a = atan2(F_x, F_y) in the probe frame);
+- z3 (camera 2's tangent) is absent (NaN) until the vision estimator exists;
+- z4, z5: the closest person's position, from a named source: ``ground_truth`` (MuJoCo's pose
+  plus noise, and labelled so in every output) until the people tracker exists;
+- z6: the laser rangefinder along its beam (NaN when it sees nothing).
+No other measurement reads ground truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from itascc.sim.scene import Scene
+
+PERSON_SOURCES = ("ground_truth",)
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    force_N: float = 0.5
+    angle_rad: float = 0.02
+    laser_m: float = 0.0005
+    person_m: float = 0.05
+    contact_threshold_N: float = 2.0  # below: no contact, z1 and z2 absent
+
+
+def probe_force(scene: Scene, data: mujoco.MjData) -> np.ndarray:
+    """The force of the plate on the probe, in the probe frame: minus the force the flange
+    exerts on the mount (what the F/T sensor reads, in its site frame), after the tool-weight
+    compensation every F/T readout does (the weight of mount and probe, rotated into the
+    sensor frame)."""
+    m = scene.model
+    f_site = scene.read(data, "ft_force")
+    site, tip = m.site("ft").id, m.site("probe_tip").id
+    R_site = data.site_xmat[site].reshape(3, 3)
+    R_tip = data.site_xmat[tip].reshape(3, 3)
+    weight = m.body_subtreemass[m.body("probe_mount").id] * -m.opt.gravity  # held up, world
+    f_site = f_site - R_site.T @ weight
+    return -(R_tip.T @ (R_site @ f_site))
+
+
+def measure(scene: Scene, data: mujoco.MjData, person_xy: np.ndarray | None,
+            rng: np.random.Generator, noise: SensorNoise) -> np.ndarray:
+    z = np.full(6, np.nan)
+    f = probe_force(scene, data)
+    lateral = np.hypot(f[0], f[1])
+    # the force is always measured (no contact: about zero, and the estimator learns that the
+    # contour is farther than modelled); its direction only in contact
+    z[0] = lateral + noise.force_N * rng.standard_normal()
+    if lateral > noise.contact_threshold_N:
+        z[1] = np.arctan2(f[0], f[1]) + noise.angle_rad * rng.standard_normal()
+    if person_xy is not None:
+        z[3:5] = person_xy + noise.person_m * rng.standard_normal(2)
+    d = scene.read(data, "laser")[0]
+    if d > 0:
+        z[5] = d + noise.laser_m * rng.standard_normal()
+    return z

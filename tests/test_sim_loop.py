@@ -1,0 +1,91 @@
+"""A short closed loop of the compiled controller and estimator on the MuJoCo plant, and the
+sensor models against MuJoCo's raw readings."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import SPECS
+
+import itascc
+from itascc.sim.run import Simulation, simulate, summarize
+from itascc.sim.scenario import load_scenario
+from itascc.sim.scene import build_scene, reset
+from itascc.sim.sensors import SensorNoise, measure, probe_force
+
+SPEC = SPECS / "contour_following.yaml"
+
+
+@pytest.fixture(scope="module")
+def short_run(compiled):
+    sim = Simulation(SPEC, load_scenario(SPEC, "short"), compiled["contour_following"].path)
+    out = sim.run()
+    return sim, out, summarize(sim, out)
+
+
+def test_short_closed_loop_keeps_contact_and_converges(short_run):
+    sim, out, summary = short_run
+    t, f = out["t"], out["force_true"]
+    assert np.all(np.isfinite(out["qdot"]))
+    first = np.argmax(f > 1.0)
+    assert first == 0  # in contact from the start (the mount settled before t = 0)
+    assert np.all(f > 1.0), "contact lost"
+    late = t > 2.0
+    assert np.mean(f[late]) == pytest.approx(30.0, abs=3.0)
+    assert abs(np.mean(f[late]) - 30.0) <= abs(np.mean(f[t < 0.5]) - 30.0)  # converging
+    assert summary["arc_length_m"] == pytest.approx(0.03, abs=0.005)
+    assert summary["person_source"] == "ground_truth"
+
+
+def test_sensor_models_against_raw_readings():
+    spec = itascc.parse_spec(SPEC)
+    sc = build_scene(spec)
+    m, d = sc.model, mujoco.MjData(sc.model)
+    q0 = np.r_[spec.robots[0].q_nominal, spec.robots[1].q_nominal]
+    q_away = q0.copy()
+    q_away[7] += 0.3  # robot 2 lifted off the plate
+    reset(sc, d, q_away)
+    for _ in range(300):
+        mujoco.mj_step(m, d)
+    assert np.linalg.norm(probe_force(sc, d)) < 0.05  # tool weight compensated, no contact
+    z = measure(sc, d, None, np.random.default_rng(0), SensorNoise(0, 0, 0, 0))
+    assert abs(z[0]) < 0.05 and np.isnan(z[1]) and np.isnan(z[2]) and np.isnan(z[3])
+    reset(sc, d, q0)
+    for _ in range(1000):
+        mujoco.mj_step(m, d)
+    f = probe_force(sc, d)
+    z = measure(sc, d, np.array([-3.6, 0.1]), np.random.default_rng(0), SensorNoise(0, 0, 0, 0))
+    assert z[0] == pytest.approx(np.hypot(f[0], f[1])) and z[0] == pytest.approx(30, abs=5)
+    assert z[1] == pytest.approx(np.arctan2(f[0], f[1]))
+    assert abs(z[1]) < 0.08  # the probe's x along the tangent at the nominal pose (+ friction)
+    assert z[5] == pytest.approx(sc.read(d, "laser")[0]) and 0.05 < z[5] < 0.15
+    np.testing.assert_allclose(z[3:5], [-3.6, 0.1])
+    # contact force from the F/T model = MuJoCo's own contact force (normal, and friction)
+    from itascc.sim.run import contact_force
+
+    assert np.hypot(f[0], f[1]) == pytest.approx(contact_force(sc, d), rel=0.06)
+
+
+def test_simulate_writes_its_outputs(tmp_path, compiled):
+    s = simulate(SPEC, "short", tmp_path / "out", generated=compiled["contour_following"].path,
+                 frames=3)
+    names = {p.split("/")[-1] for p in s["files"]}
+    assert {"log.csv", "summary.json", "fig6_contour.png", "fig7_persons.png",
+            "fig8_outputs.png", "run.gif"} <= names
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    for key in ("force_rms_error_N", "contact_lost_s", "tangential_speed_rms_error_mps",
+                "y4_rms_deg", "contour_rms_error_m", "min_person_distance_m",
+                "person_distance_violation_s", "image_centering_rms_m", "arc_length_m",
+                "person_source", "closest_person_rms_error_m", "realtime_factor"):
+        assert key in summary
+    header = (tmp_path / "out" / "log.csv").read_text().splitlines()[:2]
+    assert "true.force_N" in header[0] and "person_source: ground_truth" in header[1]
+
+
+def test_bad_scenario_is_a_located_error(tmp_path):
+    with pytest.raises(itascc.SpecError, match="unknown scenario 'experiment9'") as e:
+        load_scenario(SPEC, "experiment9")
+    assert "experiment1" in e.value.choices
