@@ -66,7 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             from itascc.sim.run import simulate
 
             summary = simulate(args.spec, args.scenario, args.out, args.generated,
-                               progress=sys.stderr.isatty() or True, frames=args.frames)
+                               progress=True, frames=args.frames)
             files = summary.pop("files")
             print(json.dumps(summary, indent=2))
             print("wrote " + ", ".join(files))

@@ -135,16 +135,19 @@ class Controller:
         self._impl._set("tab", np.array(flat or [0.0]))
 
     def rows(self, name: str) -> list[int]:
-        """Rows of an output name, of ``q`` (every joint row) or of a level ("level:2")."""
-        if name == "q":
-            return [i for i, n in enumerate(self.y_names) if n.startswith("q.")]
+        """Rows of an output name, of ``q`` (every joint row), of ``q.ROBOT`` (that robot's
+        joint rows) or of a level ("level:2")."""
+        if name == "q" or (name.startswith("q.") and name not in self._cons):
+            rows = [i for i, n in enumerate(self.y_names) if n.startswith(name + ".")]
+            if rows:
+                return rows
         if name.startswith("level:"):
             lv = int(name.split(":", 1)[1])
             return [c["row"] for c in self._cons.values() if c["level"] == lv]
         if name in self._cons:
             return [self._cons[name]["row"]]
         raise InputError(f"no constrained output named {name!r}", value=name,
-                         choices=[*self._cons, "q", "level:N"])
+                         choices=[*self._cons, "q", "q.ROBOT", "level:N"])
 
     def _update(self, key: str, name: str, value: float) -> None:
         if not np.isfinite(value) or value < 0:

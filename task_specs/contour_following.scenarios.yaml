@@ -18,6 +18,11 @@ scenarios:
     description: Only the contour constraints (the weights of y7 to y10 are zero).
     extends: experiment1
     weights: {y7: 0, y8: 0, y9: 0, y10: 0}
+  experiment2_holder_still:
+    description: Experiment 2 with robot 1's nominal-position rows weighted 100 times more, so
+      that robot 2 alone moves along the contour while robot 1 holds the workpiece.
+    extends: experiment2
+    weights: {q.robot1: 1.0}
   short:
     description: A few seconds, for the tests.
     extends: experiment1

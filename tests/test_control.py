@@ -442,6 +442,12 @@ def test_runtime_settings(tasks):
     i3 = t.index("y", "y3")
     assert d["b"][i3] == pytest.approx(8.0 * (0.006 - d["y"][i3]))
     ctrl.set_damping(0.1, 0.05)
+    ctrl.set_weight("q.robot1", 1.0)  # one robot's nominal-position rows
+    assert ctrl.rows("q.robot1") == list(range(10, 16))
+    ctrl.step(t.q_nominal, z, 0.0)
+    w = ctrl.diagnostics()["weight_used"]
+    np.testing.assert_array_equal(w[10:16], 1.0)
+    np.testing.assert_array_equal(w[16:22], 0.01)
     with pytest.raises(itascc.InputError, match="no constrained output named 'y11'"):
         ctrl.set_weight("y11", 1.0)
     with pytest.raises(itascc.InputError, match="expected a finite number >= 0"):
