@@ -39,7 +39,7 @@ frames:
   camera1:   {on: robot1/tool0, xyz: [0, 0.08, 0], rpy: [-3.1167, -0.2522, 1.5646]}
   probe:     {on: robot2/tool0, xyz: [0, 0, 0.15], rpy: [pi, 0, 0]}
   laser:     {on: robot2/tool0, xyz: [0, 0.04, 0.05], rpy: [pi, 0, 0]}
-  camera2:   {on: robot2/tool0, xyz: [0, 0.09, 0.02], rpy: [pi, 0.6, 0]}
+  camera2:   {on: robot2/tool0, xyz: [0, 0.09, 0.02], rpy: [0.605, 0, 0]}   # at the contact point
   person:    {on: world, motion: [{tx: x_p}, {ty: y_p}]}
   person_head: {on: person, xyz: [0, 0, 1.7], rpy: [0, -pi/2, 0]}
 

@@ -105,3 +105,23 @@ def test_contour_is_about_1_2_m_with_varying_curvature():
     assert radii == sorted(c.radii) and np.any(kap == 0.0)
     cfg = SceneConfig()
     assert cfg.contour == c
+
+
+def test_laser_scanner_sees_walls_and_persons(spec, scene):
+    from itascc.sim.scene import scan
+
+    m, d = scene.model, mujoco.MjData(scene.model)
+    reset(scene, d, np.r_[spec.robots[0].q_nominal, spec.robots[1].q_nominal])
+    ranges_empty = scan(scene, d)
+    cfg = scene.config
+    assert ranges_empty.shape == (cfg.scanner_beams,) == (181,)
+    assert np.all(ranges_empty <= cfg.scanner_range) and np.min(ranges_empty) > 4.0  # walls
+    d.mocap_pos[m.body("person0").mocapid[0]] = [-3.5, 0.8, 0.0]
+    mujoco.mj_forward(m, d)
+    r = scan(scene, d)
+    hit = np.flatnonzero(r < ranges_empty - 0.5)
+    sx, sy, _ = cfg.scanner_pos
+    expected = np.hypot(-3.5 - sx, 0.8 - sy)
+    assert hit.size >= 2 and abs(r[hit].min() - (expected - 0.07 - 0.06)) < 0.1  # the legs
+    noisy = scan(scene, d, np.random.default_rng(0), sigma=0.01)
+    assert 0.003 < np.std(noisy[hit] - r[hit]) < 0.03

@@ -31,7 +31,7 @@
 #define GN_ACCEPT 1e-08
 #define GN_MAX_ITER 30
 
-static const char SPEC_HASH[] = "ce0cb27f70eda55f5f3cd2337efaf287078dff5d3e2ce40c5cd980832ae95039";
+static const char SPEC_HASH[] = "397be68a0372b52ad9a3eb6f2fb1c47d431e3a4033b5ba018c7c32ddaf548fbc";
 static const char ITASCC_VERSION[] = "0.1.0";
 static const char* const LOOP_NAMES[NLOOPS] = { "a", "b", "c", "d" };
 static const int LOOP_ROW0[NLOOPS] = { 0, 6, 12, 18 };

@@ -21,13 +21,14 @@ import numpy as np
 
 import itascc
 from itascc.sim.scenario import Scenario, load_scenario
-from itascc.sim.scene import Scene, SceneConfig, build_scene, reset
+from itascc.sim.scene import Scene, SceneConfig, build_scene, reset, scan
 from itascc.sim.sensors import SensorNoise, measure
 
 log = logging.getLogger(__name__)
 
 CONTROL_DT = 0.002
 LOG_EVERY = 5  # log at 100 Hz
+SCAN_EVERY = 20  # laser scanner sweeps at 25 Hz
 SETTLE_S = 2.0  # metrics skip the first seconds (contact being established)
 PRELOAD_S = 0.3  # before t = 0 the servos hold q_nominal: the probe's mount settles into contact
 
@@ -108,6 +109,9 @@ class Simulation:
             "contact_s", "y4_true", "persons", "closest", "dist_true", "y7_weight", "arc")}
         renderer = None
         images = []
+        scans, scan_t, scan_persons = [], [], []
+        view = mujoco.MjvOption()
+        view.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0  # no drawn laser rays in images
         if frames:
             renderer = mujoco.Renderer(m, 240, 320)
         i7 = task.index("y", "y7") if "y7" in task.names["y"] else None
@@ -129,8 +133,12 @@ class Simulation:
                 mujoco.mj_step(m, d)
             if k % LOG_EVERY == 0:
                 self._record(rec, t, q, qd, z, persons, closest, dist, i7)
+            if k % SCAN_EVERY == 0:
+                scans.append(scan(sc, d, self.rng))
+                scan_t.append(t)
+                scan_persons.append(persons.ravel())
             if renderer is not None and k % max(n // frames, 1) == 0:
-                renderer.update_scene(d, camera="overview")
+                renderer.update_scene(d, camera="overview", scene_option=view)
                 images.append(renderer.render().copy())
             if progress and k % max(n // 50, 1) == 0:
                 bar = "#" * int(50 * k / n)
@@ -143,6 +151,13 @@ class Simulation:
         out["wall_s"] = wall
         out["images"] = images
         out["trail"] = ctrl.contour()
+        out["scans"] = {"t": np.array(scan_t), "ranges": np.array(scans),
+                        "persons_true": np.array(scan_persons)}
+        out["cameras"] = {}
+        if renderer is not None:  # what cameras 1 and 2 see at the end of the run
+            for cam in (sc.config.camera1, sc.config.camera2):
+                renderer.update_scene(d, camera=cam, scene_option=view)
+                out["cameras"][cam] = renderer.render().copy()
         return out
 
     def _record(self, rec, t, q, qd, z, persons, closest, dist, i7) -> None:
@@ -278,9 +293,20 @@ def write_outputs(sim: Simulation, out: dict[str, Any], summary: dict[str, Any],
     from itascc.sim.plots import plot_all
 
     files += plot_all(sim, out, out_dir)
-    if out["images"]:
-        from PIL import Image
+    sc = out["scans"]
+    cfg = sim.scene.config
+    n = cfg.scanner_beams
+    np.savez_compressed(out_dir / "scans.npz", t=sc["t"], ranges=sc["ranges"],
+                        persons_true=sc["persons_true"],
+                        angles=cfg.scanner_heading + (np.arange(n) / (n - 1) - 0.5) * np.pi,
+                        scanner_pos=np.array(cfg.scanner_pos), range_max=cfg.scanner_range)
+    files.append(out_dir / "scans.npz")
+    from PIL import Image
 
+    for cam, img in out["cameras"].items():
+        files.append(out_dir / f"{cam}.png")
+        Image.fromarray(img).save(files[-1])
+    if out["images"]:
         imgs = [Image.fromarray(a) for a in out["images"]]
         gif = out_dir / "run.gif"
         imgs[0].save(gif, save_all=True, append_images=imgs[1:], duration=100, loop=0)

@@ -51,6 +51,12 @@ class SceneConfig:
     holder: str = "robot1"
     prober: str = "robot2"
     n_persons: int = 3
+    # the horizontal laser scanner, fixed in the cell behind robot 1 at leg height, looking at
+    # the people's side of the cell (a SICK-like 180 degrees, 1 degree a beam, 8 m)
+    scanner_pos: tuple[float, float, float] = (-0.6, 0.0, 0.3)
+    scanner_heading: float = np.pi  # rad, the direction of the middle beam in the world
+    scanner_beams: int = 181
+    scanner_range: float = 8.0
 
 
 @dataclass
@@ -115,6 +121,9 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     w.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[8, 8, 0.1],
                rgba=[0.55, 0.55, 0.5, 1], contype=0, conaffinity=0)
     w.add_light(pos=[0, 0, 4], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
+    w.add_light(pos=[-3, 0, 3], dir=[0, 0, -1], diffuse=[0.6, 0.6, 0.6])
+    s.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    s.visual.map.znear = 0.001  # of the model's extent (~10 m): camera 2 is 16 cm from its target
     for r in spec.robots:
         arm = mujoco.MjSpec.from_file(str(r.urdf))
         T = se3.pose_matrix(r.base.xyz, r.base.rpy)
@@ -191,8 +200,19 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
                       size=[0.18, 0, 0], rgba=[0.7, 0.3, 0.25, 1], contype=0, conaffinity=0)
         body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, 1.7], size=[0.11, 0, 0],
                       rgba=[0.9, 0.75, 0.6, 1], contype=0, conaffinity=0)
-    w.add_camera(name="overview", pos=[3.2, -3.6, 2.6], xyaxes=[0.75, 0.66, 0, -0.3, 0.34, 0.89],
-                 fovy=60.0)
+    # the cell's walls and a pillar: the static environment the people tracker learns
+    for name, pos, size in (("wall_back", [-7.5, 0, 1.2], [0.1, 6.0, 1.2]),
+                            ("wall_left", [-3.5, 6.0, 1.2], [4.0, 0.1, 1.2]),
+                            ("wall_right", [-3.5, -6.0, 1.2], [4.0, 0.1, 1.2])):
+        w.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
+                   rgba=[0.8, 0.8, 0.78, 1], contype=0, conaffinity=0, group=3)
+    w.add_geom(name="pillar", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[-5.5, -2.5, 1.2],
+               size=[0.2, 1.2, 0], rgba=[0.6, 0.6, 0.6, 1], contype=0, conaffinity=0)
+    sx, sy, sz = cfg.scanner_pos
+    w.add_geom(name="scanner", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[sx, sy, sz / 2],
+               size=[0.05, 0.05, sz / 2], rgba=[0.9, 0.8, 0.1, 1], contype=0, conaffinity=0)
+    w.add_camera(name="overview", pos=[1.9, -1.7, 1.5], fovy=60.0,
+                 mode=mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY, targetbody="world")
 
     # velocity servos on the task's joints
     q_names = [(r.name, j) for r in spec.robots for j in r.joints or ()]
@@ -225,6 +245,29 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     sensors = {model.sensor(i).name: (int(model.sensor_adr[i]), int(model.sensor_dim[i]))
                for i in range(model.nsensor)}
     return Scene(model, spec, cfg, qpos, qvel, acts, sensors)
+
+
+def scan(scene: Scene, data: mujoco.MjData, rng: np.random.Generator | None = None,
+         sigma: float = 0.01) -> np.ndarray:
+    """One sweep of the laser scanner: (beams,) ranges in m, the sensor's maximum where a beam
+    hits nothing, Gaussian range noise ``sigma``. Beam k points at
+    heading + (k / (n - 1) - 1/2) pi."""
+    cfg = scene.config
+    n = cfg.scanner_beams
+    ang = cfg.scanner_heading + (np.arange(n) / (n - 1) - 0.5) * np.pi
+    vec = np.c_[np.cos(ang), np.sin(ang), np.zeros(n)].ravel()
+    pnt = np.array(cfg.scanner_pos, dtype=float) + np.array([0.0, 0.0, 0.0])
+    pnt[0] += 0.06 * np.cos(cfg.scanner_heading)  # from the front of its housing
+    pnt[1] += 0.06 * np.sin(cfg.scanner_heading)
+    dist = np.zeros(n)
+    geomid = np.zeros(n, dtype=np.int32)
+    mujoco.mj_multiRay(scene.model, data, pnt, vec, None, 1, -1, geomid, dist, None, n,
+                       cfg.scanner_range)
+    dist[(dist < 0) | (dist > cfg.scanner_range)] = cfg.scanner_range
+    if rng is not None and sigma > 0:
+        hit = dist < cfg.scanner_range
+        dist[hit] += sigma * rng.standard_normal(int(hit.sum()))
+    return dist
 
 
 def reset(scene: Scene, data: mujoco.MjData, q: np.ndarray) -> None:
