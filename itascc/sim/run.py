@@ -181,8 +181,11 @@ class Simulation:
         rec["chi_u"].append(est["chi_u"])
         rec["P_diag"].append(np.diag(est["P"]))
         rec["force_true"].append(contact_force(sc, d))
+        # the arc length of the contact point, between the contour's samples along the tangent
+        tangent = np.array([np.cos(self.truth.ang[i]), np.sin(self.truth.ang[i])])
         rec["contact_xy"].append(self.truth.pts[i])
-        rec["contact_s"].append(self.truth.s[i])
+        along = float(tangent @ (p_plate[:2] - self.truth.pts[i]))
+        rec["contact_s"].append(self.truth.s[i] + along)
         rec["y4_true"].append(y4)
         rec["persons"].append(persons.ravel())
         rec["closest"].append(closest)
