@@ -138,6 +138,15 @@ static void set_args(Model* s) {
     s->arg[3] = s->p;
 }
 
+/* chi_f closes the loops for the current (q, chi_u, p): the next call with the same inputs
+ * needs no Gauss-Newton step. */
+static void mark_solved(Model* s) {
+    memcpy(s->solved_q, s->q, sizeof(double) * NQ);
+    memcpy(s->solved_u, s->chi_u, sizeof(double) * NU);
+    memcpy(s->solved_p, s->p, sizeof(double) * NP);
+    s->solved = 1;
+}
+
 /* Gauss-Newton on the position loop closure, warm-started from the last solution:
  * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
  * rounding floor), or, below GN_ACCEPT, after one more step (quadratic convergence puts it on
@@ -166,10 +175,7 @@ static int close_loops(Model* s) {
         s->gn_residual = m;
         s->gn_iterations = it;
         if (m < GN_TOL || (m < GN_FLOOR && m > 0.5 * prev)) {
-            memcpy(s->solved_q, s->q, sizeof(double) * NQ);
-            memcpy(s->solved_u, s->chi_u, sizeof(double) * NU);
-            memcpy(s->solved_p, s->p, sizeof(double) * NP);
-            s->solved = 1;
+            mark_solved(s);
             return 0;
         }
         if (!isfinite(m) || it == GN_MAX_ITER) break;
@@ -178,10 +184,7 @@ static int close_loops(Model* s) {
             int finite = 1;
             for (int i = 0; i < NF; ++i) finite &= isfinite(s->chi_f[i]);
             if (finite) {
-                memcpy(s->solved_q, s->q, sizeof(double) * NQ);
-                memcpy(s->solved_u, s->chi_u, sizeof(double) * NU);
-                memcpy(s->solved_p, s->p, sizeof(double) * NP);
-                s->solved = 1;
+                mark_solved(s);
                 s->gn_iterations = it + 1;
                 return 0;
             }
@@ -1130,8 +1133,7 @@ static void absorb_contours(ControllerObject* c) {
     }
     /* the closure holds as before: mark it solved for the new (p, chi_u) */
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
-    memcpy(s->solved_u, s->chi_u, sizeof(double) * NU);
-    memcpy(s->solved_p, s->p, sizeof(double) * NP);
+    mark_solved(s);
 }
 
 /* Predict, correct, re-close the loops, absorb the contour frames. */
