@@ -142,7 +142,7 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
         "constraints": [{"output": c.output, "row": m.y_names.index(c.output), "kind": c.kind,
                          "level": c.level, "level_index": lidx[c.level], "gain": c.gain,
                          "weight": c.weight, "lower": c.lower, "upper": c.upper,
-                         "band": c.band,
+                         "band": c.band, "max_rate": c.max_rate,
                          "profile": _profile(c, lowered.y_nominal[m.y_names.index(c.output)])}
                         for c in spec.constraints],
         "levels": len(lidx),

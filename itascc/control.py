@@ -47,7 +47,7 @@ class Controller:
             "prof": np.zeros(ny, dtype=np.int32), "tab_off": np.zeros(ny, dtype=np.int32),
             "tab_len": np.zeros(ny, dtype=np.int32), "gain": np.zeros(ny),
             "weight": np.zeros(ny), "lower": np.full(ny, -np.inf), "upper": np.full(ny, np.inf),
-            "band": np.zeros(ny), "prof_par": np.zeros(4 * ny),
+            "band": np.zeros(ny), "max_rate": np.zeros(ny), "prof_par": np.zeros(4 * ny),
         }
         self._tables: dict[int, np.ndarray] = {}  # row -> its (t, v) points
         self._capacity = int(mf["control"]["table_capacity"])
@@ -58,6 +58,7 @@ class Controller:
             self._a["gain"][i] = c["gain"]
             self._a["weight"][i] = c["weight"]
             self._a["band"][i] = c["band"]
+            self._a["max_rate"][i] = c.get("max_rate") or 0.0
             if c["lower"] is not None:
                 self._a["lower"][i] = c["lower"]
             if c["upper"] is not None:
@@ -164,6 +165,10 @@ class Controller:
     def set_gain(self, name: str, k: float) -> None:
         """Feedback gain K_p (1/s) of a constraint."""
         self._update("gain", name, float(k))
+
+    def set_max_rate(self, name: str, rate: float) -> None:
+        """Bound on a constraint's feedback term |K (y_d - y)| (0: unbounded)."""
+        self._update("max_rate", name, float(rate))
 
     def set_target(self, name: str, value: float | dict[str, Any]) -> None:
         """Desired value: a number, or a profile {"kind": "ramp"|"sine"|"table", ...}."""

@@ -1,7 +1,8 @@
 # Scenarios of the paper's experiments (Section VII) for `itascc simulate`.
 # Persons walk piecewise-linear paths of [t (s), x (m), y (m)] waypoints in the world (robot 1
-# at the origin, the people behind it). The walker passes within 3.7 m of the workpiece, and is
-# the closest person from s = 0.5 m to s = 0.9 m of the contour (t = 50 s to 90 s at 1 cm/s).
+# at the origin, the people behind it). The walker is the closest person from about s = 0.5 m
+# to s = 0.9 m of the contour (t = 50 s to 90 s at 1 cm/s) and would pass 3.55 m from the
+# workpiece if robot 1 did not back off: the minimum-distance constraint is active then.
 scenarios:
   experiment1:
     description: All constraints on; one person standing, two walking.
@@ -12,7 +13,7 @@ scenarios:
     weights: {}
     persons:
       - {name: standing, path: [[0, -3.5, 0.8]]}
-      - {name: walker, path: [[0, -3.0, -7.25], [122, -3.0, 5.56]]}
+      - {name: walker, path: [[0, -2.85, -7.5], [122, -2.85, 5.9]]}
       - {name: far_walker, path: [[0, -6.5, 4.0], [122, -6.0, -4.0]]}
   experiment2:
     description: Only the contour constraints (the weights of y7 to y10 are zero).

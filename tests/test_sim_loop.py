@@ -14,7 +14,7 @@ import itascc
 from itascc.sim.run import Simulation, simulate, summarize
 from itascc.sim.scenario import load_scenario
 from itascc.sim.scene import build_scene, reset
-from itascc.sim.sensors import SensorNoise, measure, probe_force
+from itascc.sim.sensors import SensorNoise, measure, probe_force, role_index
 
 SPEC = SPECS / "contour_following.yaml"
 
@@ -34,35 +34,44 @@ def test_short_closed_loop_keeps_contact_and_converges(short_run):
     assert first == 0  # in contact from the start (the mount settled before t = 0)
     assert np.all(f > 1.0), "contact lost"
     late = t > 2.0
-    assert np.mean(f[late]) == pytest.approx(30.0, abs=3.0)
+    assert np.mean(f[late]) == pytest.approx(summary["force_target_N"], abs=3.0)
+    assert summary["contact_lost_s"] == 0.0
     assert abs(np.mean(f[late]) - 30.0) <= abs(np.mean(f[t < 0.5]) - 30.0)  # converging
     assert summary["arc_length_m"] == pytest.approx(0.03, abs=0.005)
     assert summary["person_source"] == "ground_truth"
 
 
-def test_sensor_models_against_raw_readings():
+def test_sensor_models_against_raw_readings(tasks):
     spec = itascc.parse_spec(SPEC)
+    task = tasks["contour_following"]
     sc = build_scene(spec)
     m, d = sc.model, mujoco.MjData(sc.model)
     q0 = np.r_[spec.robots[0].q_nominal, spec.robots[1].q_nominal]
     q_away = q0.copy()
-    q_away[7] += 0.3  # robot 2 lifted off the plate
+    q_away[task.index("q", "robot2.shoulder_lift_joint")] += 0.3  # robot 2 lifted off the plate
+    index = role_index(task.names["z"])
+    zi = {r: task.index("z", n) for r, n in (("force", "z1"), ("tangent", "z2"),
+                                             ("camera", "z3"), ("px", "z4"), ("py", "z5"),
+                                             ("laser", "z6"))}
+    quiet = SensorNoise(force_N=0, angle_rad=0, laser_m=0, person_m=0)
     reset(sc, d, q_away)
     for _ in range(300):
         mujoco.mj_step(m, d)
     assert np.linalg.norm(probe_force(sc, d)) < 0.05  # tool weight compensated, no contact
-    z = measure(sc, d, None, np.random.default_rng(0), SensorNoise(0, 0, 0, 0))
-    assert abs(z[0]) < 0.05 and np.isnan(z[1]) and np.isnan(z[2]) and np.isnan(z[3])
+    z = measure(sc, d, None, np.random.default_rng(0), quiet, index, 6)
+    assert abs(z[zi["force"]]) < 0.05
+    assert np.isnan(z[zi["tangent"]]) and np.isnan(z[zi["camera"]]) and np.isnan(z[zi["px"]])
     reset(sc, d, q0)
     for _ in range(1000):
         mujoco.mj_step(m, d)
     f = probe_force(sc, d)
-    z = measure(sc, d, np.array([-3.6, 0.1]), np.random.default_rng(0), SensorNoise(0, 0, 0, 0))
-    assert z[0] == pytest.approx(np.hypot(f[0], f[1])) and z[0] == pytest.approx(30, abs=5)
-    assert z[1] == pytest.approx(np.arctan2(f[0], f[1]))
-    assert abs(z[1]) < 0.08  # the probe's x along the tangent at the nominal pose (+ friction)
-    assert z[5] == pytest.approx(sc.read(d, "laser")[0]) and 0.05 < z[5] < 0.15
-    np.testing.assert_allclose(z[3:5], [-3.6, 0.1])
+    z = measure(sc, d, np.array([-3.6, 0.1]), np.random.default_rng(0), quiet, index, 6)
+    force, tangent, laser = z[zi["force"]], z[zi["tangent"]], z[zi["laser"]]
+    assert force == pytest.approx(np.hypot(f[0], f[1])) and force == pytest.approx(30, abs=5)
+    assert tangent == pytest.approx(np.arctan2(f[0], f[1]))
+    assert abs(tangent) < 0.08  # the probe's x along the tangent at the nominal pose (+ friction)
+    assert laser == pytest.approx(sc.read(d, "laser")[0]) and 0.05 < laser < 0.15
+    np.testing.assert_allclose([z[zi["px"]], z[zi["py"]]], [-3.6, 0.1])
     # contact force from the F/T model = MuJoCo's own contact force (normal, and friction)
     from itascc.sim.run import contact_force
 

@@ -31,7 +31,7 @@
 #define GN_ACCEPT 1e-08
 #define GN_MAX_ITER 30
 
-static const char SPEC_HASH[] = "397be68a0372b52ad9a3eb6f2fb1c47d431e3a4033b5ba018c7c32ddaf548fbc";
+static const char SPEC_HASH[] = "b09c061883c34366ca69941fb89ad3ca390f5442e85ef95867e5b693a6a8502b";
 static const char ITASCC_VERSION[] = "0.1.0";
 static const char* const LOOP_NAMES[NLOOPS] = { "a", "b", "c", "d" };
 static const int LOOP_ROW0[NLOOPS] = { 0, 6, 12, 18 };
@@ -829,6 +829,7 @@ typedef struct {
     /* configuration, set at construction and at run time */
     int kind[NY + 1], level[NY + 1], prof[NY + 1], tab_off[NY + 1], tab_len[NY + 1];
     double gain[NY + 1], weight[NY + 1], lower[NY + 1], upper[NY + 1], band[NY + 1];
+    double max_rate[NY + 1];  /* |K (y_d - y)| at most this (0: unbounded) */
     double prof_par[4 * NY + 4], tab[2 * TAB_MAX + 2];
     double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1];
     double lam_max, eps_sigma, limit_gain, qp_reg;
@@ -902,11 +903,15 @@ static void setpoints(ControllerObject* c, double t) {
         c->yd[i] = NAN;
         c->ydd[i] = NAN;
         switch (c->kind[i]) {
-        case ROW_EQUAL:
+        case ROW_EQUAL: {
             profile_eval(c, i, t, &v, &dv);
             c->yd[i] = v; c->ydd[i] = dv;
-            c->b[i] = dv + c->gain[i] * (v - y) + ff;
+            double fb = c->gain[i] * (v - y);
+            /* a sudden error (the closest person switched) is closed at a bounded rate */
+            if (c->max_rate[i] > 0.0) fb = fmax(-c->max_rate[i], fmin(c->max_rate[i], fb));
+            c->b[i] = dv + fb + ff;
             break;
+        }
         case ROW_RATE:
             profile_eval(c, i, t, &v, &dv);
             c->ydd[i] = v;
@@ -926,7 +931,9 @@ static void setpoints(ControllerObject* c, double t) {
              * person walking away must be let go, or the row would hold y at the bound and
              * never release */
             double ffi = a < 0 ? fmax(ff, 0.0) : fmin(ff, 0.0);
-            c->b[i] = a != 0 ? c->gain[i] * (target - y) + ffi : 0.0;
+            double fb = c->gain[i] * (target - y);
+            if (c->max_rate[i] > 0.0) fb = fmax(-c->max_rate[i], fmin(c->max_rate[i], fb));
+            c->b[i] = a != 0 ? fb + ffi : 0.0;
             c->yd[i] = a != 0 ? target : NAN;
             if (c->solver == SOLVER_PINV && a == 0) c->w_eff[i] = 0.0;
             break;
@@ -1286,7 +1293,8 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
     if (key == NULL) return NULL;
     struct { const char* name; double* dst; int n; } dbl[] = {
         {"gain", c->gain, NY}, {"weight", c->weight, NY}, {"lower", c->lower, NY},
-        {"upper", c->upper, NY}, {"band", c->band, NY}, {"prof_par", c->prof_par, 4 * NY},
+        {"upper", c->upper, NY}, {"band", c->band, NY}, {"max_rate", c->max_rate, NY},
+        {"prof_par", c->prof_par, 4 * NY},
         {"tab", c->tab, 2 * TAB_MAX}, {"wq", c->wq, NQ}, {"q_lo", c->q_lo, NQ},
         {"q_hi", c->q_hi, NQ}, {"v_max", c->v_max, NQ}, {"chi_u", c->chi_u, NU},
         {"chi_u_dot", c->chi_u_dot, NU}, {"p", c->m.p, NP},

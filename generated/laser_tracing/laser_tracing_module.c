@@ -823,6 +823,7 @@ typedef struct {
     /* configuration, set at construction and at run time */
     int kind[NY + 1], level[NY + 1], prof[NY + 1], tab_off[NY + 1], tab_len[NY + 1];
     double gain[NY + 1], weight[NY + 1], lower[NY + 1], upper[NY + 1], band[NY + 1];
+    double max_rate[NY + 1];  /* |K (y_d - y)| at most this (0: unbounded) */
     double prof_par[4 * NY + 4], tab[2 * TAB_MAX + 2];
     double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1];
     double lam_max, eps_sigma, limit_gain, qp_reg;
@@ -896,11 +897,15 @@ static void setpoints(ControllerObject* c, double t) {
         c->yd[i] = NAN;
         c->ydd[i] = NAN;
         switch (c->kind[i]) {
-        case ROW_EQUAL:
+        case ROW_EQUAL: {
             profile_eval(c, i, t, &v, &dv);
             c->yd[i] = v; c->ydd[i] = dv;
-            c->b[i] = dv + c->gain[i] * (v - y) + ff;
+            double fb = c->gain[i] * (v - y);
+            /* a sudden error (the closest person switched) is closed at a bounded rate */
+            if (c->max_rate[i] > 0.0) fb = fmax(-c->max_rate[i], fmin(c->max_rate[i], fb));
+            c->b[i] = dv + fb + ff;
             break;
+        }
         case ROW_RATE:
             profile_eval(c, i, t, &v, &dv);
             c->ydd[i] = v;
@@ -920,7 +925,9 @@ static void setpoints(ControllerObject* c, double t) {
              * person walking away must be let go, or the row would hold y at the bound and
              * never release */
             double ffi = a < 0 ? fmax(ff, 0.0) : fmin(ff, 0.0);
-            c->b[i] = a != 0 ? c->gain[i] * (target - y) + ffi : 0.0;
+            double fb = c->gain[i] * (target - y);
+            if (c->max_rate[i] > 0.0) fb = fmax(-c->max_rate[i], fmin(c->max_rate[i], fb));
+            c->b[i] = a != 0 ? fb + ffi : 0.0;
             c->yd[i] = a != 0 ? target : NAN;
             if (c->solver == SOLVER_PINV && a == 0) c->w_eff[i] = 0.0;
             break;
@@ -1254,7 +1261,8 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
     if (key == NULL) return NULL;
     struct { const char* name; double* dst; int n; } dbl[] = {
         {"gain", c->gain, NY}, {"weight", c->weight, NY}, {"lower", c->lower, NY},
-        {"upper", c->upper, NY}, {"band", c->band, NY}, {"prof_par", c->prof_par, 4 * NY},
+        {"upper", c->upper, NY}, {"band", c->band, NY}, {"max_rate", c->max_rate, NY},
+        {"prof_par", c->prof_par, 4 * NY},
         {"tab", c->tab, 2 * TAB_MAX}, {"wq", c->wq, NQ}, {"q_lo", c->q_lo, NQ},
         {"q_hi", c->q_hi, NQ}, {"v_max", c->v_max, NQ}, {"chi_u", c->chi_u, NU},
         {"chi_u_dot", c->chi_u_dot, NU}, {"p", c->m.p, NP},

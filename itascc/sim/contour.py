@@ -10,6 +10,7 @@ task's convention).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -72,11 +73,18 @@ class Contour:
             (x1 - r3 - xm, line(np.array([x1 - r3, y0]), np.pi)),
         ]
 
+    @cached_property
+    def _fine(self) -> np.ndarray:
+        return self.sample(0.0005)[0]
+
     def distance(self, p: np.ndarray) -> float:
-        """Signed distance of a point from the contour, positive outside."""
-        pts, _, _ = self.sample(0.0005)
-        d = np.min(np.linalg.norm(pts - p, axis=1))
-        inside = (self.xmin < p[0] < self.xmax) and (self.ymin < p[1] < self.ymax)
+        """Signed distance of a point from the contour, positive outside (the contour is
+        convex and clockwise: inside is to the right of every edge)."""
+        pts = self._fine
+        d = float(np.min(np.linalg.norm(pts - p, axis=1)))
+        e = np.roll(pts, -1, axis=0) - pts
+        r = p - pts
+        inside = bool(np.all(e[:, 0] * r[:, 1] - e[:, 1] * r[:, 0] <= 0.0))
         return -d if inside else d
 
 

@@ -28,7 +28,8 @@ def plot_all(sim, out: dict[str, Any], out_dir: Path) -> list[Path]:
     ax[0].set_ylabel("y in o1 (m)")
     ax[0].legend(loc="best", fontsize=8)
     ax[0].set_title("Fig. 6a: contour")
-    ax[1].plot(np.arange(len(kap)) * 0.001, kap, "k-", lw=1, label="true")
+    s_true = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+    ax[1].plot(s_true, kap, "k-", lw=1, label="true")
     ax[1].plot(tr["s"], tr["curvature"], "r.", ms=2, label="estimated")
     ax[1].set_xlabel("arc length s (m)")
     ax[1].set_ylabel("curvature (1/m)")
@@ -68,7 +69,8 @@ def plot_all(sim, out: dict[str, Any], out_dir: Path) -> list[Path]:
             a.plot(s_axis, out["y4_true"], "g-", lw=0.8, label="true")
         if n == "y7":
             a.plot(s_axis, out["dist_true"], "g-", lw=0.8, label="true")
-            a.axhline(3.7, color="r", lw=0.8)
+            lower = next(c["lower"] for c in task.manifest["constraints"] if c["output"] == n)
+            a.axhline(lower, color="r", lw=0.8, label="bound")
         a.set_ylabel(n)
         a.legend(fontsize=6, loc="best")
     for a in axs[-1]:

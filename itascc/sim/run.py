@@ -21,8 +21,8 @@ import numpy as np
 
 import itascc
 from itascc.sim.scenario import Scenario, load_scenario
-from itascc.sim.scene import Scene, SceneConfig, build_scene, reset, scan
-from itascc.sim.sensors import SensorNoise, measure
+from itascc.sim.scene import Scene, SceneConfig, build_scene, reset, scan, scan_angles
+from itascc.sim.sensors import SensorNoise, measure, role_index
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +45,8 @@ class Truth:
     @classmethod
     def of(cls, scene: Scene) -> Truth:
         pts, ang, kap = scene.config.contour.sample(0.0005)
-        return cls(pts, ang, kap, np.arange(len(pts)) * 0.0005)
+        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+        return cls(pts, ang, kap, s)
 
     def closest(self, p: np.ndarray) -> int:
         return int(np.argmin(np.sum((self.pts - p) ** 2, axis=1)))
@@ -69,10 +70,6 @@ def contact_force(scene: Scene, data: mujoco.MjData) -> float:
     return total
 
 
-def _workpiece_xy(scene: Scene, data: mujoco.MjData) -> np.ndarray:
-    return _plate_frame(scene, data)[0][:2]
-
-
 class Simulation:
     def __init__(self, spec_path: Path, scenario: Scenario, generated: Path,
                  config: SceneConfig | None = None) -> None:
@@ -90,6 +87,7 @@ class Simulation:
         self.noise = SensorNoise()
         self.mocap = [self.scene.model.body(f"person{i}").mocapid[0]
                       for i in range(len(scenario.persons))]
+        self.z_index = role_index(self.task.names["z"])
 
     def persons_at(self, t: float) -> np.ndarray:
         return np.array([p.at(t) for p in self.scenario.persons]).reshape(-1, 2)
@@ -104,6 +102,7 @@ class Simulation:
         ctrl.reset(d.qpos[sc.qpos_adr].copy())
         n = int(round(self.scenario.duration / CONTROL_DT))
         sub = int(round(CONTROL_DT / m.opt.timestep))
+        contact_1khz: list[bool] = []  # in contact after each physics step
         rec: dict[str, list] = {k: [] for k in (
             "t", "q", "qdot", "y", "y_d", "z", "chi_u", "P_diag", "force_true", "contact_xy",
             "contact_s", "y4_true", "persons", "closest", "dist_true", "y7_weight", "arc")}
@@ -121,16 +120,18 @@ class Simulation:
             persons = self.persons_at(t)
             for j, mid in enumerate(self.mocap):
                 d.mocap_pos[mid] = [persons[j, 0], persons[j, 1], 0.0]
-            wp = _workpiece_xy(sc, d)
+            wp = _plate_frame(sc, d)[0][:2]
             dist = np.linalg.norm(persons - wp, axis=1) if len(persons) else np.zeros(0)
             closest = int(np.argmin(dist)) if len(dist) else -1
             person_xy = persons[closest] if closest >= 0 else None
-            z = measure(sc, d, person_xy, self.rng, self.noise)
+            z = measure(sc, d, person_xy, self.rng, self.noise, self.z_index,
+                        task.dims["n_z"])
             q = d.qpos[sc.qpos_adr].copy()
             qd = ctrl.step(q, z, t)
             d.ctrl[sc.actuators] = qd
             for _ in range(sub):
                 mujoco.mj_step(m, d)
+                contact_1khz.append(contact_force(sc, d) > 1.0)
             if k % LOG_EVERY == 0:
                 self._record(rec, t, q, qd, z, persons, closest, dist, i7)
             if k % SCAN_EVERY == 0:
@@ -149,6 +150,8 @@ class Simulation:
             sys.stderr.write("\n")
         out = {k: np.array(v) for k, v in rec.items()}
         out["wall_s"] = wall
+        out["contact_1khz"] = np.array(contact_1khz)
+        out["physics_dt"] = m.opt.timestep
         out["images"] = images
         out["trail"] = ctrl.contour()
         out["scans"] = {"t": np.array(scan_t), "ranges": np.array(scans),
@@ -158,6 +161,7 @@ class Simulation:
             for cam in (sc.config.camera1, sc.config.camera2):
                 renderer.update_scene(d, camera=cam, scene_option=view)
                 out["cameras"][cam] = renderer.render().copy()
+            renderer.close()
         return out
 
     def _record(self, rec, t, q, qd, z, persons, closest, dist, i7) -> None:
@@ -194,18 +198,42 @@ class Simulation:
         rec["arc"].append(est["s_total"][0] if len(est["s_total"]) else 0.0)
 
 
+def _targets(sim: Simulation) -> tuple[float, float]:
+    """The force the task asks for (K times y3's target) and y2's rate."""
+    cons = {c["output"]: c for c in sim.task.manifest["constraints"]}
+    K = float(sim.spec.constants.get("K", 5000.0))
+    return K * cons["y3"]["profile"]["params"][0], cons["y2"]["profile"]["params"][0]
+
+
+def _separations(contact: np.ndarray, dt: float, min_s: float = 0.02) -> tuple[float, int]:
+    """(time in separations lasting min_s or more, number of shorter ones), from t = 0."""
+    runs, run = [], 0
+    for c in contact:
+        if not c:
+            run += 1
+        elif run:
+            runs.append(run)
+            run = 0
+    if run:
+        runs.append(run)
+    n_min = int(np.ceil(min_s / dt))
+    return float(sum(r for r in runs if r >= n_min) * dt), int(sum(1 for r in runs if r < n_min))
+
+
 def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
+    """The figures of a run. Contact metrics (force, speed, y4) skip the first SETTLE_S;
+    contact loss is counted at the physics rate from t = 0; the rest cover the whole run."""
     t = out["t"]
     late = t >= SETTLE_S
     f = out["force_true"]
     task = sim.task
-    perim = sim.scene.config.contour.perimeter
+    force_target, speed_target = _targets(sim)
+    perim = float(sim.truth.s[-1] + np.linalg.norm(sim.truth.pts[0] - sim.truth.pts[-1]))
     s_true = np.unwrap(out["contact_s"] * 2 * np.pi / perim) * perim / (2 * np.pi)
-    dt = np.diff(t)
-    speed = np.abs(np.gradient(s_true, t))
-    # smooth over 0.1 s: the contact point jumps between samples of the true contour
-    k = max(int(0.1 / (dt.mean() if len(dt) else 1)), 1)
-    speed_s = np.convolve(speed, np.ones(k) / k, mode="same")
+    # signed speed of the contact point along the true contour, over 0.1 s windows
+    w = max(int(round(0.1 / (t[1] - t[0]))), 1) if len(t) > 1 else 1
+    speed = (s_true[w:] - s_true[:-w]) / (t[w:] - t[:-w]) if len(t) > w else np.zeros(0)
+    speed_late = speed[t[:-w] >= SETTLE_S] if len(speed) else speed
     trail = out["trail"]
     contour_err = np.array([sim.scene.config.contour.distance(np.array([x, y]))
                             for x, y in zip(trail["x"], trail["y"])]) if len(trail["x"]) else \
@@ -214,8 +242,10 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
     persons = out["persons"].reshape(len(t), -1, 2)
     closest_xy = persons[np.arange(len(t)), out["closest"]]
     est_xy = out["chi_u"][:, ix:ix + 2]
-    constraint_on = out["y7_weight"] > 0 if sim.scenario.weights.get("y7", 1.0) > 0 else \
-        np.zeros(len(t), bool)
+    cons = {c["output"]: c for c in task.manifest["constraints"]}
+    y7 = cons["y7"]
+    bound = y7["lower"]
+    constraint_on = sim.scenario.weights.get("y7", y7["weight"]) > 0  # for the whole run
     # y8, y9 with the true person position: the head's offset in camera 1's image plane
     centering = []
     u_true = task.chi_u0.copy()
@@ -223,38 +253,27 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         u_true[ix:ix + 2] = closest_xy[j]
         y = task.outputs(out["q"][j], u_true)
         centering.append(np.hypot(y[task.index("y", "y8")], y[task.index("y", "y9")]))
-    # contact lost: the true force under 1 N for 20 ms or more; shorter drops (a sample at
-    # 100 Hz) are the stiff contact's bounces, counted apart
-    contact = f > 1.0
-    first = np.argmax(contact) if contact.any() else len(f)
+    lost, bounces = _separations(out["contact_1khz"], out["physics_dt"])
     dt_log = t[1] - t[0] if len(t) > 1 else 0.0
-    runs, run = [], 0
-    for c in contact[first:]:
-        if not c:
-            run += 1
-        elif run:
-            runs.append(run)
-            run = 0
-    if run:
-        runs.append(run)
-    min_run = max(int(round(0.02 / dt_log)), 2) if dt_log else 1
-    lost = float(sum(r for r in runs if r >= min_run) * dt_log)
-    flicker = int(sum(1 for r in runs if r < min_run))
     return {
         "scenario": sim.scenario.name,
         "solver": sim.scenario.solver,
         "duration_s": float(sim.scenario.duration),
-        "force_rms_error_N": float(np.sqrt(np.mean((f[late] - 30.0) ** 2))) if late.any() else None,
-        "contact_lost_s": lost,
-        "contact_bounces": flicker,
-        "tangential_speed_rms_error_mps": float(np.sqrt(np.mean((speed_s[late] - 0.01) ** 2)))
+        "force_target_N": force_target,
+        "force_rms_error_N": float(np.sqrt(np.mean((f[late] - force_target) ** 2)))
         if late.any() else None,
+        "contact_lost_s": lost,
+        "contact_bounces": bounces,
+        "tangential_speed_rms_error_mps": float(np.sqrt(np.mean((speed_late - speed_target)
+                                                                ** 2)))
+        if len(speed_late) else None,
         "y4_rms_deg": float(np.degrees(np.sqrt(np.mean(out["y4_true"][late] ** 2))))
         if late.any() else None,
         "contour_rms_error_m": float(np.sqrt(np.mean(contour_err ** 2))),
         "min_person_distance_m": float(np.nanmin(out["dist_true"])),
-        "person_distance_violation_s": float(np.sum((out["dist_true"] < 3.7) & constraint_on)
-                                             * (t[1] - t[0])) if len(t) > 1 else 0.0,
+        "person_distance_violation_s": float(np.sum(out["dist_true"] < bound) * dt_log)
+        if constraint_on else 0.0,
+        "person_distance_constraint": bool(constraint_on),
         "image_centering_rms_m": float(np.sqrt(np.mean(np.square(centering)))),
         "arc_length_m": float(out["arc"][-1]),
         "person_source": sim.scenario.person_source,
@@ -292,16 +311,13 @@ def write_outputs(sim: Simulation, out: dict[str, Any], summary: dict[str, Any],
     files = [out_dir / "log.csv", out_dir / "summary.json"]
     header = ",".join(cols) + f"\n# person_source: {sim.scenario.person_source}"
     np.savetxt(files[0], table, delimiter=",", header=header, comments="", fmt="%.9g")
-    files[1].write_text(json.dumps(summary, indent=2) + "\n")
     from itascc.sim.plots import plot_all
 
     files += plot_all(sim, out, out_dir)
     sc = out["scans"]
     cfg = sim.scene.config
-    n = cfg.scanner_beams
     np.savez_compressed(out_dir / "scans.npz", t=sc["t"], ranges=sc["ranges"],
-                        persons_true=sc["persons_true"],
-                        angles=cfg.scanner_heading + (np.arange(n) / (n - 1) - 0.5) * np.pi,
+                        persons_true=sc["persons_true"], angles=scan_angles(cfg),
                         scanner_pos=np.array(cfg.scanner_pos), range_max=cfg.scanner_range)
     files.append(out_dir / "scans.npz")
     from PIL import Image

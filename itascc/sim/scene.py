@@ -100,12 +100,13 @@ def _const_pose(spec: TaskSpec, name: str) -> tuple[str, np.ndarray]:
     return f.parent, T
 
 
-def plate_mesh(contour: Contour, thickness: float, ds: float = 0.002) -> tuple[list, list]:
-    """Vertices and faces of the plate: the contour at z = 0 and at z = -thickness."""
+def plate_mesh(contour: Contour, thickness: float, ds: float = 0.002) -> list[float]:
+    """Vertices of the plate (MuJoCo takes their convex hull): the contour at z = 0 and at
+    z = -thickness."""
     pts, _, _ = contour.sample(ds)
     top = np.c_[pts, np.zeros(len(pts))]
     bot = np.c_[pts, -thickness * np.ones(len(pts))]
-    return np.vstack([top, bot]).ravel().tolist(), []
+    return np.vstack([top, bot]).ravel().tolist()
 
 
 def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
@@ -146,7 +147,7 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     T_plate = T_lw @ T_err
     holder = s.body(parent)
     plate = holder.add_body(name="plate", pos=T_plate[:3, 3], quat=_quat(T_plate[:3, :3]))
-    verts, _ = plate_mesh(cfg.contour, cfg.thickness)
+    verts = plate_mesh(cfg.contour, cfg.thickness)
     s.add_mesh(name="plate_mesh", uservert=verts)
     plate.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="plate_mesh",
                    rgba=[0.75, 0.55, 0.3, 1], friction=[cfg.friction, 0.005, 0.0001],
@@ -247,6 +248,12 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     return Scene(model, spec, cfg, qpos, qvel, acts, sensors)
 
 
+def scan_angles(cfg: SceneConfig) -> np.ndarray:
+    """World headings of the scanner's beams, from its right to its left."""
+    n = cfg.scanner_beams
+    return cfg.scanner_heading + (np.arange(n) / (n - 1) - 0.5) * np.pi
+
+
 def scan(scene: Scene, data: mujoco.MjData, rng: np.random.Generator | None = None,
          sigma: float = 0.01) -> np.ndarray:
     """One sweep of the laser scanner: (beams,) ranges in m, the sensor's maximum where a beam
@@ -254,9 +261,9 @@ def scan(scene: Scene, data: mujoco.MjData, rng: np.random.Generator | None = No
     heading + (k / (n - 1) - 1/2) pi."""
     cfg = scene.config
     n = cfg.scanner_beams
-    ang = cfg.scanner_heading + (np.arange(n) / (n - 1) - 0.5) * np.pi
+    ang = scan_angles(cfg)
     vec = np.c_[np.cos(ang), np.sin(ang), np.zeros(n)].ravel()
-    pnt = np.array(cfg.scanner_pos, dtype=float) + np.array([0.0, 0.0, 0.0])
+    pnt = np.array(cfg.scanner_pos, dtype=float)
     pnt[0] += 0.06 * np.cos(cfg.scanner_heading)  # from the front of its housing
     pnt[1] += 0.06 * np.sin(cfg.scanner_heading)
     dist = np.zeros(n)

@@ -21,6 +21,10 @@ import numpy as np
 from itascc.sim.scene import Scene
 
 PERSON_SOURCES = ("ground_truth",)
+# what each sensor reading is, by the task's measurement names
+ROLES = ("force", "tangent_force", "tangent_camera", "person_x", "person_y", "laser")
+DEFAULT_ROLES = {"force": "z1", "tangent_force": "z2", "tangent_camera": "z3",
+                 "person_x": "z4", "person_y": "z5", "laser": "z6"}
 
 
 @dataclass(frozen=True)
@@ -47,19 +51,32 @@ def probe_force(scene: Scene, data: mujoco.MjData) -> np.ndarray:
     return -(R_tip.T @ (R_site @ f_site))
 
 
+def role_index(z_names: list[str], roles: dict[str, str] | None = None) -> dict[str, int]:
+    """Position in z of each sensor role (roles absent from the task are not measured)."""
+    roles = DEFAULT_ROLES if roles is None else roles
+    return {r: z_names.index(n) for r, n in roles.items() if n in z_names}
+
+
 def measure(scene: Scene, data: mujoco.MjData, person_xy: np.ndarray | None,
-            rng: np.random.Generator, noise: SensorNoise) -> np.ndarray:
-    z = np.full(6, np.nan)
+            rng: np.random.Generator, noise: SensorNoise, index: dict[str, int],
+            n_z: int) -> np.ndarray:
+    """z (n_z,) in the task's order, NaN where a sensor has no reading this cycle."""
+    z = np.full(n_z, np.nan)
+    reading: dict[str, float] = {}
     f = probe_force(scene, data)
-    lateral = np.hypot(f[0], f[1])
+    lateral = float(np.hypot(f[0], f[1]))
     # the force is always measured (no contact: about zero, and the estimator learns that the
     # contour is farther than modelled); its direction only in contact
-    z[0] = lateral + noise.force_N * rng.standard_normal()
+    reading["force"] = lateral + noise.force_N * rng.standard_normal()
     if lateral > noise.contact_threshold_N:
-        z[1] = np.arctan2(f[0], f[1]) + noise.angle_rad * rng.standard_normal()
+        reading["tangent_force"] = np.arctan2(f[0], f[1]) + noise.angle_rad * rng.standard_normal()
     if person_xy is not None:
-        z[3:5] = person_xy + noise.person_m * rng.standard_normal(2)
+        px, py = person_xy + noise.person_m * rng.standard_normal(2)
+        reading["person_x"], reading["person_y"] = px, py
     d = scene.read(data, "laser")[0]
     if d > 0:
-        z[5] = d + noise.laser_m * rng.standard_normal()
+        reading["laser"] = d + noise.laser_m * rng.standard_normal()
+    for role, v in reading.items():
+        if role in index:
+            z[index[role]] = v
     return z

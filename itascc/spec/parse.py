@@ -408,7 +408,7 @@ def _constraints(node: YNode) -> list[tuple[Constraint, YMap]]:
     for cn in node.as_seq():
         c = cn.as_map()
         c.check_keys(("output", "equal", "at_least", "at_most", "rate", "gain", "weight",
-                      "level", "band"), required=("output",))
+                      "level", "band", "max_rate"), required=("output",))
         kinds = [k for k in ("equal", "rate") if k in c]
         ineq = "at_least" in c or "at_most" in c
         if len(kinds) + ineq != 1:
@@ -460,8 +460,9 @@ def _constraints(node: YNode) -> list[tuple[Constraint, YMap]]:
                 raise c.key_node("band").error(f"{c.path}: a hysteresis band belongs to an "
                                                "inequality (at_least / at_most)")
             band = _positive(c.req("band"), "a hysteresis band", allow_zero=True)
+        max_rate = _positive(c.req("max_rate"), "max_rate") if "max_rate" in c else None
         out.append((Constraint(c.req("output").as_str(), kind, target, lower, upper, gain,
-                               weight, level, c.loc, band), c))
+                               weight, level, c.loc, band, max_rate), c))
     return out
 
 
@@ -669,7 +670,8 @@ def parse_spec(path: Path | str) -> TaskSpec:
                     jexpr = Expr(jname, ex.Name(jname, 0), onode.loc)
                     expanded.append(Output(oname, jexpr, onode.loc, joint=jname))
                     constraints.append(Constraint(oname, c.kind, c.target, c.lower, c.upper,
-                                                  c.gain, c.weight, c.level, c.loc, c.band))
+                                                  c.gain, c.weight, c.level, c.loc, c.band,
+                                                  c.max_rate))
             continue
         if c.output not in names_out:
             raise onode.error(f"{cnode.path}: unknown output '{c.output}'", value=c.output,

@@ -150,6 +150,7 @@ class Constraint:
     level: int
     loc: Location
     band: float = 0.02  # hysteresis of an inequality row (pinv solver), in output units
+    max_rate: float | None = None  # bound on the feedback term K (y_d - y), output units per s
 
 
 @dataclass(frozen=True)
