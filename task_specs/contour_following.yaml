@@ -134,11 +134,10 @@ constraints:
   - {output: y4, equal: 0.0, gain: 2.0}
   - {output: y5, equal: 0.0, gain: 2.0}
   - {output: y6, equal: 0.0, gain: 2.0}
-  - {output: y7, at_least: 3.7, gain: 1.0, max_rate: 0.2}
-  # when the closest person switches, the head jumps in the image: close it at 0.2 m/s
-  - {output: y8, equal: 0.0, gain: 1.0, max_rate: 0.2}
-  - {output: y9, equal: 0.0, gain: 1.0, max_rate: 0.2}
-  - {output: y10, equal: 0.0, gain: 1.0, max_rate: 0.3}
+  - {output: y7, at_least: 3.7, gain: 1.0, max_rate: 0.2}   # back off at 0.2 m/s at most
+  - {output: y8, equal: 0.0, gain: 1.0}
+  - {output: y9, equal: 0.0, gain: 1.0}
+  - {output: y10, equal: 0.0, gain: 1.0}
   - {output: q, equal: nominal, gain: 0.5, weight: 0.01, level: secondary}
 
 measurements:

@@ -432,3 +432,22 @@ def test_absorbed_coordinates_are_used_nowhere_else(tmp_path):
     p.write_text(text.replace("  y4: theta_a ", "  y4: theta_a + theta_u "))
     with pytest.raises(itascc.SpecError, match="outputs.y4: 'theta_u' is absorbed"):
         itascc.parse_spec(p)
+
+
+def test_a_jump_is_reacquired_not_read_as_a_velocity(tasks):
+    """The closest person switches: z4 jumps by 1.5 m. After regain_after gated cycles the
+    estimate takes the new position, and the person's rate is not the jump over 50 ms."""
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    ix = t.index("chi_u", "x_p")
+    z = np.full(6, np.nan)
+    x0 = t.chi_u0[ix]
+    for k in range(200):
+        z[3], z[4] = x0, 0.0
+        ctrl.step(t.q_nominal, z, k * DT)
+    for k in range(200, 300):
+        z[3], z[4] = x0 + 1.5, 0.0
+        ctrl.step(t.q_nominal, z, k * DT)
+    e = ctrl.estimate()
+    assert e["chi_u"][ix] == pytest.approx(x0 + 1.5, abs=0.05)
+    assert abs(e["chi_u_dot"][ix]) < 0.5

@@ -31,7 +31,7 @@
 #define GN_ACCEPT 1e-08
 #define GN_MAX_ITER 30
 
-static const char SPEC_HASH[] = "b09c061883c34366ca69941fb89ad3ca390f5442e85ef95867e5b693a6a8502b";
+static const char SPEC_HASH[] = "2190c80c01f75bf8fd89e6e3d0763dafde9bd0dcecf614b7692f33536a8d9865";
 static const char ITASCC_VERSION[] = "0.1.0";
 static const char* const LOOP_NAMES[NLOOPS] = { "a", "b", "c", "d" };
 static const int LOOP_ROW0[NLOOPS] = { 0, 6, 12, 18 };
@@ -660,6 +660,23 @@ static void est_prior(Estimator* e, double* chi_u, int only_group) {
     }
 }
 
+/* A group whose measurement came back after a run of gated cycles: the world jumped (the
+ * closest person switched). Its rates restart from zero and its covariance from the prior,
+ * keeping the mean (h and H_u were evaluated there), so that the correction takes the new
+ * value as it is instead of reading the jump as a velocity. */
+static void est_inflate(Estimator* e, int group) {
+    for (int i = 0; i < NU; ++i) {
+        if (GROUP_OF[i] != group) continue;
+        e->xv[i] = 0.0;
+        int a[2] = {i, VEL_INDEX[i]};
+        for (int k = 0; k < 2; ++k) {
+            if (a[k] < 0) continue;
+            for (int j = 0; j < NX; ++j) { e->P[a[k] + (size_t)j * NX] = 0.0; e->P[j + (size_t)a[k] * NX] = 0.0; }
+            e->P[a[k] + (size_t)a[k] * NX] = e->sigma0[i] * e->sigma0[i];
+        }
+    }
+}
+
 /* x <- F x, P <- F P F' + Q with F = I + dt E, E: rate -> value */
 static void est_predict(Estimator* e, double* chi_u, double dt) {
     if (dt <= 0.0) return;
@@ -728,6 +745,11 @@ static int est_correct(Estimator* e, double* chi_u, const double* z, double t) {
     int rows[NZ + 1];
     int m = 0;
     e->nis = 0.0;
+    for (int i = 0; i < NZ; ++i) {  /* re-acquisition after a run of gated cycles */
+        if (isnan(z[i]) || e->regain <= 0 || e->gated_run[i] < e->regain) continue;
+        for (int b = 0; b < NU; ++b)
+            if (e->H[i + (size_t)b * NZ] != 0.0) est_inflate(e, GROUP_OF[b]);
+    }
     for (int i = 0; i < NZ; ++i) {
         e->innov[i] = NAN;
         if (isnan(z[i])) { e->used[i] = 0; continue; }
