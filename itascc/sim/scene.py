@@ -2,9 +2,9 @@
 read (MuJoCo imports them; nothing is modelled twice), placed at the spec's base poses; the
 workpiece, probe, laser and cameras sit at the spec's frames.
 
-- each arm joint has an industrial velocity interface: MuJoCo's integrated-velocity servo
-  (the command integrates into a position reference, held by force = kp (q_ref - q) - kv qdot),
-  with gravity compensation in the arm bodies;
+- physics at 2 kHz, control at 500 Hz; each arm joint has an industrial velocity interface:
+  MuJoCo's integrated-velocity servo (the command integrates into a position reference, held
+  by force = kp (q_ref - q) - kv qdot), with gravity compensation in the arm bodies;
 - robot 1 holds a plate whose contour is ``Contour`` (unknown to the controller) and whose
   front face is offset and tilted from the modelled ``workpiece`` frame by ``front_plane_error``
   (height, rotation about x, about y: the task's front-plane uncertainty, same order);
@@ -29,7 +29,9 @@ from itascc.spec.schema import TaskSpec
 
 @dataclass(frozen=True)
 class SceneConfig:
-    timestep: float = 0.001
+    # 2 kHz physics: at 1 kHz the stiff probe contact chatters (experiment 1's force RMS 2.5 N
+    # against 1.5 N at 2 kHz)
+    timestep: float = 0.0005
     servo_kp: float = 100000.0  # N m / rad (an industrial arm is stiff in position)
     servo_kv: float = 2000.0  # N m s / rad
     armature: float = 0.05  # kg m^2, rotor inertia at each joint
