@@ -262,7 +262,7 @@ class Controller:
         """The trail of the velocity-level feature frame in o1's plane (the estimated
         contour): arc length ``s``, ``x``, ``y``, tangent ``angle``, and ``curvature`` as the
         change of angle over arc length across a window of ``window`` metres."""
-        tr = self._impl._estimate()["trail"]
+        tr = self._impl._trail()
         s, x, y, a = (tr[:, k] for k in range(4)) if len(tr) else (np.zeros(0),) * 4
         curv = np.full(len(s), np.nan)
         if len(s) > 2:

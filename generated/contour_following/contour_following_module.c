@@ -646,10 +646,14 @@ typedef struct {
     double trail_ds, trail_last;
 } Estimator;
 
-static void est_prior(Estimator* e, double* chi_u, int only_group) {
+/* The rates of a group (-1: all groups) restart from zero and its covariance from the prior,
+ * its mean staying where it is. Also what a group whose measurement came back after a run of
+ * gated cycles gets: the world jumped (the closest person switched), and keeping the mean (h
+ * and H_u were evaluated there) the correction takes the new value as it is instead of
+ * reading the jump as a velocity. */
+static void est_inflate(Estimator* e, int group) {
     for (int i = 0; i < NU; ++i) {
-        if (only_group >= 0 && GROUP_OF[i] != only_group) continue;
-        chi_u[i] = e->mean0[i];
+        if (group >= 0 && GROUP_OF[i] != group) continue;
         e->xv[i] = 0.0;
         int a[2] = {i, VEL_INDEX[i]};
         for (int k = 0; k < 2; ++k) {
@@ -660,21 +664,11 @@ static void est_prior(Estimator* e, double* chi_u, int only_group) {
     }
 }
 
-/* A group whose measurement came back after a run of gated cycles: the world jumped (the
- * closest person switched). Its rates restart from zero and its covariance from the prior,
- * keeping the mean (h and H_u were evaluated there), so that the correction takes the new
- * value as it is instead of reading the jump as a velocity. */
-static void est_inflate(Estimator* e, int group) {
-    for (int i = 0; i < NU; ++i) {
-        if (GROUP_OF[i] != group) continue;
-        e->xv[i] = 0.0;
-        int a[2] = {i, VEL_INDEX[i]};
-        for (int k = 0; k < 2; ++k) {
-            if (a[k] < 0) continue;
-            for (int j = 0; j < NX; ++j) { e->P[a[k] + (size_t)j * NX] = 0.0; e->P[j + (size_t)a[k] * NX] = 0.0; }
-            e->P[a[k] + (size_t)a[k] * NX] = e->sigma0[i] * e->sigma0[i];
-        }
-    }
+/* A group (-1: all groups) back on its prior: mean0, zero rates, sigma0. */
+static void est_prior(Estimator* e, double* chi_u, int only_group) {
+    for (int i = 0; i < NU; ++i)
+        if (only_group < 0 || GROUP_OF[i] == only_group) chi_u[i] = e->mean0[i];
+    est_inflate(e, only_group);
 }
 
 /* x <- F x, P <- F P F' + Q with F = I + dt E, E: rate -> value */
@@ -1450,21 +1444,29 @@ static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSE
     if (S && m) memcpy(PyArray_DATA((PyArrayObject*)S), e->S, sizeof(double) * m * m);
     double xv[NU + 1];  /* the rates the control law uses: estimated or set */
     for (int i = 0; i < NU; ++i) xv[i] = VEL_INDEX[i] >= 0 ? e->xv[i] : c->chi_u_dot[i];
-    npy_intp td[2] = {e->trail_n, 4};
-    PyObject* trail = PyArray_SimpleNew(2, td, NPY_DOUBLE);
-    if (trail && e->trail_n) memcpy(PyArray_DATA((PyArrayObject*)trail), e->trail, sizeof(double) * 4 * e->trail_n);
     DictItem items[] = {
         {"chi_u", get_vec(c->chi_u, NU)}, {"chi_u_dot", get_vec(xv, NU)}, {"P", P},
         {"z_hat", get_vec(e->zhat, NZ)}, {"H_u", NULL}, {"innovation", get_vec(e->innov, NZ)},
         {"S", S}, {"nis", PyFloat_FromDouble(e->nis)}, {"used", ivec(e->used, NZ)},
         {"n_used", PyLong_FromLong(e->n_used)}, {"resets", PyLong_FromLong(e->resets)},
-        {"s_total", get_vec(e->s_total, NCONT)}, {"trail", trail},
+        {"s_total", get_vec(e->s_total, NCONT)},
         {"p", get_vec(c->m.p, NP)}, {"enabled", PyBool_FromLong(e->enabled)},
     };
     PyObject* H = new_mat(NZ, NU);
     if (H) memcpy(PyArray_DATA((PyArrayObject*)H), e->H, sizeof(double) * NZ * NU);
     items[4].v = H;
     return fill_dict(d, items, sizeof items / sizeof items[0]);
+}
+
+/* The contour trail, (n, 4): arc length, x, y, angle in the plane of o1. Apart from
+ * _estimate, which is read every cycle, so that the trail is copied only when asked for. */
+static PyObject* Controller_trail(ControllerObject* c, PyObject* Py_UNUSED(ignored)) {
+    Estimator* e = &c->est;
+    npy_intp td[2] = {e->trail_n, 4};
+    PyObject* trail = PyArray_SimpleNew(2, td, NPY_DOUBLE);
+    if (trail && e->trail_n)
+        memcpy(PyArray_DATA((PyArrayObject*)trail), e->trail, sizeof(double) * 4 * e->trail_n);
+    return trail;
 }
 
 static PyMethodDef Controller_methods[] = {
@@ -1478,6 +1480,8 @@ static PyMethodDef Controller_methods[] = {
      "the last cycle's internals as a dict"},
     {"_estimate", (PyCFunction)Controller_raw_estimate, METH_NOARGS,
      "the estimator's state and last correction as a dict"},
+    {"_trail", (PyCFunction)Controller_trail, METH_NOARGS,
+     "the contour trail (n, 4): arc length, x, y, angle"},
     {NULL, NULL, 0, NULL},
 };
 
