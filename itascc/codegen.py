@@ -132,7 +132,8 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                   for c in lowered.checks],
         "contours": [{"loop": c.loop, "params": list(c.params), "along": c.along,
                       "along_index": m.f_names.index(c.along),
-                      "absorb": [[k, n, m.u_names.index(n)] for k, n in c.absorb]}
+                      "absorb": [[k, n, m.u_names.index(n)] for k, n in c.absorb],
+                      "feedforward": c.feedforward}
                      for c in m.contours],
         "uncertainty": [{"name": g.name, "coords": list(g.coords), "model": g.model,
                          "mean0": list(g.mean0), "sigma0": list(g.sigma0),
@@ -178,7 +179,10 @@ def _estimator_layout(m) -> dict:
     kinds = {"tx": 0, "ty": 1, "rz": 2}
     contours = [{"p": c.params[0], "along": m.f_names.index(c.along),
                  "absorb": c.absorb, "kinds": [kinds[k] for k, _ in c.absorb],
-                 "us": [m.u_names.index(n) for _, n in c.absorb]} for c in m.contours]
+                 "us": [m.u_names.index(n) for _, n in c.absorb],
+                 # the rotation coordinate that the curvature feed-forward turns (-1: none)
+                 "ff_u": next((m.u_names.index(n) for k, n in c.absorb if k == "rz"), -1)
+                 if c.feedforward == "curvature" else -1} for c in m.contours]
     for c in contours:
         if len(c["absorb"]) > 3:
             raise CodegenError("a contour motion absorbs at most 3 motions")

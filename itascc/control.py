@@ -222,6 +222,27 @@ class Controller:
         if chi_u_dot is not None:
             self._impl._set("chi_u_dot", np.asarray(chi_u_dot, dtype=float))
 
+    def set_curvature(self, kappa: Any) -> None:
+        """The estimated curvature (1/m, d angle / d arc length in o1's plane) of each contour
+        whose spec asks for ``feedforward: curvature`` (a number for a single contour). The
+        contour's rotation coordinate then turns at kappa * s_dot: the estimator predicts it
+        and B carries it into the tangent-angle output's setpoint. NaN or None: no
+        feed-forward (the default). Held until set again."""
+        n = len(self.task.manifest["contours"])
+        k = np.full(n, np.nan) if kappa is None else np.atleast_1d(np.asarray(kappa, float))
+        if k.shape != (n,):
+            raise InputError(f"set_curvature: expected {n} value(s), one a contour, got shape "
+                             f"{k.shape}")
+        on = np.isfinite(k)
+        ff = np.array([c.get("feedforward") == "curvature" for c in self.task.manifest["contours"]],
+                      dtype=bool)
+        if np.any(on & ~ff):
+            raise InputError("set_curvature: the spec asks for no curvature feed-forward on "
+                             "contour(s) " + ", ".join(c["loop"] for c, o, f in zip(
+                                 self.task.manifest["contours"], on, ff) if o and not f)
+                             + " (add feedforward: curvature to the contour motion)")
+        self._impl._set("curvature", np.r_[np.where(on, k, 0.0), on.astype(float)])
+
     def set_frame_state(self, p: Any) -> None:
         """Parameters of the velocity-level feature frames (the contour state); reset()
         restores the spec's start, so call this after it."""

@@ -44,6 +44,7 @@ class ContourInfo:
     params: tuple[int, int, int]
     along: str
     absorb: tuple[tuple[str, str], ...]  # (tx | ty | rz, uncertainty coordinate), in order
+    feedforward: str | None = None  # "curvature": the rz coordinate turns at kappa * s_dot
 
 
 @dataclass
@@ -211,7 +212,8 @@ def build_model(spec: TaskSpec) -> TaskModel:
                            if n.name in u_names)
             along = [n.name for n in ex.names(mo.amount.ast)]
             contours.append(ContourInfo(lp.name, (k0, k0 + 1, k0 + 2),
-                                        along[0] if along else "", absorb))
+                                        along[0] if along else "", absorb,
+                                        mo.contour_feedforward))
         T_o1_f1 = (tree.relative(lp.o1, lp.f1) if lp.f1 is not None
                    else _sub(lp.sub[0], env, pl))
         T_f1_f2 = _sub(lp.sub[1], env, None)

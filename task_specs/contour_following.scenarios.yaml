@@ -28,3 +28,33 @@ scenarios:
     description: A few seconds, for the tests.
     extends: experiment1
     duration: 3.0
+  experiment1_feedforward:
+    description: Experiment 1 with the contour's curvature, estimated by the vision estimator
+      from camera 2, fed forward to the tangent angle (the paper's suggestion).
+    extends: experiment1
+    vision: true
+    curvature_feedforward: true
+  experiment1_faults:
+    description: Experiment 1 with every fault on - F/T spikes, laser dropouts, the scanner
+      partly blocked, a person appearing too close, camera frames lost, missed control cycles.
+    extends: experiment1
+    faults:
+      - {kind: ft_spike, at: [8.3, 33.1, 71.7], duration: 0.004, magnitude: 150}
+      - {kind: laser_dropout, at: [15.0, 62.0], duration: 1.5}
+      - {kind: scanner_occlusion, at: [25.0, 80.0], duration: 2.0, from_deg: -40, to_deg: 20}
+      - {kind: person_appears, at: [100.0], duration: 12.0, xy: [-3.0, -1.2]}
+      - {kind: camera_lost, at: [42.0, 90.0], duration: 1.0}
+      - {kind: cycle_skip, at: [20.0, 55.0, 110.0], duration: 0.01}
+  short_faults:
+    description: A few seconds with faults, for the tests.
+    extends: short
+    faults:
+      - {kind: ft_spike, at: [0.8], duration: 0.004, magnitude: 150}
+      - {kind: laser_dropout, at: [1.0], duration: 0.6}
+      - {kind: cycle_skip, at: [2.0], duration: 0.01}
+  experiment1_feedforward_oracle:
+    description: Experiment 1 with the true curvature fed forward (labelled ground_truth; an
+      upper bound for the vision estimator's curvature).
+    extends: experiment1
+    curvature_feedforward: true
+    curvature_source: ground_truth

@@ -72,7 +72,7 @@ loops:
       - {rx: alpha_u}
       - {ry: beta_u}
       - {tz: z_a}
-      - {contour: s_a, start: [0.0, -0.1, pi]}   # known at velocity level only
+      - {contour: s_a, start: [0.0, -0.1, pi], feedforward: curvature}  # velocity level only
       - {ty: y_u}
       - {rz: theta_u}
     f1_to_f2:

@@ -11,6 +11,7 @@ from conftest import SPECS
 from scipy import stats
 
 import itascc
+from itascc.errors import InputError
 
 DT = 0.002
 
@@ -451,3 +452,56 @@ def test_a_jump_is_reacquired_not_read_as_a_velocity(tasks):
     e = ctrl.estimate()
     assert e["chi_u"][ix] == pytest.approx(x0 + 1.5, abs=0.05)
     assert abs(e["chi_u_dot"][ix]) < 0.5
+
+
+def test_curvature_feedforward_removes_the_tangent_lag(tasks):
+    """On a circle of radius 8 cm, without feed-forward the tangent turns at s_dot / rho =
+    0.12 rad/s ahead of the estimate and y4 lags; with the circle's curvature fed forward
+    (set_curvature) the contour frame turns with it and the lag is gone."""
+    t = tasks["contour_following"]
+    R, K, rho = 0.01, 5000.0, 0.08
+    shape = circle(0.0, -0.1 + rho, rho)
+    lag = {}
+    for kappa in (None, -1.0 / rho):
+        ctrl = t.controller("pinv")
+        ctrl.set_gain("y3", 8.0)
+        q = t.q_nominal.copy()
+        ctrl.reset(q)
+        ctrl.set_curvature(kappa)
+        z = np.full(6, np.nan)
+        ang, force = [], []
+        for k in range(4000):
+            qd = ctrl.step(q, z, k * DT)
+            q = q + DT * qd
+            z = contact_data(t, ctrl, shape, R, K)
+            ang.append(z[1])
+            force.append(z[0])
+        late = slice(2000, None)
+        lag[kappa] = (np.sqrt(np.mean(np.square(ang[late]))), np.mean(force[late]))
+        e = ctrl.estimate()
+        if kappa is not None:
+            assert e["curvature"][0] == kappa
+            # the rotation coordinate's rate is kappa times the slide rate (the cycle before's)
+            i = t.index("chi_u", "theta_u")
+            assert e["chi_u_dot"][i] == pytest.approx(kappa * e["s_rate"][0], rel=1e-5)
+            # with the turn anticipated, B also carries the rotation's effect on s_a (f2 sits
+            # y_a off the rotation axis): the contact point itself slides at y2's 1 cm/s
+            # (without, the corrections after the fact leave it at s_dot rho / (rho + y_a))
+            assert e["s_rate"][0] == pytest.approx(0.01, rel=1e-3)
+    (off, f_off), (on, f_on) = lag[None], lag[-1.0 / rho]
+    assert off > 0.01  # a visible lag without (rad)
+    assert on < 0.25 * off, (on, off)
+    assert abs(f_on - 30.0) <= abs(f_off - 30.0) + 0.5
+
+
+def test_set_curvature_checks_its_input(tasks):
+    ctrl = tasks["contour_following"].controller("pinv")
+    with pytest.raises(InputError, match="expected 1 value"):
+        ctrl.set_curvature([1.0, 2.0])
+    ctrl.set_curvature(float("nan"))  # off
+    assert np.isnan(ctrl.estimate()["curvature"][0])
+    ctrl.set_curvature(None)
+    laser = tasks["laser_tracing"].controller("pinv")  # no contour
+    laser.set_curvature([])
+    with pytest.raises(InputError, match="expected 0 value"):
+        laser.set_curvature(1.0)

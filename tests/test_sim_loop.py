@@ -100,3 +100,42 @@ def test_bad_scenario_is_a_located_error(tmp_path):
     with pytest.raises(itascc.SpecError, match="unknown scenario 'experiment9'") as e:
         load_scenario(SPEC, "experiment9")
     assert "experiment1" in e.value.choices
+
+
+def test_faults_are_gated_bounded_and_recovered_from(compiled):
+    """F/T spike, laser dropout and missed control cycles in a short run: the spike is gated,
+    the commands stay finite and within the joint velocity limits, contact is kept, and each
+    fault is reported with its recovery time."""
+    sim = Simulation(SPEC, load_scenario(SPEC, "short_faults"),
+                     compiled["contour_following"].path)
+    out = sim.run()
+    s = summarize(sim, out)
+    assert s["all_commands_finite"] and s["max_qdot_over_limit"] <= 1.0
+    assert s["contact_lost_s"] == 0.0
+    kinds = [f["kind"] for f in s["faults"]]
+    assert kinds == ["ft_spike", "laser_dropout", "cycle_skip"]
+    spike, dropout, skip = s["faults"]
+    assert spike["gated"] is True
+    for f in s["faults"]:
+        assert f["recovered_s"] is not None and f["recovered_s"] < 1.0, f
+    assert s["cycles_skipped"] == 5
+    z6 = out["z"][:, sim.task.index("z", "z6")]
+    during = (out["t"] >= 1.0) & (out["t"] < 1.6)
+    assert np.all(np.isnan(z6[during])) and np.all(np.isfinite(z6[out["t"] > 1.7]))
+
+
+@pytest.mark.parametrize("text, match", [
+    ("faults: [{kind: earthquake, at: [1]}]", "unknown fault kind 'earthquake'"),
+    ("faults: [{kind: ft_spike, at: []}]", "fault times"),
+    ("faults: [{kind: person_appears, at: [3]}]", "needs xy"),
+    ("curvature_feedforward: true", "needs vision: true"),
+])
+def test_bad_fault_or_option_is_a_located_error(tmp_path, text, match):
+    spec = tmp_path / "t.yaml"
+    spec.write_text(SPEC.read_text())
+    (tmp_path / "t.scenarios.yaml").write_text(
+        "scenarios:\n  base: {duration: 1, solver: pinv, person_source: ground_truth, seed: 0}\n"
+        f"  bad:\n    extends: base\n    {text}\n")
+    with pytest.raises(itascc.SpecError, match=match) as e:
+        load_scenario(spec, "bad")
+    assert str(e.value).startswith(str(tmp_path / "t.scenarios.yaml") + ":")

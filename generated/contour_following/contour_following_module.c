@@ -31,7 +31,7 @@
 #define GN_ACCEPT 1e-08
 #define GN_MAX_ITER 30
 
-static const char SPEC_HASH[] = "2190c80c01f75bf8fd89e6e3d0763dafde9bd0dcecf614b7692f33536a8d9865";
+static const char SPEC_HASH[] = "0723259e778756bffc067cc2f069a06f7c869b3729d48d6b77045a45220478db";
 static const char ITASCC_VERSION[] = "0.1.0";
 static const char* const LOOP_NAMES[NLOOPS] = { "a", "b", "c", "d" };
 static const int LOOP_ROW0[NLOOPS] = { 0, 6, 12, 18 };
@@ -624,6 +624,8 @@ static const int CONT_NABS[NCONT] = { 2 };
 /* absorbed motions: kind (0 tx, 1 ty, 2 rz) and chi_u index, 4 at most a contour */
 static const int CONT_ABS_KIND[NCONT][4] = { { 1, 2, -1 } };
 static const int CONT_ABS_U[NCONT][4] = { { 0, 1, -1 } };
+/* curvature feed-forward: the rotation coordinate that turns at kappa * s_dot, or -1 */
+static const int CONT_FF_U[NCONT] = { 1 };
 
 typedef struct {
     int enabled;
@@ -671,12 +673,13 @@ static void est_prior(Estimator* e, double* chi_u, int only_group) {
     est_inflate(e, only_group);
 }
 
-/* x <- F x, P <- F P F' + Q with F = I + dt E, E: rate -> value */
-static void est_predict(Estimator* e, double* chi_u, double dt) {
+/* x <- F x + dt u, P <- F P F' + Q with F = I + dt E, E: rate -> value; u: the known rates
+ * of constant-model coordinates (the curvature feed-forward), zero elsewhere */
+static void est_predict(Estimator* e, double* chi_u, double dt, const double* u) {
     if (dt <= 0.0) return;
     for (int i = 0; i < NU; ++i) {
         int v = VEL_INDEX[i];
-        if (v >= 0) chi_u[i] += dt * e->xv[i];
+        chi_u[i] += dt * (v >= 0 ? e->xv[i] : u[i]);
     }
     for (int i = 0; i < NU; ++i) {  /* rows: P <- F P */
         int v = VEL_INDEX[i];
@@ -851,6 +854,9 @@ typedef struct {
     double lam_max, eps_sigma, limit_gain, qp_reg;
     int safe_last;           /* on failure: 1 = last good command, 0 = zero */
     double chi_u[NU + 1], chi_u_dot[NU + 1];
+    /* curvature feed-forward: kappa of each contour (NaN: none), its slide rate, and the
+     * resulting rates of the rotation coordinates */
+    double curv[NCONT + 1], s_rate[NCONT + 1], ff_rate[NU + 1];
     /* state */
     int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
     int have_v1, have_pred;
@@ -1129,12 +1135,13 @@ static void predict_features(ControllerObject* c) {
 /* The velocity-level feature frames absorb, in chain order, their slide along the tangent
  * (the arc-length feature coordinate) and the estimated contour error; these restart from
  * zero and the loop stays closed exactly. The frame's origin is appended to the trail. */
-static void absorb_contours(ControllerObject* c) {
+static void absorb_contours(ControllerObject* c, double dt) {
     Model* s = &c->m;
     Estimator* e = &c->est;
     for (int k = 0; k < NCONT; ++k) {
         double* p = s->p + CONT_P[k];
         double ds = s->chi_f[CONT_ALONG[k]];
+        if (dt > 0.0) c->s_rate[k] = ds / dt;
         p[0] += ds * cos(p[2]);
         p[1] += ds * sin(p[2]);
         s->chi_f[CONT_ALONG[k]] = 0.0;
@@ -1159,6 +1166,18 @@ static void absorb_contours(ControllerObject* c) {
     mark_solved(s);
 }
 
+/* The curvature feed-forward: a contour's rotation coordinate turns at kappa * s_dot (the
+ * slide rate of the last cycle), which the prediction integrates and B carries into the
+ * setpoint of the tangent-angle output. */
+static void feedforward_rates(ControllerObject* c) {
+    for (int i = 0; i < NU; ++i) c->ff_rate[i] = 0.0;
+    for (int k = 0; k < NCONT; ++k) {
+        int u = CONT_FF_U[k];
+        if (u < 0) continue;
+        c->ff_rate[u] = isfinite(c->curv[k]) ? c->curv[k] * c->s_rate[k] : 0.0;
+    }
+}
+
 /* Predict, correct, re-close the loops, absorb the contour frames. */
 static int estimate_cycle(ControllerObject* c, const double* z, double t) {
     Estimator* e = &c->est;
@@ -1171,7 +1190,8 @@ static int estimate_cycle(ControllerObject* c, const double* z, double t) {
     }
     double dt = t - e->t_prev;
     e->t_prev = t;
-    est_predict(e, c->chi_u, dt);
+    feedforward_rates(c);
+    est_predict(e, c->chi_u, dt, c->ff_rate);
     for (int g = 0; g < NGROUPS; ++g)
         if (e->reset_after[g] > 0.0 && t - e->last_info[g] > e->reset_after[g]) {
             est_prior(e, c->chi_u, g);
@@ -1188,9 +1208,11 @@ static int estimate_cycle(ControllerObject* c, const double* z, double t) {
     if (est_correct(e, c->chi_u, z, t) < 0) e->n_used = -1;  /* S singular: prediction only */
     for (int i = 0; i < NU; ++i)
         if (VEL_INDEX[i] >= 0) c->chi_u_dot[i] = e->xv[i];
+    for (int k = 0; k < NCONT; ++k)
+        if (CONT_FF_U[k] >= 0) c->chi_u_dot[CONT_FF_U[k]] = c->ff_rate[CONT_FF_U[k]];
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
     if (close_loops(s) < 0) return -1;
-    absorb_contours(c);
+    absorb_contours(c, dt);
     return 0;
 fail:
     PyErr_SetString(PyExc_RuntimeError, "generated function failed");
@@ -1288,7 +1310,8 @@ static PyObject* Controller_reset(ControllerObject* c, PyObject* const* args, Py
     c->steps = 0;
     c->status = STATUS_OK;
     est_prior(&c->est, c->chi_u, -1);
-    for (int i = 0; i < NU; ++i) c->chi_u_dot[i] = 0.0;
+    for (int i = 0; i < NU; ++i) { c->chi_u_dot[i] = 0.0; c->ff_rate[i] = 0.0; }
+    for (int k = 0; k < NCONT + 1; ++k) { c->curv[k] = NAN; c->s_rate[k] = 0.0; }
     c->est.have_t = 0;
     c->est.n_used = 0;
     c->est.resets = 0;
@@ -1307,6 +1330,12 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
     if (check_nargs(nargs, 2, "_set", "(name, values)") < 0) return NULL;
     const char* key = PyUnicode_AsUTF8(args[0]);
     if (key == NULL) return NULL;
+    if (strcmp(key, "curvature") == 0) {  /* (kappa, on) a contour; off: no feed-forward */
+        double v[2 * NCONT + 1];
+        if (read_vec(args[1], v, 2 * NCONT, "curvature") < 0) return NULL;
+        for (int k = 0; k < NCONT; ++k) c->curv[k] = v[NCONT + k] != 0.0 ? v[k] : NAN;
+        Py_RETURN_NONE;
+    }
     struct { const char* name; double* dst; int n; } dbl[] = {
         {"gain", c->gain, NY}, {"weight", c->weight, NY}, {"lower", c->lower, NY},
         {"upper", c->upper, NY}, {"band", c->band, NY}, {"max_rate", c->max_rate, NY},
@@ -1449,7 +1478,8 @@ static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSE
         {"z_hat", get_vec(e->zhat, NZ)}, {"H_u", NULL}, {"innovation", get_vec(e->innov, NZ)},
         {"S", S}, {"nis", PyFloat_FromDouble(e->nis)}, {"used", ivec(e->used, NZ)},
         {"n_used", PyLong_FromLong(e->n_used)}, {"resets", PyLong_FromLong(e->resets)},
-        {"s_total", get_vec(e->s_total, NCONT)},
+        {"s_total", get_vec(e->s_total, NCONT)}, {"curvature", get_vec(c->curv, NCONT)},
+        {"s_rate", get_vec(c->s_rate, NCONT)},
         {"p", get_vec(c->m.p, NP)}, {"enabled", PyBool_FromLong(e->enabled)},
     };
     PyObject* H = new_mat(NZ, NU);

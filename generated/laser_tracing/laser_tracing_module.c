@@ -665,12 +665,13 @@ static void est_prior(Estimator* e, double* chi_u, int only_group) {
     est_inflate(e, only_group);
 }
 
-/* x <- F x, P <- F P F' + Q with F = I + dt E, E: rate -> value */
-static void est_predict(Estimator* e, double* chi_u, double dt) {
+/* x <- F x + dt u, P <- F P F' + Q with F = I + dt E, E: rate -> value; u: the known rates
+ * of constant-model coordinates (the curvature feed-forward), zero elsewhere */
+static void est_predict(Estimator* e, double* chi_u, double dt, const double* u) {
     if (dt <= 0.0) return;
     for (int i = 0; i < NU; ++i) {
         int v = VEL_INDEX[i];
-        if (v >= 0) chi_u[i] += dt * e->xv[i];
+        chi_u[i] += dt * (v >= 0 ? e->xv[i] : u[i]);
     }
     for (int i = 0; i < NU; ++i) {  /* rows: P <- F P */
         int v = VEL_INDEX[i];
@@ -845,6 +846,9 @@ typedef struct {
     double lam_max, eps_sigma, limit_gain, qp_reg;
     int safe_last;           /* on failure: 1 = last good command, 0 = zero */
     double chi_u[NU + 1], chi_u_dot[NU + 1];
+    /* curvature feed-forward: kappa of each contour (NaN: none), its slide rate, and the
+     * resulting rates of the rotation coordinates */
+    double curv[NCONT + 1], s_rate[NCONT + 1], ff_rate[NU + 1];
     /* state */
     int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
     int have_v1, have_pred;
@@ -1123,8 +1127,16 @@ static void predict_features(ControllerObject* c) {
 /* The velocity-level feature frames absorb, in chain order, their slide along the tangent
  * (the arc-length feature coordinate) and the estimated contour error; these restart from
  * zero and the loop stays closed exactly. The frame's origin is appended to the trail. */
-static void absorb_contours(ControllerObject* c) {
+static void absorb_contours(ControllerObject* c, double dt) {
     (void)c;
+    (void)dt;
+}
+
+/* The curvature feed-forward: a contour's rotation coordinate turns at kappa * s_dot (the
+ * slide rate of the last cycle), which the prediction integrates and B carries into the
+ * setpoint of the tangent-angle output. */
+static void feedforward_rates(ControllerObject* c) {
+    for (int i = 0; i < NU; ++i) c->ff_rate[i] = 0.0;
 }
 
 /* Predict, correct, re-close the loops, absorb the contour frames. */
@@ -1139,7 +1151,8 @@ static int estimate_cycle(ControllerObject* c, const double* z, double t) {
     }
     double dt = t - e->t_prev;
     e->t_prev = t;
-    est_predict(e, c->chi_u, dt);
+    feedforward_rates(c);
+    est_predict(e, c->chi_u, dt, c->ff_rate);
     for (int g = 0; g < NGROUPS; ++g)
         if (e->reset_after[g] > 0.0 && t - e->last_info[g] > e->reset_after[g]) {
             est_prior(e, c->chi_u, g);
@@ -1158,7 +1171,7 @@ static int estimate_cycle(ControllerObject* c, const double* z, double t) {
         if (VEL_INDEX[i] >= 0) c->chi_u_dot[i] = e->xv[i];
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
     if (close_loops(s) < 0) return -1;
-    absorb_contours(c);
+    absorb_contours(c, dt);
     return 0;
 fail:
     PyErr_SetString(PyExc_RuntimeError, "generated function failed");
@@ -1256,7 +1269,8 @@ static PyObject* Controller_reset(ControllerObject* c, PyObject* const* args, Py
     c->steps = 0;
     c->status = STATUS_OK;
     est_prior(&c->est, c->chi_u, -1);
-    for (int i = 0; i < NU; ++i) c->chi_u_dot[i] = 0.0;
+    for (int i = 0; i < NU; ++i) { c->chi_u_dot[i] = 0.0; c->ff_rate[i] = 0.0; }
+    for (int k = 0; k < NCONT + 1; ++k) { c->curv[k] = NAN; c->s_rate[k] = 0.0; }
     c->est.have_t = 0;
     c->est.n_used = 0;
     c->est.resets = 0;
@@ -1275,6 +1289,12 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
     if (check_nargs(nargs, 2, "_set", "(name, values)") < 0) return NULL;
     const char* key = PyUnicode_AsUTF8(args[0]);
     if (key == NULL) return NULL;
+    if (strcmp(key, "curvature") == 0) {  /* (kappa, on) a contour; off: no feed-forward */
+        double v[2 * NCONT + 1];
+        if (read_vec(args[1], v, 2 * NCONT, "curvature") < 0) return NULL;
+        for (int k = 0; k < NCONT; ++k) c->curv[k] = v[NCONT + k] != 0.0 ? v[k] : NAN;
+        Py_RETURN_NONE;
+    }
     struct { const char* name; double* dst; int n; } dbl[] = {
         {"gain", c->gain, NY}, {"weight", c->weight, NY}, {"lower", c->lower, NY},
         {"upper", c->upper, NY}, {"band", c->band, NY}, {"max_rate", c->max_rate, NY},
@@ -1417,7 +1437,8 @@ static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSE
         {"z_hat", get_vec(e->zhat, NZ)}, {"H_u", NULL}, {"innovation", get_vec(e->innov, NZ)},
         {"S", S}, {"nis", PyFloat_FromDouble(e->nis)}, {"used", ivec(e->used, NZ)},
         {"n_used", PyLong_FromLong(e->n_used)}, {"resets", PyLong_FromLong(e->resets)},
-        {"s_total", get_vec(e->s_total, NCONT)},
+        {"s_total", get_vec(e->s_total, NCONT)}, {"curvature", get_vec(c->curv, NCONT)},
+        {"s_rate", get_vec(c->s_rate, NCONT)},
         {"p", get_vec(c->m.p, NP)}, {"enabled", PyBool_FromLong(e->enabled)},
     };
     PyObject* H = new_mat(NZ, NU);

@@ -12,7 +12,7 @@ import json
 import logging
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,8 +20,9 @@ import mujoco
 import numpy as np
 
 import itascc
+from itascc.sim.faults import FaultInjector
 from itascc.sim.scenario import Scenario, load_scenario
-from itascc.sim.scene import Scene, SceneConfig, build_scene, reset, scan, scan_angles
+from itascc.sim.scene import Scene, SceneConfig, build_scene, reset, scan, scan_angles, scan_origin
 from itascc.sim.sensors import SensorNoise, measure, role_index
 
 log = logging.getLogger(__name__)
@@ -29,6 +30,7 @@ log = logging.getLogger(__name__)
 CONTROL_DT = 0.002
 LOG_EVERY = 5  # log at 100 Hz
 SCAN_EVERY = 20  # laser scanner sweeps at 25 Hz
+VISION_EVERY = 20  # camera 2 frames at 25 Hz
 SETTLE_S = 2.0  # metrics skip the first seconds (contact being established)
 PRELOAD_S = 0.3  # before t = 0 the servos hold q_nominal: the probe's mount settles into contact
 
@@ -70,12 +72,78 @@ def contact_force(scene: Scene, data: mujoco.MjData) -> float:
     return total
 
 
+class GroundTruthPersons:
+    """The closest person's true position plus noise, every control cycle (labelled
+    ``ground_truth`` in every output; the tracker is the default source)."""
+
+    label = "ground_truth"
+
+    def __init__(self, sim: Simulation) -> None:
+        self.rng, self.sigma = sim.rng, sim.noise.person_m
+
+    def on_scan(self, t: float, ranges: np.ndarray, anchor: np.ndarray) -> None:
+        pass
+
+    def reading(self, persons: np.ndarray, closest: int) -> tuple[np.ndarray, float] | None:
+        if closest < 0:
+            return None
+        return persons[closest] + self.sigma * self.rng.standard_normal(2), self.sigma
+
+
+class TrackerPersons:
+    """The laser-scanner people tracker (``itascc.tracker``): its background learned from
+    scans of the empty cell before the run, updated with each sweep (25 Hz); the closest
+    confirmed track to the workpiece is the measurement of the person coordinates, once a
+    sweep, with the track's own covariance."""
+
+    label = "tracker"
+
+    def __init__(self, sim: Simulation, empty_scans: np.ndarray) -> None:
+        from itascc.tracker import BackgroundModel, PeopleTracker, TrackerConfig
+
+        cfg = sim.scene.config
+        bg = BackgroundModel.learn(empty_scans, cfg.scanner_range)
+        self.tracker = PeopleTracker(scan_angles(cfg), scan_origin(cfg)[:2], background=bg,
+                                     config=TrackerConfig(filter=sim.scenario.tracker_filter),
+                                     rng=np.random.default_rng(sim.scenario.seed + 1))
+        self._fresh: tuple[np.ndarray, float] | None = None
+        self.log: list[tuple[float, int, float, float]] = []  # t, track id, x, y
+        self.counts: list[tuple[float, int]] = []
+        self.ms: list[float] = []
+
+    def on_scan(self, t: float, ranges: np.ndarray, anchor: np.ndarray) -> None:
+        t0 = time.perf_counter()
+        tracks = self.tracker.update(t, ranges)
+        c = self.tracker.closest(anchor)
+        self.ms.append(1e3 * (time.perf_counter() - t0))
+        for tr in tracks:
+            if tr.confirmed:
+                self.log.append((t, tr.id, float(tr.mean[0]), float(tr.mean[1])))
+        self.counts.append((t, int(self.tracker.n_estimate)))
+        if c is None:
+            self._fresh = None
+            return
+        _, xy, cov = c
+        self._fresh = (np.asarray(xy, float), float(np.sqrt(max(cov[0, 0], cov[1, 1], 1e-6))))
+
+    def reading(self, persons: np.ndarray, closest: int) -> tuple[np.ndarray, float] | None:
+        r, self._fresh = self._fresh, None  # a sweep is one measurement
+        return r
+
+
 class Simulation:
     def __init__(self, spec_path: Path, scenario: Scenario, generated: Path,
                  config: SceneConfig | None = None) -> None:
         self.spec_path = Path(spec_path)
         self.scenario = scenario
         self.spec = itascc.parse_spec(spec_path)
+        self.rng = np.random.default_rng(scenario.seed)
+        self.faults = FaultInjector(scenario.faults, CONTROL_DT,
+                                    np.random.default_rng(scenario.seed + 2))
+        n_persons = len(scenario.persons) + self.faults.n_persons()
+        config = config or SceneConfig()
+        if config.n_persons < n_persons:
+            config = replace(config, n_persons=n_persons)
         self.scene = build_scene(self.spec, config)
         self.task = itascc.load(generated, spec=spec_path)
         self.ctrl = self.task.controller(scenario.solver)
@@ -83,19 +151,35 @@ class Simulation:
             self.ctrl.set_weight(name, w)
         self.data = mujoco.MjData(self.scene.model)
         self.truth = Truth.of(self.scene)
-        self.rng = np.random.default_rng(scenario.seed)
         self.noise = SensorNoise()
-        self.mocap = [self.scene.model.body(f"person{i}").mocapid[0]
-                      for i in range(len(scenario.persons))]
+        self.mocap = [self.scene.model.body(f"person{i}").mocapid[0] for i in range(n_persons)]
         self.z_index = role_index(self.task.names["z"])
+        self.person_names = {"x": self.task.names["z"][self.z_index["person_x"]],
+                             "y": self.task.names["z"][self.z_index["person_y"]]} \
+            if {"person_x", "person_y"} <= set(self.z_index) else None
 
     def persons_at(self, t: float) -> np.ndarray:
-        return np.array([p.at(t) for p in self.scenario.persons]).reshape(-1, 2)
+        """(k, 2) true positions: the scenario's persons, then those of the faults."""
+        scripted = np.array([p.at(t) for p in self.scenario.persons]).reshape(-1, 2)
+        return np.vstack([scripted, self.faults.persons(t)])
+
+    def _place_persons(self, persons: np.ndarray) -> None:
+        for j, mid in enumerate(self.mocap):
+            self.data.mocap_pos[mid] = [persons[j, 0], persons[j, 1], 0.0]
+
+    def _empty_cell_scans(self, n: int = 40) -> np.ndarray:
+        """Sweeps of the cell with every person outside it (the tracker's background)."""
+        sc, d = self.scene, self.data
+        self._place_persons(np.array([[-20.0 - j, 0.0] for j in range(len(self.mocap))]))
+        mujoco.mj_kinematics(sc.model, d)
+        return np.array([scan(sc, d, self.rng) for _ in range(n)])
 
     def run(self, progress: bool = False, frames: int = 0) -> dict[str, Any]:
         sc, m, d, task, ctrl = self.scene, self.scene.model, self.data, self.task, self.ctrl
         q0 = task.q_nominal.copy()
         reset(sc, d, q0)
+        source = (TrackerPersons(self, self._empty_cell_scans())
+                  if self.scenario.person_source == "tracker" else GroundTruthPersons(self))
         for _ in range(int(PRELOAD_S / m.opt.timestep)):  # contact established, as the paper
             mujoco.mj_step(m, d)
         d.time = 0.0
@@ -114,30 +198,51 @@ class Simulation:
         if frames:
             renderer = mujoco.Renderer(m, 240, 320)
         i7 = task.index("y", "y7") if "y7" in task.names["y"] else None
+        rel_angles = scan_angles(sc.config) - sc.config.scanner_heading
+        force_target = _targets(self)[0]
+        K = float(self.spec.constants.get("K", 5000.0))
+        skipped = 0
         t_wall = time.perf_counter()
         for k in range(n):
             t = k * CONTROL_DT
             persons = self.persons_at(t)
-            for j, mid in enumerate(self.mocap):
-                d.mocap_pos[mid] = [persons[j, 0], persons[j, 1], 0.0]
+            self._place_persons(persons)
             wp = _plate_frame(sc, d)[0][:2]
             dist = np.linalg.norm(persons - wp, axis=1) if len(persons) else np.zeros(0)
             closest = int(np.argmin(dist)) if len(dist) else -1
-            person_xy = persons[closest] if closest >= 0 else None
-            z = measure(sc, d, person_xy, self.rng, self.noise, self.z_index,
-                        task.dims["n_z"])
+            if k % SCAN_EVERY == 0:
+                mujoco.mj_kinematics(m, d)  # the persons where they are now
+                ranges = self.faults.occlude(t, scan(sc, d, self.rng), rel_angles)
+                source.on_scan(t, ranges, wp)
+                scans.append(ranges)
+                scan_t.append(t)
+                scan_persons.append(persons.ravel())
+            if (self.scenario.curvature_feedforward
+                    and self.scenario.curvature_source == "ground_truth"
+                    and k % VISION_EVERY == 0):  # the oracle, at the camera's rate
+                ctrl.set_curvature(self.truth.kap[self._true_contact()[0]])
+            person = source.reading(persons, closest)
+            if person is not None and self.person_names is not None:
+                for axis in ("x", "y"):
+                    ctrl.set_measurement_sigma(self.person_names[axis], person[1])
+            z = measure(sc, d, None if person is None else person[0], self.rng, self.noise,
+                        self.z_index, task.dims["n_z"], force_offset=self.faults.force_offset(t))
+            if "laser" in self.z_index and self.faults.any("laser_dropout", t):
+                z[self.z_index["laser"]] = np.nan
             q = d.qpos[sc.qpos_adr].copy()
-            qd = ctrl.step(q, z, t)
+            if self.faults.any("cycle_skip", t):
+                qd = d.ctrl[sc.actuators].copy()  # missed deadline: the drives keep the last
+                skipped += 1
+            else:
+                qd = ctrl.step(q, z, t)
             d.ctrl[sc.actuators] = qd
             for _ in range(sub):
                 mujoco.mj_step(m, d)
                 contact_1khz.append(contact_force(sc, d) > 1.0)
+            if self.faults.watching(t):
+                self._follow_faults(t, z, persons, closest, dist, force_target, K)
             if k % LOG_EVERY == 0:
                 self._record(rec, t, q, qd, z, persons, closest, dist, i7)
-            if k % SCAN_EVERY == 0:
-                scans.append(scan(sc, d, self.rng))
-                scan_t.append(t)
-                scan_persons.append(persons.ravel())
             if renderer is not None and k % max(n // frames, 1) == 0:
                 renderer.update_scene(d, camera="overview", scene_option=view)
                 images.append(renderer.render().copy())
@@ -156,6 +261,14 @@ class Simulation:
         out["trail"] = ctrl.contour()
         out["scans"] = {"t": np.array(scan_t), "ranges": np.array(scans),
                         "persons_true": np.array(scan_persons)}
+        out["faults"] = self.faults.report()
+        out["cycles_skipped"] = skipped
+        out["tracker"] = None
+        if isinstance(source, TrackerPersons):
+            out["tracker"] = {"tracks": np.array(source.log).reshape(-1, 4),
+                              "counts": np.array(source.counts).reshape(-1, 2),
+                              "switches": list(source.tracker.switches),
+                              "ms_per_scan": np.array(source.ms)}
         out["cameras"] = {}
         if renderer is not None:  # what cameras 1 and 2 see at the end of the run
             for cam in (sc.config.camera1, sc.config.camera2):
@@ -164,14 +277,43 @@ class Simulation:
             renderer.close()
         return out
 
+    def _follow_faults(self, t, z, persons, closest, dist, force_target, K) -> None:
+        """This cycle's figures for the recovery of the faults (only while one is followed)."""
+        est = self.ctrl.estimate()
+        zi = self.z_index
+        state: dict[str, Any] = {"force_err": abs(contact_force(self.scene, self.data)
+                                                  - force_target)}
+        used = est["used"]
+        if "laser" in zi:
+            state["laser_used"] = used[zi["laser"]] == 1
+        if "force" in zi:
+            state["z1_gated"] = used[zi["force"]] == 2
+        if "tangent_camera" in zi:
+            state["vision_ok"] = bool(np.isfinite(z[zi["tangent_camera"]]))
+        if closest >= 0:
+            ix = self.task.index("chi_u", "x_p")
+            state["person_err"] = float(np.linalg.norm(est["chi_u"][ix:ix + 2]
+                                                       - persons[closest]))
+            state["person_dist"] = float(dist[closest])
+            bound = next(c["lower"] for c in self.task.manifest["constraints"]
+                         if c["output"] == "y7")
+            state["person_dist_ok"] = dist[closest] >= bound - 0.05
+        self.faults.follow(t, state)
+
+    def _true_contact(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """(index of the true contour's sample nearest the probe, the probe tip in the plate
+        frame, the plate's rotation)."""
+        sc, d = self.scene, self.data
+        pos, R = _plate_frame(sc, d)
+        tip = d.site_xpos[sc.model.site("probe_tip").id]
+        p_plate = R.T @ (tip - pos)
+        return self.truth.closest(p_plate[:2]), p_plate, R
+
     def _record(self, rec, t, q, qd, z, persons, closest, dist, i7) -> None:
         sc, d, ctrl = self.scene, self.data, self.ctrl
         diag = ctrl.diagnostics()
         est = ctrl.estimate()
-        pos, R = _plate_frame(sc, d)
-        tip = d.site_xpos[sc.model.site("probe_tip").id]
-        p_plate = R.T @ (tip - pos)
-        i = self.truth.closest(p_plate[:2])
+        i, p_plate, R = self._true_contact()
         # the probe's x axis in the plate plane against the true tangent (y4's true value)
         x_probe = R.T @ d.site_xmat[sc.model.site("probe_tip").id].reshape(3, 3)[:, 0]
         heading = np.arctan2(x_probe[1], x_probe[0])
@@ -254,6 +396,8 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         y = task.outputs(out["q"][j], u_true)
         centering.append(np.hypot(y[task.index("y", "y8")], y[task.index("y", "y9")]))
     lost, bounces = _separations(out["contact_1khz"], out["physics_dt"])
+    K = float(sim.spec.constants.get("K", 5000.0))
+    y3_target = force_target / K
     dt_log = t[1] - t[0] if len(t) > 1 else 0.0
     return {
         "scenario": sim.scenario.name,
@@ -279,10 +423,30 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         "person_source": sim.scenario.person_source,
         "closest_person_rms_error_m": float(np.sqrt(np.mean(np.sum((est_xy - closest_xy) ** 2,
                                                                    axis=1)))),
+        "y3_rms_error_mm": float(1e3 * np.sqrt(np.mean((f[late] / K - y3_target) ** 2)))
+        if late.any() else None,
+        "curvature_feedforward": (sim.scenario.curvature_source
+                                  if sim.scenario.curvature_feedforward else False),
+        "faults": out.get("faults", []),
+        "cycles_skipped": out.get("cycles_skipped", 0),
         "realtime_factor": float(sim.scenario.duration / out["wall_s"]),
         "max_abs_qdot": float(np.max(np.abs(out["qdot"]))),
+        "max_qdot_over_limit": float(np.max(np.abs(out["qdot"]) / sim.ctrl.v_max)),
         "all_commands_finite": bool(np.all(np.isfinite(out["qdot"]))),
+        **_tracker_summary(sim, out),
     }
+
+
+def _tracker_summary(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
+    tr = out.get("tracker")
+    if not tr:
+        return {}
+    ms = tr["ms_per_scan"]
+    return {"tracker_filter": sim.scenario.tracker_filter,
+            "tracker_switches": [[round(float(t), 3), int(a), int(b)]
+                                 for t, a, b in tr["switches"]],
+            "tracker_ms_per_scan_mean": float(np.mean(ms)) if len(ms) else None,
+            "tracker_ms_per_scan_max": float(np.max(ms)) if len(ms) else None}
 
 
 def write_outputs(sim: Simulation, out: dict[str, Any], summary: dict[str, Any],

@@ -10,10 +10,13 @@ from pathlib import Path
 import numpy as np
 
 from itascc.errors import SpecError
+from itascc.sim.faults import Fault, parse_faults
 from itascc.sim.sensors import PERSON_SOURCES
 from itascc.spec.yamlsrc import YMap, load_yaml
 
 SOLVERS = ("pinv", "qp")
+TRACKER_FILTERS = ("jpdaf", "sjpdaf")
+CURVATURE_SOURCES = ("vision", "ground_truth")
 
 
 @dataclass(frozen=True)
@@ -36,6 +39,13 @@ class Scenario:
     seed: int
     weights: dict[str, float]
     persons: tuple[Person, ...] = field(default_factory=tuple)
+    tracker_filter: str = "jpdaf"  # with person_source: tracker
+    vision: bool = False  # z3 from camera 2's contour estimator
+    # the contour's curvature fed forward (the spec's contour motion must allow it), from
+    # the vision estimator, or (labelled so: an upper bound for comparison) the true contour
+    curvature_feedforward: bool = False
+    curvature_source: str = "vision"
+    faults: tuple[Fault, ...] = ()
 
 
 def scenario_file(spec_path: Path) -> Path:
@@ -60,7 +70,8 @@ def _resolve(table: YMap, name: str, seen: set[str]) -> Scenario:
         raise table.error(f"scenario '{name}' extends itself", value=name)
     node = table.req(name).as_map()
     node.check_keys(("description", "extends", "duration", "solver", "person_source", "seed",
-                     "weights", "persons"))
+                     "weights", "persons", "tracker_filter", "vision", "curvature_feedforward",
+                     "curvature_source", "faults"))
     base = None
     if "extends" in node:
         parent = node.req("extends").as_str()
@@ -77,12 +88,19 @@ def _resolve(table: YMap, name: str, seen: set[str]) -> Scenario:
         kw["duration"] = node.req("duration").as_float()
         if kw["duration"] <= 0:
             raise node.req("duration").error("duration must be > 0", value=kw["duration"])
-    for key, choices in (("solver", SOLVERS), ("person_source", PERSON_SOURCES)):
+    for key, choices in (("solver", SOLVERS), ("person_source", PERSON_SOURCES),
+                         ("tracker_filter", TRACKER_FILTERS),
+                         ("curvature_source", CURVATURE_SOURCES)):
         if key in node:
             v = node.req(key).as_str()
             if v not in choices:
                 raise node.req(key).error(f"unknown {key} '{v}'", value=v, choices=choices)
             kw[key] = v
+    for key in ("vision", "curvature_feedforward"):
+        if key in node:
+            kw[key] = node.req(key).as_scalar().as_bool()
+    if "faults" in node:
+        kw["faults"] = parse_faults(node.req("faults"))
     if "seed" in node:
         kw["seed"] = node.req("seed").as_scalar().as_int()
     if "weights" in node:
@@ -103,4 +121,8 @@ def _resolve(table: YMap, name: str, seen: set[str]) -> Scenario:
         raise node.error(f"scenario '{name}' does not set {', '.join(missing)}")
     kw.setdefault("weights", {})
     kw.setdefault("persons", ())
+    if (kw.get("curvature_feedforward") and kw.get("curvature_source", "vision") == "vision"
+            and not kw.get("vision")):
+        raise node.error(f"scenario '{name}': curvature_feedforward from the vision estimator "
+                         "needs vision: true (or curvature_source: ground_truth)")
     return Scenario(**kw)

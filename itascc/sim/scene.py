@@ -256,6 +256,14 @@ def scan_angles(cfg: SceneConfig) -> np.ndarray:
     return cfg.scanner_heading + (np.arange(n) / (n - 1) - 0.5) * np.pi
 
 
+def scan_origin(cfg: SceneConfig) -> np.ndarray:
+    """(x, y, z) in the world where the beams start: the front of the scanner's housing."""
+    pnt = np.array(cfg.scanner_pos, dtype=float)
+    pnt[0] += 0.06 * np.cos(cfg.scanner_heading)
+    pnt[1] += 0.06 * np.sin(cfg.scanner_heading)
+    return pnt
+
+
 def scan(scene: Scene, data: mujoco.MjData, rng: np.random.Generator | None = None,
          sigma: float = 0.01) -> np.ndarray:
     """One sweep of the laser scanner: (beams,) ranges in m, the sensor's maximum where a beam
@@ -265,9 +273,7 @@ def scan(scene: Scene, data: mujoco.MjData, rng: np.random.Generator | None = No
     n = cfg.scanner_beams
     ang = scan_angles(cfg)
     vec = np.c_[np.cos(ang), np.sin(ang), np.zeros(n)].ravel()
-    pnt = np.array(cfg.scanner_pos, dtype=float)
-    pnt[0] += 0.06 * np.cos(cfg.scanner_heading)  # from the front of its housing
-    pnt[1] += 0.06 * np.sin(cfg.scanner_heading)
+    pnt = scan_origin(cfg)
     dist = np.zeros(n)
     geomid = np.zeros(n, dtype=np.int32)
     mujoco.mj_multiRay(scene.model, data, pnt, vec, None, 1, -1, geomid, dist, None, n,

@@ -4,9 +4,11 @@
   across the probe axis, in the probe frame, gives the contact force magnitude (z1) and, being
   along the contour's normal, the tangent angle of the contour relative to the probe (z2:
   theta_a = atan2(F_x, F_y) in the probe frame);
-- z3 (camera 2's tangent) is absent (NaN) until the vision estimator exists;
-- z4, z5: the closest person's position, from a named source: ``ground_truth`` (MuJoCo's pose
-  plus noise, and labelled so in every output) until the people tracker exists;
+- z3 (camera 2's tangent), from the vision contour estimator (``itascc.vision``) when the
+  scenario turns it on and a frame was processed this cycle, absent (NaN) otherwise;
+- z4, z5: the closest person's position, from a named source: ``tracker`` (the laser-scanner
+  people tracker, ``itascc.tracker``, at the scanner's rate, with its covariance) or
+  ``ground_truth`` (MuJoCo's pose plus noise, labelled so in every output);
 - z6: the laser rangefinder along its beam (NaN when it sees nothing).
 No other measurement reads ground truth.
 """
@@ -20,7 +22,7 @@ import numpy as np
 
 from itascc.sim.scene import Scene
 
-PERSON_SOURCES = ("ground_truth",)
+PERSON_SOURCES = ("tracker", "ground_truth")
 # what each sensor reading is, by the task's measurement names
 ROLES = ("force", "tangent_force", "tangent_camera", "person_x", "person_y", "laser")
 DEFAULT_ROLES = {"force": "z1", "tangent_force": "z2", "tangent_camera": "z3",
@@ -59,11 +61,17 @@ def role_index(z_names: list[str], roles: dict[str, str] | None = None) -> dict[
 
 def measure(scene: Scene, data: mujoco.MjData, person_xy: np.ndarray | None,
             rng: np.random.Generator, noise: SensorNoise, index: dict[str, int],
-            n_z: int) -> np.ndarray:
-    """z (n_z,) in the task's order, NaN where a sensor has no reading this cycle."""
+            n_z: int, force_offset: np.ndarray | None = None,
+            tangent_camera: float | None = None) -> np.ndarray:
+    """z (n_z,) in the task's order, NaN where a sensor has no reading this cycle.
+    ``person_xy`` is the person source's reading this cycle (None: none), ``force_offset`` a
+    fault's extra F/T reading (probe frame, N), ``tangent_camera`` the vision estimate of z3
+    when a new frame was processed this cycle."""
     z = np.full(n_z, np.nan)
     reading: dict[str, float] = {}
     f = probe_force(scene, data)
+    if force_offset is not None:
+        f = f + force_offset
     lateral = float(np.hypot(f[0], f[1]))
     # the force is always measured (no contact: about zero, and the estimator learns that the
     # contour is farther than modelled); its direction only in contact
@@ -71,8 +79,9 @@ def measure(scene: Scene, data: mujoco.MjData, person_xy: np.ndarray | None,
     if lateral > noise.contact_threshold_N:
         reading["tangent_force"] = np.arctan2(f[0], f[1]) + noise.angle_rad * rng.standard_normal()
     if person_xy is not None:
-        px, py = person_xy + noise.person_m * rng.standard_normal(2)
-        reading["person_x"], reading["person_y"] = px, py
+        reading["person_x"], reading["person_y"] = person_xy
+    if tangent_camera is not None and np.isfinite(tangent_camera):
+        reading["tangent_camera"] = tangent_camera
     d = scene.read(data, "laser")[0]
     if d > 0:
         reading["laser"] = d + noise.laser_m * rng.standard_normal()

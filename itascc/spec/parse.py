@@ -46,6 +46,7 @@ RESERVED = frozenset(set(ex.FUNCTIONS) | set(ex.BUILTIN_CONSTANTS) | {"q", "worl
 TOP_KEYS = ("task", "description", "robots", "constants", "frames", "uncertainty", "loops",
             "outputs", "constraints", "measurements", "control", "estimation")
 WORLD = "world"
+CONTOUR_FEEDFORWARD = ("curvature",)
 
 
 def _ident(node: YNode, what: str, *, text: str | None = None) -> str:
@@ -121,16 +122,22 @@ def _positive(node: YNode, what: str, *, allow_zero: bool = False) -> float:
 
 def _motion(node: YNode) -> list[Motion]:
     """One chain item: ``{tz: z_a}``, ``{euler_zxy: [a, b, c]}``, ``{xyz: [..]}``,
-    ``{rpy: [..]}`` or ``{contour: s_a, start: [x, y, angle]}``."""
+    ``{rpy: [..]}`` or ``{contour: s_a, start: [x, y, angle], feedforward: curvature}``."""
     m = node.as_map()
     keys = m.keys()
     if "contour" in m:
-        m.check_keys(("contour", "start"), required=("contour",))
+        m.check_keys(("contour", "start", "feedforward"), required=("contour",))
         start = (0.0, 0.0, 0.0)
         if "start" in m:
             start = tuple(_const_floats(m.req("start"), 3))  # type: ignore[assignment]
+        ff = None
+        if "feedforward" in m:
+            ff = m.req("feedforward").as_str()
+            if ff not in CONTOUR_FEEDFORWARD:
+                raise m.req("feedforward").error(f"unknown contour feedforward '{ff}'",
+                                                 value=ff, choices=CONTOUR_FEEDFORWARD)
         return [Motion("contour", _expr(m.req("contour"), "the contour arc length"), m.loc,
-                       start)]  # type: ignore[arg-type]
+                       start, ff)]  # type: ignore[arg-type]
     if len(keys) != 1:
         raise m.error(f"{m.path}: a chain item is one motion, like {{tz: z_a}}; got keys "
                       f"{', '.join(keys) or '(none)'}", choices=_motion_kinds())
@@ -609,6 +616,11 @@ def parse_spec(path: Path | str) -> TaskSpec:
                 raise SpecError(f"loops.{lp.name}: the contour's amount is the arc length, one "
                                 "of the loop's feature coordinates", location=chain[k].loc,
                                 choices=sorted(own))
+            if chain[k].contour_feedforward and not any(
+                    mo.kind == "rz" for mo in chain[k + 1:]):
+                raise SpecError(f"loops.{lp.name}: a contour with feedforward needs an rz by "
+                                "an uncertainty coordinate after it (the rotation that the "
+                                "curvature turns)", location=chain[k].loc)
             for mo in chain[k + 1:]:  # absorbed into the contour state each cycle
                 a = mo.amount.ast
                 if mo.kind not in ("tx", "ty", "rz") or not (isinstance(a, ex.Name)

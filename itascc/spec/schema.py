@@ -54,6 +54,9 @@ class Motion:
     amount: Expr
     loc: Location
     contour_start: tuple[float, float, float] | None = None  # (x, y, angle) for "contour"
+    # "curvature": the contour's rotation coordinate turns at kappa * s_dot, kappa given at run
+    # time (Controller.set_curvature): the tangent-angle output's feed-forward
+    contour_feedforward: str | None = None
 
 
 @dataclass(frozen=True)
