@@ -42,7 +42,7 @@ scenarios:
       - {kind: ft_spike, at: [8.3, 33.1, 71.7], duration: 0.004, magnitude: 150}
       - {kind: laser_dropout, at: [15.0, 62.0], duration: 1.5}
       - {kind: scanner_occlusion, at: [25.0, 80.0], duration: 2.0, from_deg: -40, to_deg: 20}
-      - {kind: person_appears, at: [100.0], duration: 12.0, xy: [-3.0, -1.2]}
+      - {kind: person_appears, at: [100.0], duration: 12.0, xy: [-2.6, -0.6]}   # 3.3 m away
       - {kind: camera_lost, at: [42.0, 90.0], duration: 1.0}
       - {kind: cycle_skip, at: [20.0, 55.0, 110.0], duration: 0.01}
   short_faults:

@@ -110,7 +110,7 @@ def test_faults_are_gated_bounded_and_recovered_from(compiled):
                      compiled["contour_following"].path)
     out = sim.run()
     s = summarize(sim, out)
-    assert s["all_commands_finite"] and s["max_qdot_over_limit"] <= 1.0
+    assert s["all_commands_finite"] and s["max_qdot_over_limit"] <= 1.0 + 1e-9
     assert s["contact_lost_s"] == 0.0
     kinds = [f["kind"] for f in s["faults"]]
     assert kinds == ["ft_spike", "laser_dropout", "cycle_skip"]

@@ -1135,13 +1135,15 @@ static void predict_features(ControllerObject* c) {
 /* The velocity-level feature frames absorb, in chain order, their slide along the tangent
  * (the arc-length feature coordinate) and the estimated contour error; these restart from
  * zero and the loop stays closed exactly. The frame's origin is appended to the trail. */
+#define S_RATE_TAU 0.25  /* s, time constant of the slide rate that the feed-forward uses */
 static void absorb_contours(ControllerObject* c, double dt) {
     Model* s = &c->m;
     Estimator* e = &c->est;
     for (int k = 0; k < NCONT; ++k) {
         double* p = s->p + CONT_P[k];
         double ds = s->chi_f[CONT_ALONG[k]];
-        if (dt > 0.0) c->s_rate[k] = ds / dt;
+        if (dt > 0.0)  /* the slide rate, low-passed: each correction also slides the frame */
+            c->s_rate[k] += dt / (dt + S_RATE_TAU) * (ds / dt - c->s_rate[k]);
         p[0] += ds * cos(p[2]);
         p[1] += ds * sin(p[2]);
         s->chi_f[CONT_ALONG[k]] = 0.0;

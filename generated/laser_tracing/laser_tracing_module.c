@@ -1127,6 +1127,7 @@ static void predict_features(ControllerObject* c) {
 /* The velocity-level feature frames absorb, in chain order, their slide along the tangent
  * (the arc-length feature coordinate) and the estimated contour error; these restart from
  * zero and the loop stays closed exactly. The frame's origin is appended to the trail. */
+#define S_RATE_TAU 0.25  /* s, time constant of the slide rate that the feed-forward uses */
 static void absorb_contours(ControllerObject* c, double dt) {
     (void)c;
     (void)dt;

@@ -46,6 +46,13 @@ def plot_all(sim, out: dict[str, Any], out_dir: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(6, 5))
     for j, p in enumerate(sim.scenario.persons):
         ax.plot(P[:, j, 0], P[:, j, 1], "-", lw=1, label=f"{p.name} (true)")
+    tr = out.get("tracker")
+    if tr is not None and len(tr["tracks"]):
+        ids = tr["tracks"][:, 1].astype(int)
+        for n_id, i in enumerate(np.unique(ids)):
+            sel = ids == i
+            ax.plot(tr["tracks"][sel, 2], tr["tracks"][sel, 3], ".", ms=1.2, alpha=0.6,
+                    label="tracks (tracker)" if n_id == 0 else None)
     ax.plot(out["chi_u"][:, ix], out["chi_u"][:, ix + 1], "k.", ms=1.5,
             label=f"closest person, estimated ({src})")
     ax.set_aspect("equal")
