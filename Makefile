@@ -6,7 +6,7 @@ SPECS  := task_specs/contour_following.yaml task_specs/laser_tracing.yaml
 # Debian libraries for MuJoCo's off-screen rendering (EGL through Mesa) and the C toolchain
 DEBS   := gcc libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1
 
-.PHONY: setup system-deps test demo bench golden lint clean
+.PHONY: setup system-deps test demo bench experiments golden lint clean
 
 setup: $(STAMP)
 
@@ -37,6 +37,10 @@ demo: setup
 
 bench: setup
 	$(PY) -m itascc.bench
+
+# the paper's experiments and their variants, full laps side by side (about 10 minutes)
+experiments: setup
+	MUJOCO_GL=egl $(PY) -m itascc.sim.experiments --out out
 
 golden: setup
 	$(PY) tests/golden/update.py
