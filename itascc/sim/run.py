@@ -421,6 +421,9 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         "image_centering_rms_m": float(np.sqrt(np.mean(np.square(centering)))),
         "arc_length_m": float(out["arc"][-1]),
         "person_source": sim.scenario.person_source,
+        # where the true closest person changes (arc length s, m)
+        "true_closest_switches_s": [round(float(out["arc"][j]), 3) for j in
+                                    np.flatnonzero(np.diff(out["closest"]) != 0) + 1],
         "closest_person_rms_error_m": float(np.sqrt(np.mean(np.sum((est_xy - closest_xy) ** 2,
                                                                    axis=1)))),
         "y3_rms_error_mm": float(1e3 * np.sqrt(np.mean((f[late] / K - y3_target) ** 2)))
@@ -443,8 +446,10 @@ def _tracker_summary(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         return {}
     ms = tr["ms_per_scan"]
     return {"tracker_filter": sim.scenario.tracker_filter,
-            "tracker_switches": [[round(float(t), 3), int(a), int(b)]
-                                 for t, a, b in tr["switches"]],
+            # closest-person switches: t, arc length s, old and new track
+            "tracker_switches": [[round(float(t), 3),
+                                  round(float(np.interp(t, out["t"], out["arc"])), 3),
+                                  int(a), int(b)] for t, a, b in tr["switches"]],
             "tracker_ms_per_scan_mean": float(np.mean(ms)) if len(ms) else None,
             "tracker_ms_per_scan_max": float(np.max(ms)) if len(ms) else None}
 
