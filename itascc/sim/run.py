@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 import itascc
+from itascc.errors import SpecError
 from itascc.sim.faults import FaultInjector
 from itascc.sim.scenario import Scenario, load_scenario
 from itascc.sim.scene import Scene, SceneConfig, build_scene, reset, scan, scan_angles, scan_origin
@@ -131,6 +132,51 @@ class TrackerPersons:
         return r
 
 
+class VisionContour:
+    """Camera 2's contour estimator (``itascc.vision``): a frame rendered off screen with the
+    camera model (defocus, noise) every VISION_EVERY cycles, the tangent angle at the contact
+    point as z3 with the estimator's own variance, its curvature for the feed-forward. The
+    estimator is initialised from a click on the plate (a point 3 cm inside the contact point,
+    from the modelled geometry: what a user does in the first image) and again after a loss."""
+
+    def __init__(self, sim: Simulation) -> None:
+        from itascc.vision import CameraModel, VisionConfig, VisionContourEstimator
+        from itascc.vision.camera import CameraRenderer
+
+        self.sim = sim
+        self.cam = CameraModel()
+        self.renderer = CameraRenderer(sim.scene.model, self.cam, sim.scene.config.camera2,
+                                       seed=sim.scenario.seed + 3)
+        self.est = VisionContourEstimator(self.cam, VisionConfig(
+            probe_radius=float(sim.spec.constants.get("R", 0.01))))
+        self.need_seed = True
+        self.last_ok_t = -np.inf
+        # t, ok, theta, var, curvature, true theta (y4), true curvature, ms processing
+        self.log: list[tuple[float, ...]] = []
+
+    def frame(self, t: float) -> Any:
+        from itascc.vision.geometry import camera_geometry, seed_pixel
+
+        sim = self.sim
+        d = sim.data
+        img = self.renderer.capture(d)
+        T, p, R = camera_geometry(sim.scene, d)
+        t0 = time.perf_counter()
+        res = self.est.process(img, T, p, R,
+                               seed_pixel(self.cam, T, p, R) if self.need_seed else None)
+        ms = 1e3 * (time.perf_counter() - t0)
+        self.need_seed = not res.ok
+        if res.ok:
+            self.last_ok_t = t
+        i, _, R_plate = sim._true_contact()
+        self.log.append((t, float(res.ok), res.theta, res.var, res.curvature,
+                         sim._true_y4(i, R_plate), float(sim.truth.kap[i]), ms))
+        return res
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
 class Simulation:
     def __init__(self, spec_path: Path, scenario: Scenario, generated: Path,
                  config: SceneConfig | None = None) -> None:
@@ -154,6 +200,11 @@ class Simulation:
         self.noise = SensorNoise()
         self.mocap = [self.scene.model.body(f"person{i}").mocapid[0] for i in range(n_persons)]
         self.z_index = role_index(self.task.names["z"])
+        self.z3_name = (self.task.names["z"][self.z_index["tangent_camera"]]
+                        if "tangent_camera" in self.z_index else None)
+        if scenario.vision and self.z3_name is None:
+            raise SpecError(f"scenario {scenario.name}: vision is on but the task has no "
+                            "camera tangent measurement (z3)")
         self.person_names = {"x": self.task.names["z"][self.z_index["person_x"]],
                              "y": self.task.names["z"][self.z_index["person_y"]]} \
             if {"person_x", "person_y"} <= set(self.z_index) else None
@@ -180,6 +231,7 @@ class Simulation:
         reset(sc, d, q0)
         source = (TrackerPersons(self, self._empty_cell_scans())
                   if self.scenario.person_source == "tracker" else GroundTruthPersons(self))
+        vision = VisionContour(self) if self.scenario.vision else None
         for _ in range(int(PRELOAD_S / m.opt.timestep)):  # contact established, as the paper
             mujoco.mj_step(m, d)
         d.time = 0.0
@@ -217,16 +269,27 @@ class Simulation:
                 scans.append(ranges)
                 scan_t.append(t)
                 scan_persons.append(persons.ravel())
-            if (self.scenario.curvature_feedforward
-                    and self.scenario.curvature_source == "ground_truth"
-                    and k % VISION_EVERY == 0):  # the oracle, at the camera's rate
-                ctrl.set_curvature(self.truth.kap[self._true_contact()[0]])
+            ff = self.scenario.curvature_feedforward
+            z3 = None
+            if k % VISION_EVERY == 0:
+                if ff and self.scenario.curvature_source == "ground_truth":
+                    ctrl.set_curvature(self.truth.kap[self._true_contact()[0]])  # the oracle
+                if vision is not None and not self.faults.any("camera_lost", t):
+                    res = vision.frame(t)
+                    if res.ok:
+                        z3 = res.theta
+                        ctrl.set_measurement_sigma(self.z3_name, float(np.sqrt(res.var)))
+                    if ff and self.scenario.curvature_source == "vision":
+                        ctrl.set_curvature(res.curvature if res.ok else None)
+                elif vision is not None and ff and self.scenario.curvature_source == "vision":
+                    ctrl.set_curvature(None)  # the frame is lost: no curvature to feed
             person = source.reading(persons, closest)
             if person is not None and self.person_names is not None:
                 for axis in ("x", "y"):
                     ctrl.set_measurement_sigma(self.person_names[axis], person[1])
             z = measure(sc, d, None if person is None else person[0], self.rng, self.noise,
-                        self.z_index, task.dims["n_z"], force_offset=self.faults.force_offset(t))
+                        self.z_index, task.dims["n_z"], force_offset=self.faults.force_offset(t),
+                        tangent_camera=z3)
             if "laser" in self.z_index and self.faults.any("laser_dropout", t):
                 z[self.z_index["laser"]] = np.nan
             q = d.qpos[sc.qpos_adr].copy()
@@ -263,6 +326,10 @@ class Simulation:
                         "persons_true": np.array(scan_persons)}
         out["faults"] = self.faults.report()
         out["cycles_skipped"] = skipped
+        out["vision"] = None
+        if vision is not None:
+            vision.close()
+            out["vision"] = np.array(vision.log).reshape(-1, 8)
         out["tracker"] = None
         if isinstance(source, TrackerPersons):
             out["tracker"] = {"tracks": np.array(source.log).reshape(-1, 4),
@@ -309,15 +376,19 @@ class Simulation:
         p_plate = R.T @ (tip - pos)
         return self.truth.closest(p_plate[:2]), p_plate, R
 
+    def _true_y4(self, i: int, R: np.ndarray) -> float:
+        """The probe's x axis in the plate plane against the true tangent at sample i."""
+        sc, d = self.scene, self.data
+        x_probe = R.T @ d.site_xmat[sc.model.site("probe_tip").id].reshape(3, 3)[:, 0]
+        heading = np.arctan2(x_probe[1], x_probe[0])
+        return float((heading - self.truth.ang[i] + np.pi) % (2 * np.pi) - np.pi)
+
     def _record(self, rec, t, q, qd, z, persons, closest, dist, i7) -> None:
         sc, d, ctrl = self.scene, self.data, self.ctrl
         diag = ctrl.diagnostics()
         est = ctrl.estimate()
         i, p_plate, R = self._true_contact()
-        # the probe's x axis in the plate plane against the true tangent (y4's true value)
-        x_probe = R.T @ d.site_xmat[sc.model.site("probe_tip").id].reshape(3, 3)[:, 0]
-        heading = np.arctan2(x_probe[1], x_probe[0])
-        y4 = (heading - self.truth.ang[i] + np.pi) % (2 * np.pi) - np.pi
+        y4 = self._true_y4(i, R)  # y4's true value
         rec["t"].append(t)
         rec["q"].append(q)
         rec["qdot"].append(qd)
@@ -437,7 +508,25 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         "max_qdot_over_limit": float(np.max(np.abs(out["qdot"]) / sim.ctrl.v_max)),
         "all_commands_finite": bool(np.all(np.isfinite(out["qdot"]))),
         **_tracker_summary(sim, out),
+        **_vision_summary(out),
     }
+
+
+def _vision_summary(out: dict[str, Any]) -> dict[str, Any]:
+    v = out.get("vision")
+    if v is None:
+        return {}
+    t, ok = v[:, 0], v[:, 1] > 0
+    late = ok & (t >= SETTLE_S)
+    e = (v[late, 2] - v[late, 5] + np.pi) % (2 * np.pi) - np.pi
+    ek = v[late, 4] - v[late, 6]
+    return {"vision_frames": int(len(v)),
+            "vision_lost_fraction": float(1 - ok.mean()) if len(v) else None,
+            "vision_tangent_rms_error_deg": float(np.degrees(np.sqrt(np.mean(e ** 2))))
+            if len(e) else None,
+            "vision_curvature_rms_error_per_m": float(np.sqrt(np.mean(ek ** 2)))
+            if len(ek) else None,
+            "vision_ms_per_frame": float(np.mean(v[:, 7])) if len(v) else None}
 
 
 def _tracker_summary(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
