@@ -2,11 +2,12 @@
 
 Transition: between scans a person enters with probability ``p_enter`` (n -> n + 1) and one
 leaves with probability ``p_leave`` (n -> n - 1), else n stays. Observation: the number m of
-features in the scan given n persons, of whom ``n_hidden`` are known to be occluded (the
-tracker predicts them behind a nearer object): each of the n - n_hidden visible persons gives a
-feature with probability P_D, and clutter adds a Poisson(mu_c) number of features,
+features in the scan given n persons. Person k gives a feature with probability p_k: the
+tracker's detection probability of its k-th most detectable confirmed track (small for a track
+predicted behind a nearer object or out of view), P_D for persons beyond the known tracks;
+clutter adds a Poisson(mu_c) number of features,
 
-    P(m | n) = sum_d Binomial(d; n - n_hidden, P_D) Poisson(m - d; mu_c).
+    P(m | n) = sum_d PoissonBinomial(d; p_1..p_n) Poisson(m - d; mu_c).
 
 The MAP n drives the tracker's track confirmation and deletion (Schulz et al. 2003 estimate
 the number of persons in the same spirit; they use a Bayes filter over the number of tracks).
@@ -41,25 +42,30 @@ class PersonCount:
         self.A = A
         self.belief = np.full(n, 1.0 / n)
 
-    def likelihood(self, m: int, n_hidden: int = 0) -> np.ndarray:
-        """(n_max + 1,) P(m features | n persons) for every n."""
-        ns = np.arange(self.n_max + 1)
-        vis = np.maximum(ns - n_hidden, 0)
-        d = np.arange(m + 1)
-        nn, dd = vis[:, None], d[None, :]
-        ok = dd <= nn
-        k = np.where(ok, dd, 0)
-        ln_binom = (gammaln(nn + 1.0) - gammaln(k + 1.0) - gammaln(np.where(ok, nn - dd, 0) + 1.0)
-                    + k * np.log(self.p_d) + (nn - k) * np.log1p(-self.p_d))
-        pd = np.where(ok, np.exp(ln_binom), 0.0)  # (n, d) Binomial(d; n_visible, P_D)
-        c = m - d
-        pc = np.exp(c * np.log(self.clutter_rate) - self.clutter_rate - gammaln(c + 1.0))
-        return pd @ pc
+    def likelihood(self, m: int, p_tracks: np.ndarray | None = None) -> np.ndarray:
+        """(n_max + 1,) P(m features | n persons) for every n. ``p_tracks`` are the detection
+        probabilities of the known (confirmed) tracks, e.g. small for an occluded one: with n
+        persons the n most detectable of them are present (the others have left) and persons
+        beyond the known tracks are detected with P_D. The number of detections is then
+        Poisson-binomial; clutter adds Poisson(mu_c) features."""
+        pk = np.sort(np.asarray(p_tracks if p_tracks is not None else [], dtype=float))[::-1]
+        c = m - np.arange(m + 1)
+        clut = np.exp(c * np.log(self.clutter_rate) - self.clutter_rate - gammaln(c + 1.0))
+        out = np.empty(self.n_max + 1)
+        dist = np.zeros(m + 2)  # P(d detections), d = 0..m, and the mass beyond m
+        dist[0] = 1.0
+        for n in range(self.n_max + 1):
+            out[n] = dist[:m + 1] @ clut
+            p = pk[n] if n < len(pk) else self.p_d
+            shifted = np.concatenate([[0.0], dist[:-1]])
+            shifted[-1] += dist[-1]
+            dist = (1.0 - p) * dist + p * shifted
+        return out
 
-    def update(self, m: int, n_hidden: int = 0) -> int:
+    def update(self, m: int, p_tracks: np.ndarray | None = None) -> int:
         """One scan with m features; returns the MAP number of persons."""
         b = self.belief @ self.A
-        b = b * self.likelihood(int(m), int(n_hidden))
+        b = b * self.likelihood(int(m), p_tracks)
         s = b.sum()
         self.belief = b / s if s > 0 else np.full_like(b, 1.0 / len(b))
         return self.map

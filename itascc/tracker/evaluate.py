@@ -78,8 +78,15 @@ def sequences(quick: bool) -> dict[str, tuple[float, list[Path]]]:
     return seqs
 
 
-def in_view(p: np.ndarray | None, origin: np.ndarray, range_max: float) -> bool:
-    return p is not None and p[0] < origin[0] and np.hypot(*(p - origin)) < range_max
+def in_view(p: np.ndarray | None, origin: np.ndarray, angles: np.ndarray,
+            bg: BackgroundModel) -> bool:
+    """A person is in view when inside the scanner's half plane and nearer than the learned
+    environment along its bearing (not behind a wall)."""
+    if p is None or p[0] >= origin[0]:
+        return False
+    d = p - origin
+    k = int(np.argmin(np.abs(np.angle(np.exp(1j * (angles - np.arctan2(d[1], d[0])))))))
+    return bool(np.hypot(*d) < bg.mu[k])
 
 
 @dataclass
@@ -104,6 +111,7 @@ class Cell:
         self.n = n_persons
         self.rng = np.random.default_rng(seed)
         self.mocap = [self.scene.model.body(f"person{i}").mocapid[0] for i in range(n_persons)]
+        self.bg: BackgroundModel | None = None
 
     def place(self, xy: list[np.ndarray | None]) -> None:
         for i, mid in enumerate(self.mocap):
@@ -116,16 +124,19 @@ class Cell:
 
     def background(self, k: int = 20) -> BackgroundModel:
         self.place([])
-        return BackgroundModel.learn(np.array([self.scan() for _ in range(k)]), self.range_max)
+        self.bg = BackgroundModel.learn(np.array([self.scan() for _ in range(k)]),
+                                        self.range_max)
+        return self.bg
 
     def record(self, duration: float, paths: list[Path]) -> Recording:
+        bg = self.bg if self.bg is not None else self.background()
         ts = np.arange(int(round(duration * RATE))) / RATE
         ranges, truth, who = [], [], []
         for t in ts:
             xy = [p.at(t) for p in paths]
             self.place(xy)
             ranges.append(self.scan())
-            vis = [i for i, p in enumerate(xy) if in_view(p, self.origin, self.range_max)]
+            vis = [i for i, p in enumerate(xy) if in_view(p, self.origin, self.angles, bg)]
             truth.append(np.array([xy[i] for i in vis]).reshape(-1, 2))
             who.append(np.array(vis, dtype=int))
         return Recording(ts, np.array(ranges), truth, who)

@@ -13,11 +13,12 @@ Per scan (``PeopleTracker.update``):
    (pi / 4) r behind the surface, so each feature is moved ``surface_offset`` away from the
    scanner;
 3. tracks: every track is predicted with the constant-velocity model; its detection
-   probability is P_D, or ``p_d_hidden`` when the scan is shorter than the track along its
-   bearing (occluded by someone nearer or by the environment) or the track is out of the
-   field of view; the exact joint association (``jpdaf.joint_association``) gives beta and
-   each track is updated (``jpdaf.KalmanTrack`` or ``sjpdaf.ParticleTrack``);
-4. count: the number of features (and of tracks known to be occluded) updates the
+   probability falls from P_D to ``p_d_hidden`` with the fraction of the beams across it
+   that end well before it (occluded by someone nearer or by the environment), and is
+   ``p_d_hidden`` out of the field of view (or within a person's width of its edge); the
+   exact joint association (``jpdaf.joint_association``) gives beta and each track is
+   updated (``jpdaf.KalmanTrack`` or ``sjpdaf.ParticleTrack``);
+4. count: the number of features and the tracks' detection probabilities update the
    ``count.PersonCount`` Bayes filter; features no track explains start tentative tracks,
    confirmed after ``confirm_hits`` detections while the count exceeds the confirmed tracks
    (or after ``confirm_hits_hard`` regardless); a confirmed track is deleted when unseen for
@@ -25,11 +26,11 @@ Per scan (``PeopleTracker.update``):
    ``delete_after_hard`` s, out of view for ``delete_after_out`` s, too uncertain
    (``max_pos_std``), or coalesced with an older track;
 5. closest: ``closest(point)`` returns the confirmed track nearest a point, switching only
-   when another track is nearer by more than the estimates' uncertainty: by
-   max(``hysteresis``, ``hysteresis_sigma`` * std of the difference of the two distances),
-   so that the choice does not flicker between two near-equidistant tracks, yet follows a
-   real change within a scan or two (a fixed distance band would keep the wrong person for
-   as long as the distances take to drift apart by it).
+   when another track is nearer by ``hysteresis`` (1 cm; optionally for ``switch_scans``
+   consecutive calls): the choice does not flicker between two near-equidistant tracks with
+   the estimates' noise, yet follows a real change at once. (A wide distance band
+   would keep the wrong person, metres away, for as long as two slowly changing distances
+   take to drift apart by it.)
 """
 
 from __future__ import annotations
@@ -70,27 +71,28 @@ class TrackerConfig:
     init_pos_std: float = 0.08
     init_vel_std: float = 0.6
     # track management
-    confirm_hits: int = 3
+    confirm_hits: int = 2
     confirm_hits_hard: int = 10
     tentative_max_missed: int = 2
     spawn_min_dist: float = 0.4  # m, no new track this close to a confirmed one
     delete_after: float = 0.6  # s unseen, when the count says there are fewer persons
     delete_after_hard: float = 3.0  # s unseen
-    delete_after_out: float = 0.2  # s unseen and out of the field of view
+    delete_after_out: float = 0.0  # s unseen and out of the field of view (0: at once)
     max_pos_std: float = 1.0  # m
     coalesce_dist: float = 0.2  # m
     coalesce_time: float = 0.4  # s
     occlusion_margin: float = 0.3  # m: a beam this much shorter than the track hides it
+    person_radius: float = 0.25  # m, half a person's width seen by the scanner (legs)
     # count model
     n_max: int = 8
     p_enter: float = 0.02
     p_leave: float = 0.02
     count_p_d: float = 0.9
     clutter_rate: float = 0.1  # expected clutter features per scan
-    # closest person: switch to another track when it is nearer by
-    # max(hysteresis, hysteresis_sigma * std of the distance difference)
-    hysteresis: float = 0.02  # m
-    hysteresis_sigma: float = 1.0
+    # closest person: switch to another track when it has been nearer by ``hysteresis`` for
+    # ``switch_scans`` consecutive scans
+    hysteresis: float = 0.01  # m
+    switch_scans: int = 1
 
 
 @dataclass
@@ -119,6 +121,7 @@ class _State:
     hits: int = 1
     missed: int = 0
     unseen: float = 0.0  # s since the last detection
+    out: bool = False  # unseen and out of view at the last scan
     out_time: float = 0.0  # s unseen and out of view
     close_time: float = 0.0  # s within coalesce_dist of an older track
     hidden: bool = False
@@ -160,6 +163,7 @@ class PeopleTracker:
         self._next_id = 1
         self._t: float | None = None
         self._closest: int | None = None
+        self._nearer = 0  # consecutive calls another track was nearer than the current one
         self.switches: list[tuple[float, int | None, int | None]] = []
         self.last_features: list[Feature] = []
         self.n_estimate = 0
@@ -203,22 +207,25 @@ class PeopleTracker:
             return KalmanTrack(z, cfg.init_pos_std, cfg.init_vel_std)
         return ParticleTrack(z, cfg.init_pos_std, cfg.init_vel_std, cfg.n_particles, self.rng)
 
-    def _visibility(self, ranges: np.ndarray, pos: np.ndarray) -> tuple[bool, bool]:
-        """(in the field of view, hidden behind something nearer) of a predicted position."""
+    def _visibility(self, ranges: np.ndarray, pos: np.ndarray) -> tuple[bool, float]:
+        """(in the field of view, occluded fraction) of a predicted position: the fraction of
+        the beams across a person's width (``person_radius``) at its bearing that end well
+        before it (or are missing)."""
         d = pos - self.origin
         rho = float(np.hypot(*d))
         phi = float(np.arctan2(d[1], d[0]))
         mid = self.angles[len(self.angles) // 2]
         phi = mid + float(np.angle(np.exp(1j * (phi - mid))))
-        if rho >= self.bg.range_max or not (self._ang_lo <= phi <= self._ang_hi):
-            return False, False
-        half = max(0.15 / max(rho, 0.1), 0.5 * abs(self.angles[1] - self.angles[0]))
+        margin = self.cfg.person_radius / max(rho, 0.1)
+        if rho >= self.bg.range_max or not (self._ang_lo + margin <= phi <= self._ang_hi - margin):
+            return False, 1.0
+        half = max(margin, 0.5 * abs(self.angles[1] - self.angles[0]))
         near = np.abs(np.angle(np.exp(1j * (self.angles - phi)))) <= half
         r = ranges[near]
         if len(r) == 0:
-            return True, False
+            return True, 0.0
         short = np.isnan(r) | (r < rho - self.cfg.occlusion_margin)
-        return True, bool(short.mean() > 0.5)
+        return True, float(short.mean())
 
     def update(self, t: float, ranges: np.ndarray) -> list[Track]:
         """Process one scan taken at time t (s); returns the current tracks."""
@@ -243,8 +250,9 @@ class PeopleTracker:
             if dt > 0:
                 s.filt.predict(F, Q)
             s.age += 1
-            in_view[k], s.hidden = self._visibility(r, s.filt.mean[:2])
-            pd[k] = cfg.p_d if in_view[k] and not s.hidden else cfg.p_d_hidden
+            in_view[k], frac = self._visibility(r, s.filt.mean[:2])
+            s.hidden = frac > 0.5
+            pd[k] = cfg.p_d_hidden + (cfg.p_d - cfg.p_d_hidden) * (1.0 - frac)
         g = np.array([s.filt.likelihoods(Z, self.R, cfg.gate) for s in self._tracks])
         beta = joint_association(g.reshape(len(self._tracks), M), pd, cfg.clutter)
         for k, s in enumerate(self._tracks):
@@ -256,11 +264,12 @@ class PeopleTracker:
             else:
                 s.missed += 1
                 s.unseen += dt
-            s.out_time = s.out_time + dt if not in_view[k] and s.missed else 0.0
+            s.out = not in_view[k] and s.missed > 0
+            s.out_time = s.out_time + dt if s.out else 0.0
 
         # count, then confirmation and deletion
-        n_hidden = sum(1 for s in self._tracks if s.confirmed and s.hidden)
-        self.n_estimate = self.count.update(M, n_hidden)
+        self.n_estimate = self.count.update(
+            M, [pd[k] for k, s in enumerate(self._tracks) if s.confirmed])
         self._manage(dt)
         explained = beta[:, :M].sum(axis=0) if len(self._tracks) or M else np.zeros(M)
         if len(explained) < M:
@@ -294,7 +303,7 @@ class PeopleTracker:
             else:
                 drop = ((s.unseen >= cfg.delete_after and self.n_estimate < n_conf)
                         or s.unseen >= cfg.delete_after_hard
-                        or s.out_time >= cfg.delete_after_out
+                        or (s.out and s.out_time >= cfg.delete_after_out)
                         or pos_std > cfg.max_pos_std
                         or s.close_time >= cfg.coalesce_time)
             if drop and s.confirmed:
@@ -319,19 +328,17 @@ class PeopleTracker:
         if not conf:
             new = None
         else:
-            diff = np.array([s.filt.mean[:2] - p[:2] for s in conf])
-            d = np.linalg.norm(diff, axis=1)
-            u = diff / np.maximum(d, 1e-9)[:, None]
-            var = np.array([ui @ s.filt.cov[:2, :2] @ ui for ui, s in zip(u, conf)])
+            d = np.array([np.hypot(*(s.filt.mean[:2] - p[:2])) for s in conf])
             best = int(np.argmin(d))
             cur = [k for k, s in enumerate(conf) if s.id == self._closest]
-            if cur:
-                c = cur[0]
-                band = max(self.cfg.hysteresis,
-                           self.cfg.hysteresis_sigma * float(np.sqrt(var[c] + var[best])))
-                if d[c] <= d[best] + band:
-                    best = c
+            if cur and best != cur[0]:
+                nearer = d[best] < d[cur[0]] - self.cfg.hysteresis
+                self._nearer = self._nearer + 1 if nearer else 0
+                if self._nearer < self.cfg.switch_scans:
+                    best = cur[0]
             new = conf[best]
+        if new is None or new.id != self._closest:
+            self._nearer = 0
         new_id = None if new is None else new.id
         if new_id != self._closest:
             self.switches.append((self._t if self._t is not None else 0.0, self._closest,
