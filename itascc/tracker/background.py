@@ -113,5 +113,5 @@ class BackgroundModel:
 def beam_points(ranges: np.ndarray, angles: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """(n, 2) world points of beams with ranges r along world headings ``angles`` from
     ``origin``."""
-    return np.asarray(origin, dtype=float)[None, :2] + ranges[:, None] * np.c_[
-        np.cos(angles), np.sin(angles)]
+    o = np.asarray(origin, dtype=float)
+    return np.stack([o[0] + ranges * np.cos(angles), o[1] + ranges * np.sin(angles)], axis=1)

@@ -78,17 +78,6 @@ def sequences(quick: bool) -> dict[str, tuple[float, list[Path]]]:
     return seqs
 
 
-def in_view(p: np.ndarray | None, origin: np.ndarray, angles: np.ndarray,
-            bg: BackgroundModel) -> bool:
-    """A person is in view when inside the scanner's half plane and nearer than the learned
-    environment along its bearing (not behind a wall)."""
-    if p is None or p[0] >= origin[0]:
-        return False
-    d = p - origin
-    k = int(np.argmin(np.abs(np.angle(np.exp(1j * (angles - np.arctan2(d[1], d[0])))))))
-    return bool(np.hypot(*d) < bg.mu[k])
-
-
 @dataclass
 class Recording:
     t: np.ndarray  # (n,)
@@ -128,15 +117,31 @@ class Cell:
                                         self.range_max)
         return self.bg
 
+    def in_view(self, xy: list[np.ndarray | None], empty: np.ndarray) -> list[int]:
+        """The persons in view: those that at least one beam would hit if each were alone in
+        the cell (noise-free scans against the empty cell's); a person hidden by another
+        one counts, one behind a wall or beside the scanner's field of view does not."""
+        seen = []
+        for i, p in enumerate(xy):
+            if p is None:
+                continue
+            self.place([q if k == i else None for k, q in enumerate(xy)])
+            if np.any(scan(self.scene, self.data, None) < empty - 0.05):
+                seen.append(i)
+        return seen
+
     def record(self, duration: float, paths: list[Path]) -> Recording:
-        bg = self.bg if self.bg is not None else self.background()
+        if self.bg is None:
+            self.background()
+        self.place([])
+        empty = scan(self.scene, self.data, None)
         ts = np.arange(int(round(duration * RATE))) / RATE
         ranges, truth, who = [], [], []
         for t in ts:
             xy = [p.at(t) for p in paths]
+            vis = self.in_view(xy, empty)
             self.place(xy)
             ranges.append(self.scan())
-            vis = [i for i, p in enumerate(xy) if in_view(p, self.origin, self.angles, bg)]
             truth.append(np.array([xy[i] for i in vis]).reshape(-1, 2))
             who.append(np.array(vis, dtype=int))
         return Recording(ts, np.array(ranges), truth, who)

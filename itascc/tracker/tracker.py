@@ -58,7 +58,7 @@ class TrackerConfig:
     vb_tol: float = 1e-4
     vb_max_iter: int = 50
     merge_dist: float = 0.35  # m, components closer than this are one person (two legs)
-    min_points: float = 2.0  # a feature needs this many expected points
+    min_points: float = 1.0  # a feature needs this many expected points (one beam)
     surface_offset: float = 0.055  # m, (pi / 4) * leg radius 0.07
     # filters
     q: float = 2.0  # m^2 / s^3, white acceleration density of the CV model
@@ -167,7 +167,6 @@ class PeopleTracker:
         self.switches: list[tuple[float, int | None, int | None]] = []
         self.last_features: list[Feature] = []
         self.n_estimate = 0
-        self._dirs = np.c_[np.cos(self.angles), np.sin(self.angles)]
         self._ang_lo, self._ang_hi = self._fov()
 
     def _fov(self) -> tuple[float, float]:

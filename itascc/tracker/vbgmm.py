@@ -101,30 +101,33 @@ def fit(X: np.ndarray, k_max: int = 8, init: np.ndarray | None = None,
     R = np.zeros((n, K))
     R[np.arange(n), np.argmin(d2, axis=1)] = 1.0
 
-    m0 = X.mean(axis=0)
+    m0x, m0y = (float(v) for v in X.mean(axis=0))
     a0, b0, nu0 = pr.alpha0, pr.beta0, pr.nu0
     w0inv = nu0 * pr.scale ** 2  # W0^-1 = w0inv I
     lnb0 = float(_ln_b(np.array(-2.0 * np.log(w0inv)), np.array(nu0)))
     lnc0 = _ln_c(np.full(K, a0))
-    x, y = X[:, 0:1], X[:, 1:2]  # (N, 1) columns broadcast against (1, K)
+    x, y = X[:, 0], X[:, 1]
+    # the sufficient statistics of a point, and the terms of a quadratic form in it: the
+    # M-step and the E-step are then one matrix product each
+    stats = np.stack([np.ones(n), x, y, x * x, x * y, y * y], axis=1)
     ln2 = np.log(2.0)
+    const_b = 2.0 * np.log(b0 / (2.0 * np.pi))
     bound_prev = -np.inf
+    ent = 0.0  # sum R ln R of the current responsibilities (hard at the start: 0)
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
         # M-step (Bishop 10.51-10.53, 10.58, 10.60-10.63); symmetric 2x2 matrices are kept
         # as their (xx, xy, yy) entries
-        Nk = R.sum(axis=0) + 1e-12
-        xb = (x * R).sum(axis=0) / Nk
-        yb = (y * R).sum(axis=0) / Nk
-        dx, dy = x - xb, y - yb
-        Rdx, Rdy = R * dx, R * dy
-        sxx, sxy, syy = (Rdx * dx).sum(axis=0), (Rdx * dy).sum(axis=0), (Rdy * dy).sum(axis=0)
+        Nk, sx, sy, sxx, sxy, syy = (R.T @ stats).T
+        Nk = Nk + 1e-12
+        xb, yb = sx / Nk, sy / Nk
+        sxx, sxy, syy = sxx - Nk * xb * xb, sxy - Nk * xb * yb, syy - Nk * yb * yb  # N_k S_k
         alpha = a0 + Nk
         beta = b0 + Nk
-        mx = (b0 * m0[0] + Nk * xb) / beta
-        my = (b0 * m0[1] + Nk * yb) / beta
-        ex, ey = xb - m0[0], yb - m0[1]
-        c = b0 * Nk / (b0 + Nk)
+        mx = (b0 * m0x + Nk * xb) / beta
+        my = (b0 * m0y + Nk * yb) / beta
+        ex, ey = xb - m0x, yb - m0y
+        c = b0 * Nk / beta
         vxx = w0inv + sxx + c * ex * ex  # W_k^-1
         vxy = sxy + c * ex * ey
         vyy = w0inv + syy + c * ey * ey
@@ -132,38 +135,46 @@ def fit(X: np.ndarray, k_max: int = 8, init: np.ndarray | None = None,
         wxx, wxy, wyy = vyy / det_v, -vxy / det_v, vxx / det_v  # W_k
         logdet_w = -np.log(det_v)
         nu = nu0 + Nk
-        eln_lam = digamma(0.5 * nu) + digamma(0.5 * (nu - 1.0)) + 2.0 * ln2 + logdet_w
-        eln_pi = digamma(alpha) - digamma(alpha.sum())
+        # digamma and ln Gamma of [nu / 2, (nu - 1) / 2, alpha, sum alpha] in one call each
+        args = np.concatenate([0.5 * nu, 0.5 * (nu - 1.0), alpha, [alpha.sum()]])
+        dg, lg = digamma(args), gammaln(args)
+        eln_lam = dg[:K] + dg[K:2 * K] + 2.0 * ln2 + logdet_w
+        eln_pi = dg[2 * K:3 * K] - dg[3 * K]
+        ln_b = -0.5 * nu * logdet_w - (nu * ln2 + 0.5 * np.log(np.pi) + lg[:K] + lg[K:2 * K])
+        ln_c = lg[3 * K] - lg[2 * K:3 * K].sum()
         # lower bound (Bishop 10.70-10.77) with the current q(Z) and the new q(pi, mu, Lambda)
         fx, fy = xb - mx, yb - my
+        gx, gy = mx - m0x, my - m0y
         q_fit = wxx * fx * fx + 2.0 * wxy * fx * fy + wyy * fy * fy
-        gx, gy = mx - m0[0], my - m0[1]
         q_pri = wxx * gx * gx + 2.0 * wxy * gx * gy + wyy * gy * gy
         tr_sw = sxx * wxx + 2.0 * sxy * wxy + syy * wyy
-        t1 = 0.5 * (Nk * (eln_lam - 2.0 / beta - nu * q_fit - 2.0 * _LN2PI) - nu * tr_sw).sum()
-        t2 = (R @ eln_pi).sum()
-        t3 = lnc0 + (a0 - 1.0) * eln_pi.sum()
-        t4 = (0.5 * (2.0 * np.log(b0 / (2.0 * np.pi)) + eln_lam - 2.0 * b0 / beta
-                     - b0 * nu * q_pri - nu * w0inv * (wxx + wyy)).sum()
-              + K * lnb0 + 0.5 * (nu0 - 3.0) * eln_lam.sum())
-        Rpos = R[R > 1e-300]
-        t5 = (Rpos * np.log(Rpos)).sum()
-        t6 = ((alpha - 1.0) * eln_pi).sum() + _ln_c(alpha)
-        H = -_ln_b(logdet_w, nu) - 0.5 * (nu - 3.0) * eln_lam + nu
-        t7 = (0.5 * eln_lam + np.log(beta / (2.0 * np.pi)) - 1.0 - H).sum()
-        bound = float(t1 + t2 + t3 + t4 - t5 - t6 - t7)
-        # E-step (Bishop 10.46, 10.64-10.67)
-        hx, hy = x - mx, y - my
-        quad = wxx * hx * hx + 2.0 * wxy * hx * hy + wyy * hy * hy
-        ln_rho = (eln_pi + 0.5 * eln_lam - 1.0 / beta) - 0.5 * nu * quad
+        H = -ln_b - 0.5 * (nu - 3.0) * eln_lam + nu  # Wishart entropies
+        per_k = (0.5 * (Nk * (eln_lam - 2.0 / beta - nu * q_fit - 2.0 * _LN2PI) - nu * tr_sw)
+                 + Nk * eln_pi  # E[ln p(Z | pi)]
+                 + 0.5 * (const_b + eln_lam - 2.0 * b0 / beta - b0 * nu * q_pri
+                          - nu * w0inv * (wxx + wyy))
+                 + 0.5 * (nu0 - 3.0) * eln_lam
+                 - (alpha - 1.0) * eln_pi
+                 - (0.5 * eln_lam + np.log(beta / (2.0 * np.pi)) - 1.0 - H))
+        bound = float(per_k.sum() + lnc0 + (a0 - 1.0) * eln_pi.sum() + K * lnb0
+                      - ent - ln_c)
+        # E-step (Bishop 10.46, 10.64-10.67): ln rho_nk = a_k - nu_k / 2 (x - m_k)^T W_k (.)
+        a_k = eln_pi + 0.5 * eln_lam - 1.0 / beta
+        lx, ly = wxx * mx + wxy * my, wxy * mx + wyy * my  # W_k m_k
+        coef = -0.5 * nu * np.array([mx * lx + my * ly, -2.0 * lx, -2.0 * ly, wxx, 2.0 * wxy,
+                                     wyy])
+        coef[0] = coef[0] + a_k
+        ln_rho = stats @ coef
         ln_rho -= ln_rho.max(axis=1, keepdims=True)
         R = np.exp(ln_rho)
-        R /= R.sum(axis=1, keepdims=True)
+        tot = R.sum(axis=1, keepdims=True)
+        R /= tot
+        ent = float((R * (ln_rho - np.log(tot))).sum())
         if abs(bound - bound_prev) <= tol * abs(bound):
             break
         bound_prev = bound
-    m = np.c_[mx, my]
-    Winv = np.stack([np.c_[vxx, vxy], np.c_[vxy, vyy]], axis=1)
+    m = np.stack([mx, my], axis=1)
+    Winv = np.stack([vxx, vxy, vxy, vyy], axis=1).reshape(K, 2, 2)
     keep = Nk >= min_count
     covs = Winv[keep] / (nu[keep] - 3.0)[:, None, None]  # E[Lambda^-1] = W^-1 / (nu - D - 1)
     idx = np.full(K, -1)
