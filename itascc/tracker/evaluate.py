@@ -11,7 +11,11 @@ order p = 2, mean over scans), count accuracy (fraction of scans where the numbe
 tracks equals the number of persons in view), identity switches (changes of the track assigned
 to a true person by the OSPA assignment within the cutoff), the RMS position error of the
 person closest to the workpiece (the tracker's ``closest`` against the true closest person in
-view, over the scans where both exist), and the time per scan.
+view, over the scans where both exist; ``miss``: scans with a person in view and no confirmed
+track yet), and the time per scan (wall clock mean and max, and CPU time mean, of ``update``
+and ``closest``). A person is in view when at least one beam would hit them were they alone
+in the cell: one hidden by another person counts (the tracker must carry them), one behind a
+wall or outside the scanner's half plane does not.
 
 Run ``python -m itascc.tracker.evaluate [--quick]``.
 """
@@ -166,15 +170,16 @@ def run(rec: Recording, cell: Cell, bg: BackgroundModel, filt: str, seed: int = 
         config: TrackerConfig | None = None) -> dict:
     cfg = config or TrackerConfig(filter=filt)
     trk = PeopleTracker(cell.angles, tuple(cell.origin), bg, cfg, np.random.default_rng(seed))
-    ospas, count_ok, times, err2 = [], [], [], []
+    ospas, count_ok, times, cpu, err2 = [], [], [], [], []
     closest_missing = 0
     assigned: dict[int, int] = {}  # true person slot -> track id
     switches = 0
     for t, r, Y, who in zip(rec.t, rec.ranges, rec.truth, rec.who):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         tracks = trk.update(float(t), r)
         c = trk.closest(WORKPIECE_XY)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         conf = [tr for tr in tracks if tr.confirmed]
         X = np.array([tr.mean[:2] for tr in conf]).reshape(-1, 2)
         d, pairs = ospa(X, Y)
@@ -199,6 +204,7 @@ def run(rec: Recording, cell: Cell, bg: BackgroundModel, filt: str, seed: int = 
             "closest_missing_scans": closest_missing,
             "ms_per_scan_mean": float(np.mean(times_ms)),
             "ms_per_scan_max": float(np.max(times_ms)),
+            "cpu_ms_per_scan_mean": float(1e3 * np.mean(cpu)),
             "scans": len(rec.t)}
 
 
@@ -215,7 +221,7 @@ def evaluate(quick: bool = False, seed: int = 0) -> dict:
 
 def table(results: dict) -> str:
     head = (f"{'sequence':<20} {'filter':<7} {'OSPA m':>7} {'count':>6} {'IDsw':>5} "
-            f"{'closest m':>10} {'miss':>5} {'ms mean':>8} {'ms max':>7}")
+            f"{'closest m':>10} {'miss':>5} {'ms mean':>8} {'ms max':>7} {'cpu ms':>7}")
     lines = [head, "-" * len(head)]
     for name, per in results.items():
         for f, m in per.items():
@@ -223,7 +229,7 @@ def table(results: dict) -> str:
             lines.append(f"{name:<20} {f:<7} {m['ospa_m']:7.3f} {m['count_accuracy']:6.2f} "
                          f"{m['id_switches']:5d} {'-' if ce is None else f'{ce:.3f}':>10} "
                          f"{m['closest_missing_scans']:5d} {m['ms_per_scan_mean']:8.2f} "
-                         f"{m['ms_per_scan_max']:7.2f}")
+                         f"{m['ms_per_scan_max']:7.2f} {m['cpu_ms_per_scan_mean']:7.2f}")
     return "\n".join(lines)
 
 

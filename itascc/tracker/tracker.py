@@ -26,7 +26,7 @@ Per scan (``PeopleTracker.update``):
    ``delete_after_hard`` s, out of view for ``delete_after_out`` s, too uncertain
    (``max_pos_std``), or coalesced with an older track;
 5. closest: ``closest(point)`` returns the confirmed track nearest a point, switching only
-   when another track is nearer by ``hysteresis`` (1 cm; optionally for ``switch_scans``
+   when another track is nearer by ``hysteresis`` (5 mm; optionally for ``switch_scans``
    consecutive calls): the choice does not flicker between two near-equidistant tracks with
    the estimates' noise, yet follows a real change at once. (A wide distance band
    would keep the wrong person, metres away, for as long as two slowly changing distances
@@ -55,7 +55,7 @@ class TrackerConfig:
     jump: float = 0.15  # m, range jump that splits the pre-segmentation
     k_max: int = 8
     vb_prior: vbgmm.VBPrior = field(default_factory=vbgmm.VBPrior)
-    vb_tol: float = 1e-4
+    vb_tol: float = 1e-3
     vb_max_iter: int = 50
     merge_dist: float = 0.35  # m, components closer than this are one person (two legs)
     min_points: float = 1.0  # a feature needs this many expected points (one beam)
@@ -91,7 +91,7 @@ class TrackerConfig:
     clutter_rate: float = 0.1  # expected clutter features per scan
     # closest person: switch to another track when it has been nearer by ``hysteresis`` for
     # ``switch_scans`` consecutive scans
-    hysteresis: float = 0.01  # m
+    hysteresis: float = 0.005  # m
     switch_scans: int = 1
 
 
