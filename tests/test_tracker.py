@@ -138,6 +138,26 @@ def test_jpda_respects_the_gate_and_per_track_detection():
     assert beta[1, 1] == pytest.approx(0.8 / (0.8 + 0.98))
 
 
+def test_jpda_clusters_match_brute_force():
+    """Random gated cases: the clustered enumeration equals the sum over all assignments."""
+    rng = np.random.default_rng(7)
+    for _ in range(100):
+        T, M = rng.integers(1, 5), rng.integers(0, 5)
+        g = rng.random((T, M)) * (rng.random((T, M)) < 0.5)
+        pd, lam, pg = rng.uniform(0.1, 0.95, T), 0.3, 0.97
+        ref = np.zeros((T, M + 1))
+        for ev in itertools.product(range(M + 1), repeat=T):  # M = no feature
+            used = [i for i in ev if i < M]
+            if len(used) != len(set(used)) or any(i < M and g[j, i] == 0
+                                                   for j, i in enumerate(ev)):
+                continue
+            w = np.prod([pd[j] * g[j, i] / lam if i < M else 1 - pd[j] * pg
+                         for j, i in enumerate(ev)])
+            ref[np.arange(T), list(ev)] += w
+        ref /= ref[0].sum()
+        assert np.allclose(joint_association(g, pd, lam, pg), ref)
+
+
 # ------------------------------------------------------------------ background
 def test_background_selects_the_person_not_the_wall():
     rng = np.random.default_rng(1)

@@ -12,7 +12,9 @@ feature and each feature at most one track (the rest is clutter); its posterior 
 
 with g_ij = N(z_i; H x_j, S_j), the clutter density lambda (1/m^2) and the gate probability
 P_G. The events are enumerated exactly (``joint_association``, gated, depth-first) and summed
-into the marginal probabilities beta_ij (feature i is track j's) and beta_0j (no feature is).
+into the marginal probabilities beta_ij (feature i is track j's) and beta_0j (no feature is);
+tracks that share no gated feature form clusters whose events are enumerated apart (the
+joint probability factorises over them).
 The JPDA update then uses the combined innovation nu_j = sum_i beta_ij nu_ij:
 
     x_j <- x_j + K_j nu_j
@@ -65,24 +67,40 @@ def joint_association(g: np.ndarray, p_d: np.ndarray | float, clutter: float,
     beta = np.zeros((T, M + 1))
     if T == 0:
         return beta
-    options = [[M] + [int(i) for i in np.nonzero(g[j] > 0)[0]] for j in range(T)]
-    # depth-first enumeration of the feasible events (no feature used twice)
+    gated = g > 0
+    # tracks that share no gated feature (even through others) are independent: the joint
+    # events factorise over these clusters, so each is enumerated on its own
+    cluster = np.arange(T)
+    for i in range(M):
+        js = np.nonzero(gated[:, i])[0]
+        if len(js) > 1:
+            cluster[np.isin(cluster, cluster[js])] = cluster[js[0]]
+    for c in np.unique(cluster):
+        _enumerate(fac, gated, np.nonzero(cluster == c)[0], beta)
+    return beta
+
+
+def _enumerate(fac: np.ndarray, gated: np.ndarray, tracks: np.ndarray, beta: np.ndarray) -> None:
+    """Add the marginals of one cluster of tracks to beta (depth-first over the feasible
+    events: each track one of its gated features or none, no feature used twice)."""
+    M = gated.shape[1]
+    options = [[M] + [int(i) for i in np.nonzero(gated[j])[0]] for j in tracks]
+    T = len(tracks)
     events: list[list[int]] = []
     stack: list[tuple[int, list[int], int]] = [(0, [], 0)]
     while stack:
-        j, chosen, used = stack.pop()
-        if j == T:
+        k, chosen, used = stack.pop()
+        if k == T:
             events.append(chosen)
             continue
-        for i in options[j]:
+        for i in options[k]:
             if i == M or not used >> i & 1:
-                stack.append((j + 1, chosen + [i], used | (1 << i) if i < M else used))
+                stack.append((k + 1, chosen + [i], used | (1 << i) if i < M else used))
     E = np.array(events, dtype=int)  # (n_events, T)
-    w = np.prod(fac[np.arange(T)[None, :], E], axis=1)
+    w = np.prod(fac[tracks[None, :], E], axis=1)
     w /= w.sum()
-    for j in range(T):
-        np.add.at(beta[j], E[:, j], w)
-    return beta
+    for k, j in enumerate(tracks):
+        np.add.at(beta[j], E[:, k], w)
 
 
 class KalmanTrack:
