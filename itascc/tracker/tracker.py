@@ -124,7 +124,6 @@ class _State:
     out: bool = False  # unseen and out of view at the last scan
     out_time: float = 0.0  # s unseen and out of view
     close_time: float = 0.0  # s within coalesce_dist of an older track
-    hidden: bool = False
 
 
 def segments(idx: np.ndarray, pts: np.ndarray, jump: float) -> list[np.ndarray]:
@@ -250,7 +249,6 @@ class PeopleTracker:
                 s.filt.predict(F, Q)
             s.age += 1
             in_view[k], frac = self._visibility(r, s.filt.mean[:2])
-            s.hidden = frac > 0.5
             pd[k] = cfg.p_d_hidden + (cfg.p_d - cfg.p_d_hidden) * (1.0 - frac)
         g = np.array([s.filt.likelihoods(Z, self.R, cfg.gate) for s in self._tracks])
         beta = joint_association(g.reshape(len(self._tracks), M), pd, cfg.clutter)
@@ -270,9 +268,7 @@ class PeopleTracker:
         self.n_estimate = self.count.update(
             M, [pd[k] for k, s in enumerate(self._tracks) if s.confirmed])
         self._manage(dt)
-        explained = beta[:, :M].sum(axis=0) if len(self._tracks) or M else np.zeros(M)
-        if len(explained) < M:
-            explained = np.zeros(M)
+        explained = beta[:, :M].sum(axis=0)  # (M,) probability that some track owns feature i
         confirmed = [s.filt.mean[:2] for s in self._tracks if s.confirmed]
         for i in np.nonzero(explained < 0.3)[0]:
             if confirmed and min(np.hypot(*(Z[i] - c)) for c in confirmed) < cfg.spawn_min_dist:
