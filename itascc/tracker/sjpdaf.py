@@ -6,7 +6,7 @@ Each person is a particle filter over (x, y, vx, vy), predicted with the same co
 model as the JPDAF (each particle gets a white-acceleration sample drawn from Q). The likelihood
 of feature z_i under track j is the particle average
 
-    g_ij = (1 / N) sum_n N(z_i; x_j^n, R),
+    g_ij = sum_n w_j^n N(z_i; x_j^n, R),
 
 gated by the Mahalanobis distance to the particle mean with the particle covariance + R. The
 joint association probabilities beta_ij and beta_0j come from the same exact enumeration as
@@ -14,11 +14,13 @@ the JPDAF (``jpdaf.joint_association``). The posterior of track j is then the be
 mixture of the association hypotheses, sum_i beta_ij p(x | z_i) + beta_0j p(x), so each
 particle is reweighted by
 
-    w_j^n ~ beta_0j + sum_i beta_ij N(z_i; x_j^n, R) / g_ij
+    w_j^n <- w_j^n (beta_0j + sum_i beta_ij N(z_i; x_j^n, R) / g_ij)
 
 (the first term is the no-detection hypothesis: the prediction itself), and the set is
 resampled with systematic resampling from the filter's generator (deterministic given the
-seed). Without features beta_0j = 1: the particles only spread with the motion model.
+seed) whenever the effective sample size 1 / sum w^2 drops below half the particles (between
+resamplings the weights carry over). Without features beta_0j = 1: the particles only spread
+with the motion model.
 """
 
 from __future__ import annotations
@@ -38,7 +40,9 @@ def systematic_resample(w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 class ParticleTrack:
-    """The particle set of one SJPDAF track."""
+    """The weighted particle set of one SJPDAF track."""
+
+    resample_ess = 0.5
 
     def __init__(self, z: np.ndarray, pos_std: float, vel_std: float, n: int,
                  rng: np.random.Generator) -> None:
@@ -46,12 +50,13 @@ class ParticleTrack:
         self.X = np.empty((n, 4))
         self.X[:, :2] = z[:2] + pos_std * rng.standard_normal((n, 2))
         self.X[:, 2:] = vel_std * rng.standard_normal((n, 2))
+        self.w = np.full(n, 1.0 / n)  # normalised particle weights
         self._stats()
 
     def _stats(self) -> None:
-        self._mean = self.X.mean(axis=0)
+        self._mean = self.w @ self.X
         d = self.X - self._mean
-        self._cov = d.T @ d / len(self.X)
+        self._cov = (d * self.w[:, None]).T @ d
 
     @property
     def mean(self) -> np.ndarray:
@@ -74,23 +79,27 @@ class ParticleTrack:
         return np.exp(-0.5 * d2) / (2.0 * np.pi * np.sqrt(np.linalg.det(R)))
 
     def likelihoods(self, Z: np.ndarray, R: np.ndarray, gate: float) -> np.ndarray:
-        """(M,) gated particle-average likelihoods g_ij."""
+        """(M,) gated particle-average likelihoods g_ij (weighted by the particle weights)."""
         if len(Z) == 0:
             return np.zeros(0)
         inside = gaussian_gated(Z - self._mean[:2], self._cov[:2, :2] + R, gate) > 0
-        g = self._point_likelihoods(Z, R).mean(axis=1)
+        g = self._point_likelihoods(Z, R) @ self.w
         return np.where(inside & (g > 1e-300), g, 0.0)
 
     def update(self, Z: np.ndarray, beta: np.ndarray, R: np.ndarray) -> None:
-        """Reweight by the beta-mixture likelihood and resample (beta: (M + 1,))."""
+        """Reweight by the beta-mixture likelihood (beta: (M + 1,)); resample when the
+        effective sample size falls below ``resample_ess`` of the particles."""
         M = len(Z)
         b0 = beta[M]
         if M == 0 or b0 >= 1.0 - 1e-12:
             return
         use = beta[:M] > 1e-9
         lik = self._point_likelihoods(Z[use], R)  # (M', N)
-        g = lik.mean(axis=1)
-        w = b0 + (beta[:M][use] / np.maximum(g, 1e-300)) @ lik
+        g = lik @ self.w
+        w = self.w * (b0 + (beta[:M][use] / np.maximum(g, 1e-300)) @ lik)
         w /= w.sum()
-        self.X = self.X[systematic_resample(w, self.rng)]
+        if 1.0 / (w @ w) < self.resample_ess * len(w):
+            self.X = self.X[systematic_resample(w, self.rng)]
+            w = np.full(len(w), 1.0 / len(w))
+        self.w = w
         self._stats()
