@@ -222,6 +222,27 @@ class Controller:
         if chi_u_dot is not None:
             self._impl._set("chi_u_dot", np.asarray(chi_u_dot, dtype=float))
 
+    def restart_uncertainty(self, group: str, mean: Any = None) -> None:
+        """The estimate of one uncertainty group starts again, at ``mean`` (default: where it
+        is) with zero rates and its prior covariance: for an external estimator that knows the
+        quantity jumped (the people tracker's closest person is now another track), so that
+        the next measurement is taken as it is instead of being gated as an outlier."""
+        groups = [g["name"] for g in self.task.manifest["uncertainty"]]
+        if group not in groups:
+            raise InputError(f"no uncertainty group named {group!r}", value=group,
+                             choices=groups)
+        g = self.task.manifest["uncertainty"][groups.index(group)]
+        if mean is not None:
+            m = np.atleast_1d(np.asarray(mean, dtype=float))
+            if m.shape != (len(g["coords"]),) or not np.all(np.isfinite(m)):
+                raise InputError(f"restart_uncertainty({group!r}): expected {len(g['coords'])} "
+                                 f"finite numbers for {', '.join(g['coords'])}, got {mean!r}")
+            chi = np.array(self._impl._estimate()["chi_u"], dtype=float)
+            for name, v in zip(g["coords"], m):
+                chi[self.task.index("chi_u", name)] = v
+            self._impl._set("chi_u", chi)
+        self._impl._set("restart", np.array([groups.index(group)], dtype=float))
+
     def set_curvature(self, kappa: Any) -> None:
         """The estimated curvature (1/m, d angle / d arc length in o1's plane) of each contour
         whose spec asks for ``feedforward: curvature`` (a number for a single contour). The

@@ -8,7 +8,7 @@ scenarios:
     description: All constraints on; one person standing, two walking.
     duration: 122.0              # one lap of the 1.22 m contour at 1 cm/s
     solver: pinv
-    person_source: ground_truth  # until the people tracker exists
+    person_source: tracker       # the laser-scanner people tracker (ground_truth: labelled)
     seed: 1
     weights: {}
     persons:

@@ -135,9 +135,9 @@ constraints:
   - {output: y5, equal: 0.0, gain: 2.0}
   - {output: y6, equal: 0.0, gain: 2.0}
   - {output: y7, at_least: 3.7, gain: 1.0, max_rate: 0.2}   # back off at 0.2 m/s at most
-  - {output: y8, equal: 0.0, gain: 1.0}
-  - {output: y9, equal: 0.0, gain: 1.0}
-  - {output: y10, equal: 0.0, gain: 1.0}
+  - {output: y8, equal: 0.0, gain: 1.0, max_rate: 1.0}    # camera 1 slews at most 1 m/s
+  - {output: y9, equal: 0.0, gain: 1.0, max_rate: 1.0}    # (of the head, 4 m away) when the
+  - {output: y10, equal: 0.0, gain: 1.0, max_rate: 0.5}   # closest person switches
   - {output: q, equal: nominal, gain: 0.5, weight: 0.01, level: secondary}
 
 measurements:

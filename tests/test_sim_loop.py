@@ -38,7 +38,13 @@ def test_short_closed_loop_keeps_contact_and_converges(short_run):
     assert summary["contact_lost_s"] == 0.0
     assert abs(np.mean(f[late]) - 30.0) <= abs(np.mean(f[t < 0.5]) - 30.0)  # converging
     assert summary["arc_length_m"] == pytest.approx(0.03, abs=0.005)
-    assert summary["person_source"] == "ground_truth"
+    assert summary["person_source"] == "tracker"  # the people tracker, fed by the scanner
+    assert summary["tracker_switches"][0][3] is not None  # a track became the closest person
+    ix = sim.task.index("chi_u", "x_p")
+    persons = out["persons"].reshape(len(t), -1, 2)
+    truth = persons[np.arange(len(t)), out["closest"]]
+    err = np.linalg.norm(out["chi_u"][:, ix:ix + 2] - truth, axis=1)
+    assert np.all(err[t > 1.0] < 0.15), err.max()
 
 
 def test_sensor_models_against_raw_readings(tasks):
@@ -93,7 +99,7 @@ def test_simulate_writes_its_outputs(tmp_path, compiled):
                 "person_source", "closest_person_rms_error_m", "realtime_factor"):
         assert key in summary
     header = (tmp_path / "out" / "log.csv").read_text().splitlines()[:2]
-    assert "true.force_N" in header[0] and "person_source: ground_truth" in header[1]
+    assert "true.force_N" in header[0] and "person_source: tracker" in header[1]
 
 
 def test_bad_scenario_is_a_located_error(tmp_path):

@@ -1290,6 +1290,14 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
     if (check_nargs(nargs, 2, "_set", "(name, values)") < 0) return NULL;
     const char* key = PyUnicode_AsUTF8(args[0]);
     if (key == NULL) return NULL;
+    if (strcmp(key, "restart") == 0) {  /* (group): its rates zero, its covariance sigma0 */
+        double g;
+        if (read_vec(args[1], &g, 1, "restart") < 0) return NULL;
+        if (!(g >= 0 && g < NGROUPS)) return PyErr_Format(InputError, "restart: no group %g", g);
+        est_inflate(&c->est, (int)g);
+        for (int i = 0; i < NZ; ++i) c->est.gated_run[i] = 0;
+        Py_RETURN_NONE;
+    }
     if (strcmp(key, "curvature") == 0) {  /* (kappa, on) a contour; off: no feed-forward */
         double v[2 * NCONT + 1];
         if (read_vec(args[1], v, 2 * NCONT, "curvature") < 0) return NULL;

@@ -108,6 +108,8 @@ class TrackerPersons:
                                      config=TrackerConfig(filter=sim.scenario.tracker_filter),
                                      rng=np.random.default_rng(sim.scenario.seed + 1))
         self._fresh: tuple[np.ndarray, float] | None = None
+        self._id: int | None = None
+        self.switched = False  # the closest person is another track since the last reading
         self.log: list[tuple[float, int, float, float]] = []  # t, track id, x, y
         self.counts: list[tuple[float, int]] = []
         self.ms: list[float] = []
@@ -124,7 +126,9 @@ class TrackerPersons:
         if c is None:
             self._fresh = None
             return
-        _, xy, cov = c
+        track_id, xy, cov = c
+        self.switched |= self._id is not None and track_id != self._id
+        self._id = track_id
         self._fresh = (np.asarray(xy, float), float(np.sqrt(max(cov[0, 0], cov[1, 1], 1e-6))))
 
     def reading(self, persons: np.ndarray, closest: int) -> tuple[np.ndarray, float] | None:
@@ -200,6 +204,9 @@ class Simulation:
         self.noise = SensorNoise()
         self.mocap = [self.scene.model.body(f"person{i}").mocapid[0] for i in range(n_persons)]
         self.z_index = role_index(self.task.names["z"])
+        # the uncertainty group the external people tracker feeds
+        self.person_group = next((g["name"] for g in self.task.manifest["uncertainty"]
+                                  if g["external"]), None)
         self.z3_name = (self.task.names["z"][self.z_index["tangent_camera"]]
                         if "tangent_camera" in self.z_index else None)
         if scenario.vision and self.z3_name is None:
@@ -287,6 +294,10 @@ class Simulation:
             if person is not None and self.person_names is not None:
                 for axis in ("x", "y"):
                     ctrl.set_measurement_sigma(self.person_names[axis], person[1])
+                if getattr(source, "switched", False) and self.person_group:
+                    # another person is the closest now: their position, not a jump to gate
+                    ctrl.restart_uncertainty(self.person_group, person[0])
+                    source.switched = False
             z = measure(sc, d, None if person is None else person[0], self.rng, self.noise,
                         self.z_index, task.dims["n_z"], force_offset=self.faults.force_offset(t),
                         tangent_camera=z3)
@@ -538,7 +549,8 @@ def _tracker_summary(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
             # closest-person switches: t, arc length s, old and new track
             "tracker_switches": [[round(float(t), 3),
                                   round(float(np.interp(t, out["t"], out["arc"])), 3),
-                                  int(a), int(b)] for t, a, b in tr["switches"]],
+                                  None if a is None else int(a), None if b is None else int(b)]
+                                 for t, a, b in tr["switches"]],
             "tracker_ms_per_scan_mean": float(np.mean(ms)) if len(ms) else None,
             "tracker_ms_per_scan_max": float(np.max(ms)) if len(ms) else None}
 
