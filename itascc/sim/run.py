@@ -81,6 +81,8 @@ class GroundTruthPersons:
 
     def __init__(self, sim: Simulation) -> None:
         self.rng, self.sigma = sim.rng, sim.noise.person_m
+        self._closest = -1
+        self.switched = False
 
     def on_scan(self, t: float, ranges: np.ndarray, anchor: np.ndarray) -> None:
         pass
@@ -88,6 +90,8 @@ class GroundTruthPersons:
     def reading(self, persons: np.ndarray, closest: int) -> tuple[np.ndarray, float] | None:
         if closest < 0:
             return None
+        self.switched |= self._closest >= 0 and closest != self._closest
+        self._closest = closest
         return persons[closest] + self.sigma * self.rng.standard_normal(2), self.sigma
 
 
@@ -294,7 +298,7 @@ class Simulation:
             if person is not None and self.person_names is not None:
                 for axis in ("x", "y"):
                     ctrl.set_measurement_sigma(self.person_names[axis], person[1])
-                if getattr(source, "switched", False) and self.person_group:
+                if source.switched and self.person_group:
                     # another person is the closest now: their position, not a jump to gate
                     ctrl.restart_uncertainty(self.person_group, person[0])
                     source.switched = False
