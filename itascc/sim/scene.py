@@ -111,6 +111,76 @@ def plate_mesh(contour: Contour, thickness: float, ds: float = 0.002) -> list[fl
     return np.vstack([top, bot]).ravel().tolist()
 
 
+def wood_texture(n: int = 512, seed: int = 7) -> np.ndarray:
+    """(n, n, 3) uint8 procedural wood: growth rings distorted by smooth noise, light earlywood
+    and dark latewood bands, fine grain streaks and a per-pixel speckle (the plate is no one
+    colour: its hue, saturation and value all vary)."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:n, 0:n] / n
+
+    def smooth_noise(cells: int) -> np.ndarray:
+        g = rng.standard_normal((cells + 1, cells + 1))
+        u = x * cells
+        v = y * cells
+        i, j = np.minimum(u.astype(int), cells - 1), np.minimum(v.astype(int), cells - 1)
+        fu, fv = u - i, v - j
+        fu, fv = fu * fu * (3 - 2 * fu), fv * fv * (3 - 2 * fv)
+        return ((g[j, i] * (1 - fu) + g[j, i + 1] * fu) * (1 - fv)
+                + (g[j + 1, i] * (1 - fu) + g[j + 1, i + 1] * fu) * fv)
+
+    warp = 0.08 * smooth_noise(4) + 0.03 * smooth_noise(12)
+    r = np.hypot(x - 0.3 + warp, 0.15 * (y - 1.7)) * 14.0 + 2.0 * smooth_noise(3)
+    ring = 0.5 + 0.5 * np.sin(2 * np.pi * r) ** 3
+    streak = 0.5 + 0.5 * smooth_noise(64) * 0.6
+    light = np.array([0.80, 0.60, 0.36])
+    dark = np.array([0.50, 0.30, 0.14])
+    c = light + (dark - light) * (0.7 * ring + 0.3 * streak)[..., None]
+    c *= 1.0 + 0.06 * rng.standard_normal((n, n, 1))
+    c += 0.03 * rng.standard_normal((n, n, 3))
+    return (np.clip(c, 0, 1) * 255).astype(np.uint8)
+
+
+def _add_materials(s: mujoco.MjSpec) -> None:
+    """The visual look only (no effect on geometry, collision or physics): a wood plate, a
+    speckled concrete floor, plaster walls and a grey-blue sky (camera 2 looks past the plate
+    at whatever is behind it: the plate must not be separable by one colour channel)."""
+    n = 512
+    wood = s.add_texture(name="wood", type=mujoco.mjtTexture.mjTEXTURE_2D, width=n, height=n,
+                         nchannel=3)
+    wood.data = wood_texture(n).tobytes()
+    mat = s.add_material(name="wood", texrepeat=[2.5, 2.5], texuniform=True)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "wood"
+    floor = s.add_texture(name="floor", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                          builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
+                          rgb1=[0.55, 0.50, 0.42], rgb2=[0.47, 0.43, 0.38],
+                          mark=mujoco.mjtMark.mjMARK_RANDOM, random=0.15,
+                          markrgb=[0.70, 0.55, 0.35])
+    mat = s.add_material(name="floor", texrepeat=[4, 4], texuniform=True)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = floor.name
+    wall = s.add_texture(name="wall", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT, width=128, height=128,
+                         rgb1=[0.78, 0.74, 0.66], mark=mujoco.mjtMark.mjMARK_RANDOM,
+                         random=0.3, markrgb=[0.6, 0.5, 0.4])
+    mat = s.add_material(name="wall", texrepeat=[3, 3], texuniform=True)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = wall.name
+    s.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                  builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=256, height=256,
+                  rgb1=[0.62, 0.66, 0.72], rgb2=[0.25, 0.24, 0.22])
+
+
+def _paint_robots(s: mujoco.MjSpec, robots: list[str]) -> None:
+    """Industrial colours on the arms' visual geoms: robot 1 (behind the plate, as camera 2
+    sees it) in an orange close to the wood's hue, robot 2 in blue-grey; links alternate
+    between the colour and a dark grey."""
+    paints = [([0.85, 0.45, 0.12, 1], [0.30, 0.28, 0.26, 1]),
+              ([0.55, 0.62, 0.70, 1], [0.22, 0.23, 0.26, 1])]
+    for k, name in enumerate(robots):
+        main, dark = paints[k % len(paints)]
+        geoms = [g for b in s.bodies if b.name.startswith(f"{name}/") for g in b.geoms]
+        for i, g in enumerate(geoms):
+            g.rgba = main if i % 2 == 0 else dark
+
+
 def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     cfg = config or SceneConfig()
     s = mujoco.MjSpec()
@@ -121,8 +191,9 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     s.visual.global_.offwidth = 640
     s.visual.global_.offheight = 480
     w = s.worldbody
+    _add_materials(s)
     w.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[8, 8, 0.1],
-               rgba=[0.55, 0.55, 0.5, 1], contype=0, conaffinity=0)
+               rgba=[1, 1, 1, 1], material="floor", contype=0, conaffinity=0)
     w.add_light(pos=[0, 0, 4], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
     w.add_light(pos=[-3, 0, 3], dir=[0, 0, -1], diffuse=[0.6, 0.6, 0.6])
     s.visual.headlight.ambient = [0.35, 0.35, 0.35]
@@ -140,6 +211,7 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
         if "/" in g.name or g.name == "":
             g.contype = 0
             g.conaffinity = 0
+    _paint_robots(s, [r.name for r in spec.robots])
 
     # the workpiece on robot 1, with its front-plane error
     parent, T_lw = _const_pose(spec, cfg.workpiece)
@@ -152,7 +224,7 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     verts = plate_mesh(cfg.contour, cfg.thickness)
     s.add_mesh(name="plate_mesh", uservert=verts)
     plate.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="plate_mesh",
-                   rgba=[0.75, 0.55, 0.3, 1], friction=[cfg.friction, 0.005, 0.0001],
+                   rgba=[1, 1, 1, 1], material="wood", friction=[cfg.friction, 0.005, 0.0001],
                    solref=[0.002, 1.0], solimp=[0.99, 0.999, 0.0005, 0.5, 2], mass=0.8)
     plate.add_site(name="front_face", pos=[0, 0, 0])
 
@@ -208,7 +280,7 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
                             ("wall_left", [-3.5, 6.0, 1.2], [4.0, 0.1, 1.2]),
                             ("wall_right", [-3.5, -6.0, 1.2], [4.0, 0.1, 1.2])):
         w.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
-                   rgba=[0.8, 0.8, 0.78, 1], contype=0, conaffinity=0, group=3)
+                   rgba=[1, 1, 1, 1], material="wall", contype=0, conaffinity=0, group=3)
     w.add_geom(name="pillar", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[-5.5, -2.5, 1.2],
                size=[0.2, 1.2, 0], rgba=[0.6, 0.6, 0.6, 1], contype=0, conaffinity=0)
     sx, sy, sz = cfg.scanner_pos

@@ -1,0 +1,8 @@
+"""Camera 2's vision-based contour estimator (Smits et al., iTASC, Sec. VI-B)."""
+
+from itascc.vision.camera import CameraModel, CameraRenderer
+from itascc.vision.estimator import VisionConfig, VisionContourEstimator, VisionResult
+from itascc.vision.geometry import camera_geometry, seed_pixel
+
+__all__ = ["CameraModel", "CameraRenderer", "VisionConfig", "VisionContourEstimator",
+           "VisionResult", "camera_geometry", "seed_pixel"]

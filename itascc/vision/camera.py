@@ -1,0 +1,149 @@
+"""Camera 2: off-screen rendering of the MuJoCo cell and a realistic camera model on top.
+
+- pinhole intrinsics from MuJoCo's vertical field of view and the image size (square pixels,
+  principal point at the image centre); MuJoCo cameras look along -z with y up, image rows
+  grow downwards: ``u = cx + f x / (-z)``, ``v = cy - f y / (-z)`` (pixel centres at integer
+  coordinates);
+- thin-lens defocus: the circle of confusion of a point at depth z for a lens of aperture
+  diameter A focused at z_f is ``c = f_px A |1/z - 1/z_f|`` pixels (z_f much larger than the
+  focal length); the image is blurred with a few Gaussian levels (sigma = c / 2) and each
+  pixel blends the two levels that bracket its own circle of confusion, computed from
+  MuJoCo's depth buffer (the plate near the focus distance stays sharp, the far background is
+  blurred: the defocus cue of the paper's Sec. VI-B);
+- sensor noise: Gaussian read noise plus signal-dependent shot noise, quantised to 8 bits.
+
+Reference: Smits et al., "iTASC: a tool for multi-sensor integration in robot manipulation",
+Sec. VI-B (camera 2 estimates the contour tangent at the contact point).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy import ndimage
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    width: int = 320
+    height: int = 240
+    fovy_deg: float = 50.0
+    focus_distance: float = 0.16  # m, camera 2 to its contact point
+    aperture: float = 0.003  # m, lens aperture diameter
+    blur_levels: int = 4  # Gaussian levels, sigma from 0 to max_blur_sigma
+    max_blur_sigma: float = 3.0  # px
+    read_noise: float = 2.0  # DN, standard deviation
+    shot_noise: float = 0.05  # DN per DN of signal (variance)
+
+    @property
+    def f(self) -> float:
+        """Focal length in pixels."""
+        return 0.5 * self.height / np.tan(np.radians(self.fovy_deg) / 2)
+
+    @property
+    def cx(self) -> float:
+        return 0.5 * (self.width - 1)
+
+    @property
+    def cy(self) -> float:
+        return 0.5 * (self.height - 1)
+
+    @property
+    def K(self) -> np.ndarray:
+        """Intrinsics of the camera with z along the ray and y down (the OpenCV convention);
+        the MuJoCo frame is diag(1, -1, -1) of it."""
+        return np.array([[self.f, 0, self.cx], [0, self.f, self.cy], [0, 0, 1.0]])
+
+    def project(self, p_cam: np.ndarray) -> np.ndarray:
+        """(..., 3) points in the MuJoCo camera frame -> (..., 2) pixels (u column, v row)."""
+        p = np.asarray(p_cam, dtype=float)
+        zf = -p[..., 2]
+        return np.stack([self.cx + self.f * p[..., 0] / zf,
+                         self.cy - self.f * p[..., 1] / zf], axis=-1)
+
+    def ray(self, uv: np.ndarray) -> np.ndarray:
+        """(..., 2) pixels -> (..., 3) ray directions in the MuJoCo camera frame (z = -1)."""
+        uv = np.asarray(uv, dtype=float)
+        return np.stack([(uv[..., 0] - self.cx) / self.f, -(uv[..., 1] - self.cy) / self.f,
+                         -np.ones(uv.shape[:-1])], axis=-1)
+
+    def inside(self, uv: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        uv = np.asarray(uv, dtype=float)
+        return ((uv[..., 0] >= margin) & (uv[..., 0] <= self.width - 1 - margin)
+                & (uv[..., 1] >= margin) & (uv[..., 1] <= self.height - 1 - margin))
+
+    def coc_px(self, depth: np.ndarray) -> np.ndarray:
+        """Circle-of-confusion diameter in pixels of points at ``depth`` (m, along the axis)."""
+        z = np.maximum(np.asarray(depth, dtype=float), 1e-6)
+        return self.f * self.aperture * np.abs(1.0 / z - 1.0 / self.focus_distance)
+
+    def defocus(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Thin-lens blur of a (H, W, 3) image given its (H, W) depth: float32 result."""
+        img = rgb.astype(np.float32)
+        sig = np.linspace(0.0, self.max_blur_sigma, self.blur_levels)
+        levels = np.stack([img] + [ndimage.gaussian_filter(img, (s, s, 0), truncate=2.5)
+                                   for s in sig[1:]])
+        step = sig[1] - sig[0]
+        x = np.clip(0.5 * self.coc_px(depth) / step, 0, self.blur_levels - 1 - 1e-6)
+        k0 = x.astype(int)
+        w = (x - k0).astype(np.float32)[..., None]
+        rows, cols = np.indices(k0.shape)
+        return (1 - w) * levels[k0, rows, cols] + w * levels[k0 + 1, rows, cols]
+
+    def noise(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Read and shot noise on a float image (DN), quantised to uint8."""
+        sd = np.sqrt(self.read_noise ** 2 + self.shot_noise * np.maximum(img, 0))
+        out = img + sd * rng.standard_normal(img.shape).astype(np.float32)
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+    def apply(self, rgb: np.ndarray, depth: np.ndarray,
+              rng: np.random.Generator | None) -> np.ndarray:
+        """The camera's image of an ideal (pinhole, noiseless) rendering and its depth."""
+        img = self.defocus(rgb, depth)
+        if rng is None:
+            return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        return self.noise(img, rng)
+
+
+class CameraRenderer:
+    """Renders a MuJoCo camera off screen (no shadows, no multisampling, no drawn rangefinder
+    rays) as RGB and depth, and applies the camera model."""
+
+    def __init__(self, model: mujoco.MjModel, cam: CameraModel, camera: str = "camera2",
+                 seed: int | None = 0) -> None:
+        self.cam = cam
+        self.camera = camera
+        samples = model.vis.quality.offsamples
+        model.vis.quality.offsamples = 0  # read when the GL context is made, then restored
+        try:
+            self.renderer = mujoco.Renderer(model, cam.height, cam.width)
+        finally:
+            model.vis.quality.offsamples = samples
+        self.option = mujoco.MjvOption()
+        self.option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0
+        self.rng = np.random.default_rng(seed) if seed is not None else None
+        fovy = float(model.cam_fovy[model.camera(camera).id])
+        if abs(fovy - cam.fovy_deg) > 1e-6:
+            raise ValueError(f"camera {camera} has fovy {fovy} deg, the model {cam.fovy_deg}")
+
+    def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W, 3) uint8 ideal image and (H, W) depth in m along the optical axis."""
+        r = self.renderer
+        r.update_scene(data, camera=self.camera, scene_option=self.option)
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        rgb = r.render().copy()
+        r.enable_depth_rendering()
+        try:
+            depth = r.render().copy()
+        finally:
+            r.disable_depth_rendering()
+        return rgb, depth
+
+    def capture(self, data: mujoco.MjData) -> np.ndarray:
+        rgb, depth = self.render(data)
+        return self.cam.apply(rgb, depth, self.rng)
+
+    def close(self) -> None:
+        self.renderer.close()

@@ -1,0 +1,169 @@
+"""The vision-based contour estimator of camera 2 (Smits et al., iTASC, Sec. VI-B): the
+contour's tangent at the contact point (measurement z3 = theta_a) and its curvature, from
+a spline initialised by cue voting and a flood fill (``segment``) and tracked every frame by
+knot voting with an ISEF edge detector (``track``, Shen & Castan 1992).
+
+The outputs:
+
+- the contact point (camera frame) is projected onto the modelled front plane along its
+  normal (the probe centre lies 1 cm below the front face, whose edge is what the camera sees)
+  and into the image; the spline point closest to it is the tangent point;
+- the spline's tangent and second derivative there are mapped to the plane through the
+  plane-image homography (spline points within +-fit_px, each back-projected onto the plane
+  exactly, and a quadratic fitted to them), giving the metric tangent and the signed
+  curvature d(angle)/ds along the direction of travel (the probe's x axis), the convention
+  of ``itascc.sim.contour``;
+- theta_a = heading(probe x) - heading(tangent) about the plane's normal, the tangent oriented
+  within 90 degrees of the probe's x axis (the convention of ``y4_true`` in the simulation);
+- its variance from the knots' residuals against the refitted spline and their votes, floored
+  at ``var_floor``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from itascc.errors import InputError
+from itascc.vision.camera import CameraModel
+from itascc.vision.geometry import rays_to_plane
+from itascc.vision.segment import Segmentation, SegmentConfig, initialise
+from itascc.vision.spline import EdgeSpline
+from itascc.vision.track import TrackConfig, track
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    var_floor: float = np.radians(0.5) ** 2  # rad^2
+    fit_px: float = 20.0  # px either side of the tangent point: the derivatives' window
+    contact_margin: float = 2.0  # px, the contact point's image must be this far inside
+
+
+@dataclass
+class VisionResult:
+    ok: bool
+    theta: float
+    var: float
+    curvature: float
+    knots_px: np.ndarray
+    reason: str = ""
+    contact_px: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    initialised: bool = False  # this frame (re-)initialised the tracker
+
+
+def _check(name: str, x, shape: tuple[int, ...]) -> np.ndarray:
+    a = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x.astype(float)
+    if a.shape != shape:
+        raise InputError(f"{name} must have shape {shape}, got {a.shape}", value=a.shape)
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} has non-finite values")
+    return a
+
+
+class VisionContourEstimator:
+    def __init__(self, cam: CameraModel, config: VisionConfig | None = None) -> None:
+        self.cam = cam
+        self.cfg = config or VisionConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self.spline: EdgeSpline | None = None
+        self.outward = 1.0
+        self.fg_hue = 0.0
+        self.fg_sat = 0.0
+        self.span = 0.0
+        self.lost = False
+        self.segmentation: Segmentation | None = None
+
+    @property
+    def tracking(self) -> bool:
+        return self.spline is not None and not self.lost
+
+    def _fail(self, reason: str, contact_px: np.ndarray, init: bool = False) -> VisionResult:
+        knots = self.spline.knots.copy() if self.spline is not None else np.zeros((0, 2))
+        return VisionResult(False, float("nan"), float("nan"), float("nan"), knots, reason,
+                            contact_px, init)
+
+    def process(self, image_rgb: np.ndarray, T_cam_plane: np.ndarray,
+                p_contact_cam: np.ndarray, R_cam_probe: np.ndarray,
+                seed_px: tuple[float, float] | None = None) -> VisionResult:
+        cam, cfg = self.cam, self.cfg
+        if not isinstance(image_rgb, np.ndarray) or image_rgb.dtype != np.uint8:
+            raise InputError("image_rgb must be a uint8 numpy array",
+                             value=getattr(image_rgb, "dtype", type(image_rgb)))
+        if image_rgb.shape != (cam.height, cam.width, 3):
+            raise InputError(f"image_rgb must have shape {(cam.height, cam.width, 3)}, got "
+                             f"{image_rgb.shape}", value=image_rgb.shape)
+        T = _check("T_cam_plane", T_cam_plane, (4, 4))
+        p = _check("p_contact_cam", p_contact_cam, (3,))
+        R = _check("R_cam_probe", R_cam_probe, (3, 3))
+        n = T[:3, 2]
+        p_plane = p - (n @ (p - T[:3, 3])) * n
+        c_px = cam.project(p_plane) if p_plane[2] < 0 else np.full(2, np.nan)
+        if not (np.all(np.isfinite(c_px)) and cam.inside(c_px, cfg.contact_margin)):
+            self.lost = self.spline is not None or self.lost
+            return self._fail("contact point outside the image", c_px)
+        init = False
+        if not self.tracking:
+            if seed_px is None:
+                return self._fail("lost" if self.lost else "not initialised", c_px)
+            seed = _check("seed_px", seed_px, (2,))
+            if not cam.inside(seed):
+                raise InputError("seed_px is outside the image", value=tuple(seed))
+            seg = initialise(image_rgb, (float(seed[0]), float(seed[1])), c_px, cfg.segment)
+            self.segmentation = seg
+            if seg.spline is None:
+                self.spline = None
+                return self._fail("initialisation found no edge near the contact point", c_px,
+                                  True)
+            self.spline = seg.spline
+            self.outward = -seg.inside_sign
+            self.fg_hue, self.fg_sat = seg.fg_hue, seg.fg_sat
+            self.span = seg.spline.length
+            self.lost = False
+            init = True
+        tr = track(image_rgb, self.spline, self.outward, c_px, self.fg_hue, self.fg_sat,
+                   self.span, cfg.segment.n_knots, cfg.track)
+        if not tr.ok:
+            self.lost = True
+            if tr.spline is not None:
+                self.spline = tr.spline
+            return self._fail(tr.reason, c_px, init)
+        old = self.spline
+        self.spline = tr.spline
+        theta, kappa, t_img = self._tangent(tr.spline, c_px, T, R)
+        var = self._variance(old, tr, t_img)
+        return VisionResult(True, theta, var, kappa, tr.spline.knots.copy(), "", c_px, init)
+
+    def _tangent(self, sp: EdgeSpline, c_px: np.ndarray, T: np.ndarray, R: np.ndarray
+                 ) -> tuple[float, float, np.ndarray]:
+        s0, _ = sp.closest(c_px)
+        sig = np.linspace(-1.0, 1.0, 11) * self.cfg.fit_px
+        X = rays_to_plane(T, self.cam.ray(sp.point(s0 + sig)))  # plane coordinates, m
+        # a quadratic in the spline's parameter through the back-projected points: the
+        # derivatives at the tangent point, smoothed over +-fit_px
+        c = np.polynomial.polynomial.polyfit(sig, X, 2)  # (3, 2): 1, sigma, sigma^2
+        d1, d2 = c[1], 2.0 * c[2]
+        kappa = float((d1[0] * d2[1] - d1[1] * d2[0]) / np.linalg.norm(d1) ** 3)
+        x_probe = (T[:3, :3].T @ R[:, 0])[:2]
+        if d1 @ x_probe < 0:  # along the direction of travel
+            d1, kappa = -d1, -kappa
+        theta = np.arctan2(x_probe[1], x_probe[0]) - np.arctan2(d1[1], d1[0])
+        theta = float((theta + np.pi) % (2 * np.pi) - np.pi)
+        return theta, kappa, sp.tangent(s0)
+
+    def _variance(self, old: EdgeSpline, tr, t_img: np.ndarray) -> float:
+        """The tangent's variance: the corrected knots' scatter about the refitted spline,
+        inflated by a poor mean vote, as the variance of the slope of a line through them."""
+        sp = tr.spline
+        moved = old.knots + (tr.offsets * tr.good)[:, None] * self.outward * old.normal(old.s)
+        moved = moved[tr.good]
+        res = np.array([sp.closest(q, n=60)[1] for q in moved])
+        sig = np.sqrt(np.mean(res ** 2) + 0.25 ** 2) / max(float(np.mean(tr.votes[tr.good])),
+                                                           0.1)
+        a = (moved - moved.mean(axis=0)) @ t_img  # positions along the tangent
+        var = sig ** 2 / max(float(np.sum(a ** 2)), 1.0)
+        return float(max(var, self.cfg.var_floor))

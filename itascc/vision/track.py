@@ -1,0 +1,191 @@
+"""Frame-to-frame tracking of the contour's spline without re-initialising (Smits et al.,
+iTASC, Sec. VI-B): each knot is corrected along the line segment perpendicular to the spline
+at that knot, the new position chosen by voting over
+
+- the hue/saturation averages on either side of a candidate (the inner side like the plate's
+  statistics from the initialisation, the outer side unlike them),
+- their difference across the candidate,
+- an ISEF edge detector (Shen & Castan 1992, "An optimal linear operator for step edge
+  detection", CVGIP 54(2)): the infinite symmetric exponential filter, realised as a causal
+  and an anti-causal first-order recursion, smooths the grey profile along the search line;
+  edges are the zero crossings of the band-limited Laplacian (smoothed minus original) with a
+  large gradient of the smoothed profile,
+- the distance to the previous knot;
+
+then the spline is refitted through the corrected knots and the knots are redistributed at
+equal arc length over a span centred on the contact point. Loss is detected when too few knots
+find a good vote, the spline degenerates, or the contact point is outside the image or far
+from the spline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage, signal
+
+from itascc.vision.segment import hue_distance, rgb_to_hsv
+from itascc.vision.spline import EdgeSpline
+
+
+def isef(x: np.ndarray, b: float, axis: int = -1) -> np.ndarray:
+    """The ISEF smoothing of x along ``axis``: convolution with the normalised kernel
+    ``(1 - b) / (1 + b) * b**|n|`` by a causal and an anti-causal recursion
+    ``y[n] = (1 - b) x[n] + b y[n -/+ 1]`` (each started from the edge value)."""
+    x = np.asarray(x, dtype=float)
+    a = [1.0 - b]
+    den = [1.0, -b]
+    xf = np.moveaxis(x, axis, -1)
+    zi = (b * xf[..., :1])  # steady state of a constant signal at the edge
+    y1, _ = signal.lfilter(a, den, xf, axis=-1, zi=zi)
+    xr = xf[..., ::-1]
+    y2, _ = signal.lfilter(a, den, xr, axis=-1, zi=b * xr[..., :1])
+    y = (y1 + y2[..., ::-1] - (1.0 - b) * xf) / (1.0 + b)
+    return np.moveaxis(y, -1, axis)
+
+
+def isef_kernel(b: float, half: int) -> np.ndarray:
+    n = np.arange(-half, half + 1)
+    return (1.0 - b) / (1.0 + b) * b ** np.abs(n)
+
+
+def isef_edges(profile: np.ndarray, b: float) -> np.ndarray:
+    """Edge strength per sample of (..., n) profiles: the gradient magnitude of the ISEF
+    smoothed profile at the zero crossings of the band-limited Laplacian (smoothed - original),
+    spread to the two samples around each crossing; 0 elsewhere."""
+    sm = isef(profile, b)
+    bll = sm - profile
+    grad = np.abs(np.gradient(sm, axis=-1))
+    zc = np.zeros(profile.shape, dtype=bool)
+    cross = np.signbit(bll[..., 1:]) != np.signbit(bll[..., :-1])
+    zc[..., 1:] |= cross
+    zc[..., :-1] |= cross
+    return np.where(zc, grad, 0.0)
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    half_length: float = 10.0  # px, the search segment either side of a knot
+    step: float = 0.5  # px between samples along it
+    side_px: float = 5.0  # px, window of the side averages
+    across: tuple[float, ...] = (-2.0, 0.0, 2.0)  # px, parallel lines averaged
+    isef_b: float = 0.6  # ISEF pole (larger: smoother)
+    dist_sigma: float = 3.0  # px, the distance-to-previous vote
+    weights: tuple[float, float, float, float] = (1.0, 1.0, 1.5, 0.5)  # side, diff, ISEF, dist
+    good_vote: float = 0.55
+    min_good_frac: float = 0.5
+    max_contact_dist: float = 25.0  # px, contact point to spline
+    min_length_frac: float = 0.4  # of the initial span
+    max_curvature: float = 0.2  # 1/px
+    hue_sd: float = 0.03
+    sat_sd: float = 0.08
+
+
+@dataclass
+class TrackResult:
+    spline: EdgeSpline | None
+    ok: bool
+    reason: str
+    votes: np.ndarray  # best vote per knot
+    good: np.ndarray  # bool per knot
+    offsets: np.ndarray  # px, the correction of each knot along its normal
+
+
+def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Bilinear samples (..., 3) of an (H, W, 3) image at (..., 2) points (u, v)."""
+    coords = [pts[..., 1].ravel(), pts[..., 0].ravel()]
+    out = np.stack([ndimage.map_coordinates(img[..., c], coords, order=1, mode="nearest")
+                    for c in range(img.shape[2])], axis=-1)
+    return out.reshape(pts.shape[:-1] + (img.shape[2],))
+
+
+def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: float,
+               fg_sat: float, cfg: TrackConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets (k, m), votes (k, m)) for the m candidates along each knot's search line;
+    ``normals`` point from the plate outwards."""
+    offs = np.arange(-cfg.half_length, cfg.half_length + 1e-9, cfg.step)
+    tang = np.c_[normals[:, 1], -normals[:, 0]]
+    w = int(round(cfg.side_px / cfg.step))
+    ext = np.arange(-cfg.half_length - cfg.side_px, cfg.half_length + cfg.side_px + 1e-9,
+                    cfg.step)
+    a = np.asarray(cfg.across)
+    pts = (knots[:, None, None, :] + a[None, :, None, None] * tang[:, None, None, :]
+           + ext[None, None, :, None] * normals[:, None, None, :])
+    rgb = _sample(img, pts).mean(axis=1)  # (k, n_ext, 3), averaged over parallel lines
+    h, s, _ = rgb_to_hsv(rgb)
+    grey = rgb.mean(axis=-1)
+    # side averages through cumulative sums: the inner window ends at the candidate, the
+    # outer one starts there (hue through its unit vector, circular)
+    def box(x):
+        c = np.concatenate([np.zeros(x.shape[:-1] + (1,)), np.cumsum(x, axis=-1)], axis=-1)
+        inner = (c[..., w:w + len(offs)] - c[..., 0:len(offs)]) / w
+        outer = (c[..., 2 * w + 1:2 * w + 1 + len(offs)] - c[..., w + 1:w + 1 + len(offs)]) / w
+        return inner, outer
+
+    ang = 2 * np.pi * h
+    ci, co = box(np.cos(ang) * (s + 1e-3))
+    si, so = box(np.sin(ang) * (s + 1e-3))
+    h_in = (np.arctan2(si, ci) / (2 * np.pi)) % 1.0
+    h_out = (np.arctan2(so, co) / (2 * np.pi)) % 1.0
+    s_in, s_out = box(s)
+
+    def like(hh, ss):
+        return np.exp(-0.5 * ((hue_distance(hh, fg_hue) / cfg.hue_sd) ** 2
+                              + ((ss - fg_sat) / cfg.sat_sd) ** 2))
+
+    v_side = 0.5 * (like(h_in, s_in) + 1.0 - like(h_out, s_out))
+    diff = np.hypot(hue_distance(h_in, h_out) / cfg.hue_sd, (s_in - s_out) / cfg.sat_sd)
+    v_diff = 1.0 - np.exp(-0.5 * (diff / 3.0) ** 2)
+    edges = isef_edges(grey, cfg.isef_b)[..., w:w + len(offs)]
+    v_isef = edges / (np.max(edges, axis=-1, keepdims=True) + 1.0)
+    v_dist = np.exp(-0.5 * (offs / cfg.dist_sigma) ** 2)[None, :]
+    wt = np.asarray(cfg.weights)
+    votes = (wt[0] * v_side + wt[1] * v_diff + wt[2] * v_isef + wt[3] * v_dist) / wt.sum()
+    return np.broadcast_to(offs, votes.shape), votes
+
+
+def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.ndarray,
+          fg_hue: float, fg_sat: float, span: float, n_knots: int, cfg: TrackConfig,
+          ) -> TrackResult:
+    """One frame: correct the knots along their normals, refit, recentre on the contact."""
+    h, w = img.shape[:2]
+    k = len(spline.knots)
+    s_k = spline.s
+    knots = spline.knots
+    normals = outward * spline.normal(s_k)
+    offs, votes = knot_votes(img.astype(np.float32), knots, normals, fg_hue, fg_sat, cfg)
+    j = np.argmax(votes, axis=1)
+    best = votes[np.arange(k), j]
+    off = offs[np.arange(k), j]
+    # sub-sample: the vote's parabola through the best and its neighbours
+    jl, jr = np.clip(j - 1, 0, offs.shape[1] - 1), np.clip(j + 1, 0, offs.shape[1] - 1)
+    vl, vr = votes[np.arange(k), jl], votes[np.arange(k), jr]
+    den = vl - 2 * best + vr
+    frac = np.where((jl < j) & (jr > j) & (den < -1e-9), 0.5 * (vl - vr) / np.where(
+        den < -1e-9, den, -1.0), 0.0)
+    off = off + np.clip(frac, -0.5, 0.5) * cfg.step
+    inside = (knots[:, 0] > 1) & (knots[:, 0] < w - 2) & (knots[:, 1] > 1) & (knots[:, 1] < h - 2)
+    good = (best >= cfg.good_vote) & inside
+    if good.sum() < max(cfg.min_good_frac * k, 3):
+        return TrackResult(None, False, "too few knots with a good vote", best, good, off)
+    new = knots + np.where(good, off, 0.0)[:, None] * normals
+    new = new[good]
+    try:
+        sp = EdgeSpline(new)
+    except Exception:
+        return TrackResult(None, False, "degenerate spline", best, good, off)
+    if sp.length < cfg.min_length_frac * span:
+        return TrackResult(None, False, "degenerate spline (short)", best, good, off)
+    # recentre: knots at equal arc length over the initial span around the contact point
+    sc, dist = sp.closest(np.asarray(contact_px, float))
+    sk = sc + np.linspace(-0.5 * span, 0.5 * span, n_knots)
+    try:
+        sp = EdgeSpline(sp.point(sk))
+    except Exception:
+        return TrackResult(None, False, "degenerate spline", best, good, off)
+    if np.max(np.abs(sp.curvature(np.linspace(0, sp.length, 50)))) > cfg.max_curvature:
+        return TrackResult(sp, False, "degenerate spline (kinked)", best, good, off)
+    if dist > cfg.max_contact_dist:
+        return TrackResult(sp, False, "contact point far from the contour", best, good, off)
+    return TrackResult(sp, True, "", best, good, off)
