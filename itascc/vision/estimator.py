@@ -7,7 +7,9 @@ The outputs:
 
 - the contact point (camera frame) is projected onto the modelled front plane along its
   normal (the probe centre lies 1 cm below the front face, whose edge is what the camera sees)
-  and into the image; the spline point closest to it is the tangent point;
+  and into the image (where the tracker looks); the tangent point is the spline point
+  closest, in the plane, to the probe centre (the contact point + R along the probe's y
+  axis): the true contact's definition, independent of the normal's estimate;
 - the spline's tangent and second derivative there are mapped to the plane through the
   plane-image homography (spline points within +-fit_px, each back-projected onto the plane
   exactly, and a quadratic fitted to them), giving the metric tangent and the signed
@@ -38,7 +40,8 @@ class VisionConfig:
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     track: TrackConfig = field(default_factory=TrackConfig)
     var_floor: float = np.radians(0.5) ** 2  # rad^2
-    fit_px: float = 20.0  # px either side of the tangent point: the derivatives' window
+    probe_radius: float = 0.01  # m, R: the probe centre is the contact point + R y_probe
+    fit_px: float = 25.0  # px either side of the tangent point: the derivatives' window
     contact_margin: float = 2.0  # px, the contact point's image must be this far inside
 
 
@@ -134,13 +137,19 @@ class VisionContourEstimator:
             return self._fail(tr.reason, c_px, init)
         old = self.spline
         self.spline = tr.spline
-        theta, kappa, t_img = self._tangent(tr.spline, c_px, T, R)
+        centre = p + cfg.probe_radius * R[:, 1]
+        theta, kappa, t_img = self._tangent(tr.spline, centre, T, R)
         var = self._variance(old, tr, t_img)
         return VisionResult(True, theta, var, kappa, tr.spline.knots.copy(), "", c_px, init)
 
-    def _tangent(self, sp: EdgeSpline, c_px: np.ndarray, T: np.ndarray, R: np.ndarray
+    def _tangent(self, sp: EdgeSpline, centre: np.ndarray, T: np.ndarray, R: np.ndarray
                  ) -> tuple[float, float, np.ndarray]:
-        s0, _ = sp.closest(c_px)
+        # the tangent point: the contour point closest to the probe centre, in the plane
+        # (metric, and independent of the normal used to place the contact point)
+        c = (T[:3, :3].T @ (centre - T[:3, 3]))[:2]
+        ss = np.linspace(0.0, sp.length, 300)
+        Xs = rays_to_plane(T, self.cam.ray(sp.point(ss)))
+        s0 = float(ss[int(np.argmin(np.sum((Xs - c) ** 2, axis=1)))])
         sig = np.linspace(-1.0, 1.0, 11) * self.cfg.fit_px
         X = rays_to_plane(T, self.cam.ray(sp.point(s0 + sig)))  # plane coordinates, m
         # a quadratic in the spline's parameter through the back-projected points: the

@@ -86,7 +86,8 @@ class Replay:
 
 
 def evaluate(log_path: str | Path = DEFAULT_LOG, quick: bool = False, dt: float = 0.04,
-             t_start: float = 2.0, quick_s: float = 20.0, seed: int = 0) -> dict:
+             t_start: float = 2.0, quick_s: float = 20.0, seed: int = 0,
+             series: bool = False) -> dict:
     spec = itascc.parse_spec(SPEC)
     scene = build_scene(spec)
     q_names = [f"{r.name}.{j}" for r in spec.robots for j in r.joints or ()]
@@ -101,6 +102,7 @@ def evaluate(log_path: str | Path = DEFAULT_LOG, quick: bool = False, dt: float 
     est = VisionContourEstimator(cam, VisionConfig())
     rep = Replay(scene)
     th_err, k_err, lost, t_render, t_proc, reinit = [], [], 0, [], [], 0
+    t_ok = []
     need_seed = True
     for r in rows:
         d = rep.set(Q[r])
@@ -121,11 +123,14 @@ def evaluate(log_path: str | Path = DEFAULT_LOG, quick: bool = False, dt: float 
         need_seed = False
         e = (res.theta - log["true.y4"][r] + np.pi) % (2 * np.pi) - np.pi
         th_err.append(e)
+        t_ok.append(t[r])
         k_err.append(res.curvature - rep.curvature_at(log["true.contact_s"][r]))
     rend.close()
     th_err, k_err = np.array(th_err), np.array(k_err)
     n = len(rows)
-    return {
+    extra = {"series": {"t": np.array(t_ok), "theta_error": th_err, "curvature_error": k_err}
+             } if series else {}
+    return extra | {
         "frames": int(n),
         "duration_s": float(t[rows[-1]] - t[rows[0]]) if n else 0.0,
         "vision_tangent_rms_error_deg": float(np.degrees(np.sqrt(np.mean(th_err ** 2))))

@@ -50,10 +50,11 @@ def isef_kernel(b: float, half: int) -> np.ndarray:
     return (1.0 - b) / (1.0 + b) * b ** np.abs(n)
 
 
-def isef_edges(profile: np.ndarray, b: float) -> np.ndarray:
-    """Edge strength per sample of (..., n) profiles: the gradient magnitude of the ISEF
-    smoothed profile at the zero crossings of the band-limited Laplacian (smoothed - original),
-    spread to the two samples around each crossing; 0 elsewhere."""
+def isef_edges(profile: np.ndarray, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """(strength, crossing) per sample of (..., n) profiles: the gradient magnitude of the
+    ISEF smoothed profile at the zero crossings of the band-limited Laplacian (smoothed -
+    original), spread to the two samples around each crossing (0 elsewhere), and the
+    crossing's sub-sample position (linear interpolation of the Laplacian; NaN where none)."""
     sm = isef(profile, b)
     bll = sm - profile
     grad = np.abs(np.gradient(sm, axis=-1))
@@ -61,7 +62,14 @@ def isef_edges(profile: np.ndarray, b: float) -> np.ndarray:
     cross = np.signbit(bll[..., 1:]) != np.signbit(bll[..., :-1])
     zc[..., 1:] |= cross
     zc[..., :-1] |= cross
-    return np.where(zc, grad, 0.0)
+    a, c = bll[..., :-1], bll[..., 1:]
+    t = np.where(cross, a / np.where(cross, a - c, 1.0), np.nan)
+    pos = np.full(profile.shape, np.nan)
+    idx = np.arange(profile.shape[-1] - 1) + t
+    pos[..., :-1] = np.where(cross, idx, np.nan)
+    # the sample after a crossing points back at it too
+    pos[..., 1:] = np.where(cross & np.isnan(pos[..., 1:]), idx, pos[..., 1:])
+    return np.where(zc, grad, 0.0), pos
 
 
 @dataclass(frozen=True)
@@ -69,10 +77,10 @@ class TrackConfig:
     half_length: float = 10.0  # px, the search segment either side of a knot
     step: float = 0.5  # px between samples along it
     side_px: float = 5.0  # px, window of the side averages
-    across: tuple[float, ...] = (-2.0, 0.0, 2.0)  # px, parallel lines averaged
+    across: tuple[float, ...] = (-4.0, -2.0, 0.0, 2.0, 4.0)  # px, parallel lines averaged
     isef_b: float = 0.6  # ISEF pole (larger: smoother)
-    dist_sigma: float = 3.0  # px, the distance-to-previous vote
-    weights: tuple[float, float, float, float] = (1.0, 1.0, 1.5, 0.5)  # side, diff, ISEF, dist
+    dist_sigma: float = 5.0  # px, the distance-to-previous vote
+    weights: tuple[float, float, float, float] = (1.0, 1.0, 1.5, 0.3)  # side, diff, ISEF, dist
     good_vote: float = 0.55
     min_good_frac: float = 0.5
     max_contact_dist: float = 25.0  # px, contact point to spline
@@ -101,9 +109,11 @@ def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 
 def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: float,
-               fg_sat: float, cfg: TrackConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(offsets (k, m), votes (k, m)) for the m candidates along each knot's search line;
-    ``normals`` point from the plate outwards."""
+               fg_sat: float, cfg: TrackConfig
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(offsets (k, m), votes (k, m), ISEF zero-crossing offsets (k, m), NaN where none)
+    for the m candidates along each knot's search line; ``normals`` point from the plate
+    outwards."""
     offs = np.arange(-cfg.half_length, cfg.half_length + 1e-9, cfg.step)
     tang = np.c_[normals[:, 1], -normals[:, 0]]
     w = int(round(cfg.side_px / cfg.step))
@@ -137,12 +147,14 @@ def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: 
     v_side = 0.5 * (like(h_in, s_in) + 1.0 - like(h_out, s_out))
     diff = np.hypot(hue_distance(h_in, h_out) / cfg.hue_sd, (s_in - s_out) / cfg.sat_sd)
     v_diff = 1.0 - np.exp(-0.5 * (diff / 3.0) ** 2)
-    edges = isef_edges(grey, cfg.isef_b)[..., w:w + len(offs)]
+    edges, pos = isef_edges(grey, cfg.isef_b)
+    edges = edges[..., w:w + len(offs)]
+    zc = ext[0] + pos[..., w:w + len(offs)] * cfg.step
     v_isef = edges / (np.max(edges, axis=-1, keepdims=True) + 1.0)
     v_dist = np.exp(-0.5 * (offs / cfg.dist_sigma) ** 2)[None, :]
     wt = np.asarray(cfg.weights)
     votes = (wt[0] * v_side + wt[1] * v_diff + wt[2] * v_isef + wt[3] * v_dist) / wt.sum()
-    return np.broadcast_to(offs, votes.shape), votes
+    return np.broadcast_to(offs, votes.shape), votes, zc
 
 
 def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.ndarray,
@@ -154,17 +166,13 @@ def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.nd
     s_k = spline.s
     knots = spline.knots
     normals = outward * spline.normal(s_k)
-    offs, votes = knot_votes(img.astype(np.float32), knots, normals, fg_hue, fg_sat, cfg)
+    offs, votes, zc = knot_votes(img.astype(np.float32), knots, normals, fg_hue, fg_sat, cfg)
     j = np.argmax(votes, axis=1)
     best = votes[np.arange(k), j]
     off = offs[np.arange(k), j]
-    # sub-sample: the vote's parabola through the best and its neighbours
-    jl, jr = np.clip(j - 1, 0, offs.shape[1] - 1), np.clip(j + 1, 0, offs.shape[1] - 1)
-    vl, vr = votes[np.arange(k), jl], votes[np.arange(k), jr]
-    den = vl - 2 * best + vr
-    frac = np.where((jl < j) & (jr > j) & (den < -1e-9), 0.5 * (vl - vr) / np.where(
-        den < -1e-9, den, -1.0), 0.0)
-    off = off + np.clip(frac, -0.5, 0.5) * cfg.step
+    # sub-pixel: the ISEF zero crossing at the winning candidate, where it is one
+    z = zc[np.arange(k), j]
+    off = np.where(np.isfinite(z) & (np.abs(z - off) <= cfg.step), z, off)
     inside = (knots[:, 0] > 1) & (knots[:, 0] < w - 2) & (knots[:, 1] > 1) & (knots[:, 1] < h - 2)
     good = (best >= cfg.good_vote) & inside
     if good.sum() < max(cfg.min_good_frac * k, 3):

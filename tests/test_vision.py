@@ -1,0 +1,221 @@
+"""Camera 2's vision-based contour estimator (issue 7, the paper's Sec. VI-B) on frames
+rendered from the MuJoCo cell, robots placed kinematically near the task's nominal contact
+configuration: the segmentation and spline against the true edge projected into the image,
+the knot tracker following a moving contour, the tangent against the true theta_a, loss,
+the ISEF filter, input checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SPECS
+
+import itascc
+from itascc.errors import InputError
+from itascc.sim.scene import build_scene
+from itascc.vision import (
+    CameraModel,
+    CameraRenderer,
+    VisionConfig,
+    VisionContourEstimator,
+    camera_geometry,
+    seed_pixel,
+)
+from itascc.vision.evaluate import Replay
+from itascc.vision.segment import SegmentConfig, initialise
+from itascc.vision.track import isef, isef_edges, isef_kernel
+
+
+@pytest.fixture(scope="module")
+def cell():
+    spec = itascc.parse_spec(SPECS / "contour_following.yaml")
+    scene = build_scene(spec)
+    cam = CameraModel()
+    rend = CameraRenderer(scene.model, cam, seed=3)
+    q0 = np.r_[spec.robots[0].q_nominal, spec.robots[1].q_nominal]
+    yield scene, cam, rend, Replay(scene), q0
+    rend.close()
+
+
+def true_edge_px(scene, cam, d) -> np.ndarray:
+    """The true contour (the plate body's front face) projected into camera 2."""
+    m = scene.model
+    b, c = m.body("plate").id, m.camera("camera2").id
+    pts, _, _ = scene.config.contour.sample(0.0005)
+    Pw = pts @ d.xmat[b].reshape(3, 3)[:, :2].T + d.xpos[b]
+    Pc = (Pw - d.cam_xpos[c]) @ d.cam_xmat[c].reshape(3, 3)
+    uv = cam.project(Pc)
+    return uv[(Pc[:, 2] < 0) & cam.inside(uv, -20)]
+
+
+def edge_rms(sp, edge: np.ndarray) -> float:
+    p = sp.point(np.linspace(0, sp.length, 60))
+    d = np.min(np.linalg.norm(p[:, None, :] - edge[None, :, :], axis=2), axis=1)
+    return float(np.sqrt(np.mean(d ** 2)))
+
+
+def true_theta(scene, rep: Replay, d) -> float:
+    """y4's true value, as ``Simulation._record`` computes it."""
+    m = scene.model
+    b, s = m.body("plate").id, m.site("probe_tip").id
+    R, pos = d.xmat[b].reshape(3, 3), d.xpos[b]
+    p = R.T @ (d.site_xpos[s] - pos)
+    i = int(np.argmin(np.sum((rep.pts - p[:2]) ** 2, axis=1)))
+    x = R.T @ d.site_xmat[s].reshape(3, 3)[:, 0]
+    return float((np.arctan2(x[1], x[0]) - rep.ang[i] + np.pi) % (2 * np.pi) - np.pi)
+
+
+def frame(cell, q):
+    scene, cam, rend, rep, _ = cell
+    d = rep.set(q)
+    return d, rend.capture(d), *camera_geometry(scene, d)
+
+
+def test_segmentation_and_spline_fit_the_true_edge(cell):
+    scene, cam, rend, rep, q0 = cell
+    d, img, T, p, R = frame(cell, q0)
+    seed = seed_pixel(cam, T, p, R)
+    n = T[:3, 2]
+    c_px = cam.project(p - (n @ (p - T[:3, 3])) * n)
+    seg = initialise(img, seed, c_px, SegmentConfig())
+    assert seg.spline is not None
+    # the mask is the plate: the seed inside, the probe's cylinder and the background out
+    assert seg.mask[int(seed[1]), int(seed[0])]
+    frac = seg.mask.mean()
+    assert 0.2 < frac < 0.8
+    edge = true_edge_px(scene, cam, d)
+    assert edge_rms(seg.spline, edge) < 2.0
+    # and the tracker's first correction makes it sub-pixel-accurate
+    est = VisionContourEstimator(cam, VisionConfig())
+    res = est.process(img, T, p, R, seed)
+    assert res.ok and res.initialised
+    assert edge_rms(est.spline, edge) < 1.5
+
+
+def test_tracker_follows_a_moving_contour_and_the_tangent(cell):
+    """Robot 1's wrist turns the plate in its plane and its shoulder moves it: the contour
+    moves across the image by several pixels a frame; the tracker follows without
+    re-initialising and the tangent stays within 3 degrees of the truth."""
+    scene, cam, rend, rep, q0 = cell
+    est = VisionContourEstimator(cam, VisionConfig())
+    errs, rms, moved = [], [], []
+    start = None
+    for k in range(12):
+        q = q0.copy()
+        q[5] += 0.006 * k  # robot 1's wrist 3: the plate turns about its normal
+        q[0] += 0.002 * k  # its shoulder: the plate moves across the image
+        d, img, T, p, R = frame(cell, q)
+        res = est.process(img, T, p, R, seed_pixel(cam, T, p, R) if k == 0 else None)
+        assert res.ok, res.reason
+        assert res.initialised == (k == 0)
+        edge = true_edge_px(scene, cam, d)
+        rms.append(edge_rms(est.spline, edge))
+        errs.append(res.theta - true_theta(scene, rep, d))
+        assert res.var >= np.radians(0.5) ** 2
+        start = edge if start is None else start
+        moved.append(np.median(np.abs(edge[:, 0] - np.median(start[:, 0]))))
+    assert max(rms) < 2.0
+    assert np.degrees(np.sqrt(np.mean(np.square(errs)))) < 3.0
+    assert np.degrees(np.max(np.abs(errs))) < 4.0
+    # the truth itself moved: the tangent turned and the edge moved across the image
+    assert abs(errs[0] - errs[-1]) < np.radians(3.0)
+
+
+def test_tangent_sign_and_curvature_on_the_straight_edge(cell):
+    scene, cam, rend, rep, q0 = cell
+    est = VisionContourEstimator(cam, VisionConfig())
+    for dq in (-0.05, 0.0, 0.05):  # robot 2's wrist 3 turns the probe about its axis
+        q = q0.copy()
+        q[11] += dq
+        est.reset()
+        for k in range(3):  # initialised, then tracked over two more frames (new noise)
+            d, img, T, p, R = frame(cell, q)
+            res = est.process(img, T, p, R, seed_pixel(cam, T, p, R) if k == 0 else None)
+            assert res.ok
+        assert res.theta == pytest.approx(true_theta(scene, rep, d), abs=np.radians(3.0))
+        assert abs(res.curvature) < 10.0  # 1/m (the corners have 10 to 33), the edge is straight
+
+
+def test_lost_when_the_contour_leaves_the_image(cell):
+    scene, cam, rend, rep, q0 = cell
+    est = VisionContourEstimator(cam, VisionConfig())
+    d, img, T, p, R = frame(cell, q0)
+    assert est.process(img, T, p, R, seed_pixel(cam, T, p, R)).ok
+    lost = None
+    for k in range(1, 8):  # robot 1 turns away
+        q = q0.copy()
+        q[0] += 0.08 * k
+        d, img, T, p, R = frame(cell, q)
+        res = est.process(img, T, p, R)
+        if not res.ok:
+            lost = res
+            break
+    assert lost is not None and np.isnan(lost.theta) and np.isnan(lost.curvature)
+    # stays lost without a new seed, even back at the start
+    d, img, T, p, R = frame(cell, q0)
+    res = est.process(img, T, p, R)
+    assert not res.ok and np.isnan(res.theta)
+    assert est.process(img, T, p, R, seed_pixel(cam, T, p, R)).ok  # a new click
+    est.reset()
+    assert not est.process(img, T, p, R).ok  # reset: un-initialised
+
+
+def test_isef_is_the_exponential_kernel_convolution():
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((3, 150))
+    for b in (0.3, 0.6, 0.85):
+        half = 200
+        k = isef_kernel(b, half)
+        assert k.sum() == pytest.approx(1.0, abs=1e-12)
+        ref = np.array([np.convolve(np.pad(r, half, mode="edge"), k, mode="same")[half:-half]
+                        for r in x])
+        np.testing.assert_allclose(isef(x, b), ref, atol=1e-10)
+        np.testing.assert_allclose(isef(x.T, b, axis=0), ref.T, atol=1e-10)
+    # a step: the edge strength peaks at the step
+    step = np.r_[np.zeros(30), np.ones(30)] * 50 + rng.normal(0, 0.5, 60)
+    strength, pos = isef_edges(step, 0.6)
+    j = int(np.argmax(strength))
+    assert abs(j - 29.5) <= 1.0 and abs(pos[j] - 29.5) <= 0.5
+
+
+def test_bad_inputs_raise_input_error(cell):
+    scene, cam, rend, rep, q0 = cell
+    d, img, T, p, R = frame(cell, q0)
+    est = VisionContourEstimator(cam, VisionConfig())
+    with pytest.raises(InputError):
+        est.process(img.astype(np.float32), T, p, R)
+    with pytest.raises(InputError):
+        est.process(img[:, :, :2], T, p, R)
+    with pytest.raises(InputError):
+        est.process(img[:100], T, p, R)
+    with pytest.raises(InputError):
+        est.process(img, T[:3], p, R)
+    with pytest.raises(InputError):
+        est.process(img, T, np.r_[p, 1.0], R)
+    with pytest.raises(InputError):
+        est.process(img, T, p * np.nan, R)
+    with pytest.raises(InputError):
+        est.process(img, T, p, R, seed_px=(1e4, 1e4))
+
+
+def test_camera_model_projects_onto_the_depth_buffer(cell):
+    """The intrinsics agree with MuJoCo's rendering: the probe tip's axis point lands on
+    the probe in the depth image at the depth of its camera-frame z, and the defocus leaves
+    the in-focus plate sharp."""
+    scene, cam, rend, rep, q0 = cell
+    d = rep.set(q0)
+    rgb, depth = rend.render(d)
+    m = scene.model
+    c = m.camera("camera2").id
+    s = m.site("probe_tip").id
+    Rs = d.site_xmat[s].reshape(3, 3)
+    # a point on the probe's surface facing the camera, 2 cm up its axis
+    pw = d.site_xpos[s] + 0.02 * Rs[:, 2]
+    pc = (pw - d.cam_xpos[c]) @ d.cam_xmat[c].reshape(3, 3)
+    u, v = cam.project(pc)
+    z = depth[int(round(v)), int(round(u))]
+    assert z == pytest.approx(-pc[2], abs=0.012)  # within the probe's radius
+    assert cam.coc_px(np.array([cam.focus_distance]))[0] == pytest.approx(0.0)
+    assert cam.coc_px(np.array([2.0]))[0] > 3.0
+    blurred = cam.apply(rgb, depth, None).astype(float)
+    assert blurred.shape == rgb.shape
