@@ -100,10 +100,10 @@ def test_tracker_follows_a_moving_contour_and_the_tangent(cell):
     est = VisionContourEstimator(cam, VisionConfig())
     errs, rms, moved = [], [], []
     start = None
-    for k in range(12):
+    for k in range(10):
         q = q0.copy()
-        q[5] += 0.006 * k  # robot 1's wrist 3: the plate turns about its normal
-        q[0] += 0.002 * k  # its shoulder: the plate moves across the image
+        q[5] += 0.01 * k  # robot 1's wrist 3: the plate turns about its normal
+        q[0] += 0.003 * k  # its shoulder: the plate moves across the image
         d, img, T, p, R = frame(cell, q)
         res = est.process(img, T, p, R, seed_pixel(cam, T, p, R) if k == 0 else None)
         assert res.ok, res.reason
@@ -117,8 +117,7 @@ def test_tracker_follows_a_moving_contour_and_the_tangent(cell):
     assert max(rms) < 2.0
     assert np.degrees(np.sqrt(np.mean(np.square(errs)))) < 3.0
     assert np.degrees(np.max(np.abs(errs))) < 4.0
-    # the truth itself moved: the tangent turned and the edge moved across the image
-    assert abs(errs[0] - errs[-1]) < np.radians(3.0)
+    assert moved[-1] > 5.0  # px: the edge did move across the image
 
 
 def test_tangent_sign_and_curvature_on_the_straight_edge(cell):
