@@ -11,10 +11,10 @@ The outputs:
   closest, in the plane, to the probe centre (the contact point + R along the probe's y
   axis): the true contact's definition, independent of the normal's estimate;
 - the spline's tangent and second derivative there are mapped to the plane through the
-  plane-image homography (spline points within +-fit_px, each back-projected onto the plane
-  exactly, and a quadratic fitted to them), giving the metric tangent and the signed
-  curvature d(angle)/ds along the direction of travel (the probe's x axis), the convention
-  of ``itascc.sim.contour``;
+  plane-image homography (spline points within +-fit_px (+-curv_px for the curvature), each
+  back-projected onto the plane exactly, and a quadratic fitted to them), giving the metric
+  tangent and the signed curvature d(angle)/ds along the direction of travel (the probe's x
+  axis), the convention of ``itascc.sim.contour``;
 - theta_a = heading(probe x) - heading(tangent) about the plane's normal, the tangent oriented
   within 90 degrees of the probe's x axis (the convention of ``y4_true`` in the simulation);
 - its variance from the knots' residuals against the refitted spline and their votes, floored
@@ -41,7 +41,8 @@ class VisionConfig:
     track: TrackConfig = field(default_factory=TrackConfig)
     var_floor: float = np.radians(0.5) ** 2  # rad^2
     probe_radius: float = 0.01  # m, R: the probe centre is the contact point + R y_probe
-    fit_px: float = 25.0  # px either side of the tangent point: the derivatives' window
+    fit_px: float = 15.0  # px either side of the tangent point: the tangent's window
+    curv_px: float = 30.0  # ... and the curvature's
     contact_margin: float = 2.0  # px, the contact point's image must be this far inside
 
 
@@ -150,19 +151,26 @@ class VisionContourEstimator:
         ss = np.linspace(0.0, sp.length, 300)
         Xs = rays_to_plane(T, self.cam.ray(sp.point(ss)))
         s0 = float(ss[int(np.argmin(np.sum((Xs - c) ** 2, axis=1)))])
-        sig = np.linspace(-1.0, 1.0, 11) * self.cfg.fit_px
-        X = rays_to_plane(T, self.cam.ray(sp.point(s0 + sig)))  # plane coordinates, m
-        # a quadratic in the spline's parameter through the back-projected points: the
-        # derivatives at the tangent point, smoothed over +-fit_px
-        c = np.polynomial.polynomial.polyfit(sig, X, 2)  # (3, 2): 1, sigma, sigma^2
-        d1, d2 = c[1], 2.0 * c[2]
-        kappa = float((d1[0] * d2[1] - d1[1] * d2[0]) / np.linalg.norm(d1) ** 3)
+        # quadratics in the spline's parameter through back-projected points: the tangent
+        # from +-fit_px, the curvature (noisier: a second derivative) from +-curv_px
+        d1 = self._fit(sp, s0, T, self.cfg.fit_px)[0]
+        c1, c2 = self._fit(sp, s0, T, self.cfg.curv_px)
+        kappa = float((c1[0] * c2[1] - c1[1] * c2[0]) / np.linalg.norm(c1) ** 3)
         x_probe = (T[:3, :3].T @ R[:, 0])[:2]
         if d1 @ x_probe < 0:  # along the direction of travel
             d1, kappa = -d1, -kappa
         theta = np.arctan2(x_probe[1], x_probe[0]) - np.arctan2(d1[1], d1[0])
         theta = float((theta + np.pi) % (2 * np.pi) - np.pi)
         return theta, kappa, sp.tangent(s0)
+
+    def _fit(self, sp: EdgeSpline, s0: float, T: np.ndarray, half: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """First and second derivatives in the plane (m per px of the spline parameter) at s0,
+        of a quadratic fitted to spline points within +-half px back-projected onto it."""
+        sig = np.linspace(-1.0, 1.0, 11) * half
+        X = rays_to_plane(T, self.cam.ray(sp.point(s0 + sig)))
+        c = np.polynomial.polynomial.polyfit(sig, X, 2)  # (3, 2): 1, sigma, sigma^2
+        return c[1], 2.0 * c[2]
 
     def _variance(self, old: EdgeSpline, tr, t_img: np.ndarray) -> float:
         """The tangent's variance: the corrected knots' scatter about the refitted spline,

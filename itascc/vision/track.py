@@ -86,6 +86,7 @@ class TrackConfig:
     max_contact_dist: float = 25.0  # px, contact point to spline
     min_length_frac: float = 0.4  # of the initial span
     max_curvature: float = 0.2  # 1/px
+    outlier_px: float = 1.0  # a knot's correction this far off its neighbours' is dropped
     hue_sd: float = 0.03
     sat_sd: float = 0.08
 
@@ -157,6 +158,26 @@ def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: 
     return np.broadcast_to(offs, votes.shape), votes, zc
 
 
+def _outliers(off: np.ndarray, votes: np.ndarray, good: np.ndarray, tol: float) -> np.ndarray:
+    """Knots whose correction disagrees with their neighbours': the contour moves coherently
+    between frames, so the corrections along the knots are a smooth function of the knot's
+    index; a knot caught by the plate's grain or the probe's silhouette stands out of a
+    vote-weighted quadratic through them (iterated once without the worst)."""
+    out = np.zeros(len(off), dtype=bool)
+    idx = np.arange(len(off), dtype=float)
+    for _ in range(2):
+        use = good & ~out
+        if use.sum() < 5:
+            break
+        c = np.polynomial.polynomial.polyfit(idx[use], off[use], 2, w=votes[use])
+        r = np.abs(off - np.polynomial.polynomial.polyval(idx, c))
+        worst = int(np.argmax(np.where(use, r, -1.0)))
+        if r[worst] <= tol:
+            break
+        out[worst] = True
+    return out
+
+
 def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.ndarray,
           fg_hue: float, fg_sat: float, span: float, n_knots: int, cfg: TrackConfig,
           ) -> TrackResult:
@@ -175,6 +196,7 @@ def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.nd
     off = np.where(np.isfinite(z) & (np.abs(z - off) <= cfg.step), z, off)
     inside = (knots[:, 0] > 1) & (knots[:, 0] < w - 2) & (knots[:, 1] > 1) & (knots[:, 1] < h - 2)
     good = (best >= cfg.good_vote) & inside
+    good &= ~_outliers(off, best, good, cfg.outlier_px)
     if good.sum() < max(cfg.min_good_frac * k, 3):
         return TrackResult(None, False, "too few knots with a good vote", best, good, off)
     new = knots + np.where(good, off, 0.0)[:, None] * normals
