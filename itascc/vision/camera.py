@@ -9,7 +9,10 @@
   focal length); the image is blurred with a few Gaussian levels (sigma = c / 2) and each
   pixel blends the two levels that bracket its own circle of confusion, computed from
   MuJoCo's depth buffer (the plate near the focus distance stays sharp, the far background is
-  blurred: the defocus cue of the paper's Sec. VI-B);
+  blurred: the defocus cue of the paper's Sec. VI-B); each level is a normalised convolution
+  over the pixels at least that much out of focus, so that the sharp plate occluding the far
+  background does not bleed into the background's blur (a gather approximation of partial
+  occlusion);
 - sensor noise: Gaussian read noise plus signal-dependent shot noise, quantised to 8 bits.
 
 Reference: Smits et al., "iTASC: a tool for multi-sensor integration in robot manipulation",
@@ -80,13 +83,24 @@ class CameraModel:
         return self.f * self.aperture * np.abs(1.0 / z - 1.0 / self.focus_distance)
 
     def defocus(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        """Thin-lens blur of a (H, W, 3) image given its (H, W) depth: float32 result."""
+        """Thin-lens blur of a (H, W, 3) image given its (H, W) depth: float32 result.
+
+        Level k blurs by a normalised convolution over the pixels that are themselves at
+        least that much out of focus, so that a sharp occluding edge (the plate in front of
+        the far background) does not bleed its colour into the blurred background behind it.
+        """
         img = rgb.astype(np.float32)
         sig = np.linspace(0.0, self.max_blur_sigma, self.blur_levels)
-        levels = np.stack([img] + [ndimage.gaussian_filter(img, (s, s, 0), truncate=2.5)
-                                   for s in sig[1:]])
+        sigma_px = 0.5 * self.coc_px(depth)
+        levels = [img]
+        for sk in sig[1:]:
+            m = (sigma_px >= 0.5 * sk).astype(np.float32)
+            num = ndimage.gaussian_filter(img * m[..., None], (sk, sk, 0), truncate=2.5)
+            den = ndimage.gaussian_filter(m, sk, truncate=2.5)[..., None]
+            levels.append(np.where(den > 1e-3, num / np.maximum(den, 1e-3), img))
+        levels = np.stack(levels)
         step = sig[1] - sig[0]
-        x = np.clip(0.5 * self.coc_px(depth) / step, 0, self.blur_levels - 1 - 1e-6)
+        x = np.clip(sigma_px / step, 0, self.blur_levels - 1 - 1e-6)
         k0 = x.astype(int)
         w = (x - k0).astype(np.float32)[..., None]
         rows, cols = np.indices(k0.shape)

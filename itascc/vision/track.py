@@ -112,9 +112,9 @@ def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
 def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: float,
                fg_sat: float, cfg: TrackConfig
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(offsets (k, m), votes (k, m), ISEF zero-crossing offsets (k, m), NaN where none)
-    for the m candidates along each knot's search line; ``normals`` point from the plate
-    outwards."""
+    """(offsets (k, l, m), votes (k, l, m), ISEF zero-crossing offsets (k, l, m), NaN where
+    none) for the m candidates along each of a knot's l parallel search lines; ``normals``
+    point from the plate outwards."""
     offs = np.arange(-cfg.half_length, cfg.half_length + 1e-9, cfg.step)
     tang = np.c_[normals[:, 1], -normals[:, 0]]
     w = int(round(cfg.side_px / cfg.step))
@@ -123,7 +123,7 @@ def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: 
     a = np.asarray(cfg.across)
     pts = (knots[:, None, None, :] + a[None, :, None, None] * tang[:, None, None, :]
            + ext[None, None, :, None] * normals[:, None, None, :])
-    rgb = _sample(img, pts).mean(axis=1)  # (k, n_ext, 3), averaged over parallel lines
+    rgb = _sample(img, pts)  # (k, n_lines, n_ext, 3): each parallel line votes on its own
     h, s, _ = rgb_to_hsv(rgb)
     grey = rgb.mean(axis=-1)
     # side averages through cumulative sums: the inner window ends at the candidate, the
@@ -148,11 +148,21 @@ def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: 
     v_side = 0.5 * (like(h_in, s_in) + 1.0 - like(h_out, s_out))
     diff = np.hypot(hue_distance(h_in, h_out) / cfg.hue_sd, (s_in - s_out) / cfg.sat_sd)
     v_diff = 1.0 - np.exp(-0.5 * (diff / 3.0) ** 2)
-    edges, pos = isef_edges(grey, cfg.isef_b)
-    edges = edges[..., w:w + len(offs)]
-    zc = ext[0] + pos[..., w:w + len(offs)] * cfg.step
-    v_isef = edges / (np.max(edges, axis=-1, keepdims=True) + 1.0)
-    v_dist = np.exp(-0.5 * (offs / cfg.dist_sigma) ** 2)[None, :]
+    # ISEF on the grey and the saturation profiles (the plate and the floor behind it can
+    # be alike in grey): each channel's strength normalised along its line, the channel with
+    # the stronger edge gives the sub-pixel crossing
+    v_isef, zc = None, None
+    for prof in (grey, 255.0 * s):
+        e, pos = isef_edges(prof, cfg.isef_b)
+        e = e[..., w:w + len(offs)]
+        e = e / (np.max(e, axis=-1, keepdims=True) + 1.0)
+        z = ext[0] + pos[..., w:w + len(offs)] * cfg.step
+        if v_isef is None:
+            v_isef, zc = e, z
+        else:
+            zc = np.where(e > v_isef, z, zc)
+            v_isef = 0.5 * (v_isef + e)
+    v_dist = np.exp(-0.5 * (offs / cfg.dist_sigma) ** 2)
     wt = np.asarray(cfg.weights)
     votes = (wt[0] * v_side + wt[1] * v_diff + wt[2] * v_isef + wt[3] * v_dist) / wt.sum()
     return np.broadcast_to(offs, votes.shape), votes, zc
@@ -188,12 +198,16 @@ def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.nd
     knots = spline.knots
     normals = outward * spline.normal(s_k)
     offs, votes, zc = knot_votes(img.astype(np.float32), knots, normals, fg_hue, fg_sat, cfg)
-    j = np.argmax(votes, axis=1)
-    best = votes[np.arange(k), j]
-    off = offs[np.arange(k), j]
+    j = np.argmax(votes, axis=-1)[..., None]
+    best_l = np.take_along_axis(votes, j, -1)[..., 0]
+    off_l = np.take_along_axis(offs, j, -1)[..., 0]
     # sub-pixel: the ISEF zero crossing at the winning candidate, where it is one
-    z = zc[np.arange(k), j]
-    off = np.where(np.isfinite(z) & (np.abs(z - off) <= cfg.step), z, off)
+    z = np.take_along_axis(zc, j, -1)[..., 0]
+    off_l = np.where(np.isfinite(z) & (np.abs(z - off_l) <= cfg.step), z, off_l)
+    # the knot's correction: the median of its parallel lines' (robust to a line that
+    # crosses the probe's silhouette or a grain line)
+    off = np.median(off_l, axis=1)
+    best = np.median(best_l, axis=1)
     inside = (knots[:, 0] > 1) & (knots[:, 0] < w - 2) & (knots[:, 1] > 1) & (knots[:, 1] < h - 2)
     good = (best >= cfg.good_vote) & inside
     good &= ~_outliers(off, best, good, cfg.outlier_px)
