@@ -17,8 +17,11 @@ The outputs:
   axis), the convention of ``itascc.sim.contour``;
 - theta_a = heading(probe x) - heading(tangent) about the plane's normal, the tangent oriented
   within 90 degrees of the probe's x axis (the convention of ``y4_true`` in the simulation);
-- its variance from the knots' residuals against the refitted spline and their votes, floored
-  at ``var_floor``.
+- the tangent from a cubic over +-fit_px (a line-to-arc transition is followed without the lag
+  of a quadratic over that window), the curvature from a quadratic over +-curv_px;
+- its variance from the corrected knots' scatter about a cubic through them and their mean
+  vote, as the variance of the slope of a line through the knots within the tangent's window,
+  floored at ``var_floor``.
 """
 
 from __future__ import annotations
@@ -41,8 +44,9 @@ class VisionConfig:
     track: TrackConfig = field(default_factory=TrackConfig)
     var_floor: float = np.radians(0.5) ** 2  # rad^2
     probe_radius: float = 0.01  # m, R: the probe centre is the contact point + R y_probe
-    fit_px: float = 15.0  # px either side of the tangent point: the tangent's window
-    curv_px: float = 30.0  # ... and the curvature's
+    fit_px: float = 30.0  # px either side of the tangent point: the tangent's window
+    fit_degree: int = 3
+    curv_px: float = 30.0  # ... and the curvature's (a quadratic)
     contact_margin: float = 2.0  # px, the contact point's image must be this far inside
 
 
@@ -139,12 +143,12 @@ class VisionContourEstimator:
         old = self.spline
         self.spline = tr.spline
         centre = p + cfg.probe_radius * R[:, 1]
-        theta, kappa, t_img = self._tangent(tr.spline, centre, T, R)
-        var = self._variance(old, tr, t_img)
+        theta, kappa, t_img, p_img = self._tangent(tr.spline, centre, T, R)
+        var = self._variance(old, tr, t_img, p_img)
         return VisionResult(True, theta, var, kappa, tr.spline.knots.copy(), "", c_px, init)
 
     def _tangent(self, sp: EdgeSpline, centre: np.ndarray, T: np.ndarray, R: np.ndarray
-                 ) -> tuple[float, float, np.ndarray]:
+                 ) -> tuple[float, float, np.ndarray, np.ndarray]:
         # the tangent point: the contour point closest to the probe centre, in the plane
         # (metric, and independent of the normal used to place the contact point)
         c = (T[:3, :3].T @ (centre - T[:3, 3]))[:2]
@@ -153,34 +157,40 @@ class VisionContourEstimator:
         s0 = float(ss[int(np.argmin(np.sum((Xs - c) ** 2, axis=1)))])
         # quadratics in the spline's parameter through back-projected points: the tangent
         # from +-fit_px, the curvature (noisier: a second derivative) from +-curv_px
-        d1 = self._fit(sp, s0, T, self.cfg.fit_px)[0]
-        c1, c2 = self._fit(sp, s0, T, self.cfg.curv_px)
+        d1 = self._fit(sp, s0, T, self.cfg.fit_px, self.cfg.fit_degree)[0]
+        c1, c2 = self._fit(sp, s0, T, self.cfg.curv_px, 2)
         kappa = float((c1[0] * c2[1] - c1[1] * c2[0]) / np.linalg.norm(c1) ** 3)
         x_probe = (T[:3, :3].T @ R[:, 0])[:2]
         if d1 @ x_probe < 0:  # along the direction of travel
             d1, kappa = -d1, -kappa
         theta = np.arctan2(x_probe[1], x_probe[0]) - np.arctan2(d1[1], d1[0])
         theta = float((theta + np.pi) % (2 * np.pi) - np.pi)
-        return theta, kappa, sp.tangent(s0)
+        return theta, kappa, sp.tangent(s0), sp.point(s0)
 
-    def _fit(self, sp: EdgeSpline, s0: float, T: np.ndarray, half: float
+    def _fit(self, sp: EdgeSpline, s0: float, T: np.ndarray, half: float, degree: int
              ) -> tuple[np.ndarray, np.ndarray]:
         """First and second derivatives in the plane (m per px of the spline parameter) at s0,
-        of a quadratic fitted to spline points within +-half px back-projected onto it."""
-        sig = np.linspace(-1.0, 1.0, 11) * half
+        of a polynomial fitted to spline points within +-half px back-projected onto it."""
+        sig = np.linspace(-1.0, 1.0, 13) * half
         X = rays_to_plane(T, self.cam.ray(sp.point(s0 + sig)))
-        c = np.polynomial.polynomial.polyfit(sig, X, 2)  # (3, 2): 1, sigma, sigma^2
+        c = np.polynomial.polynomial.polyfit(sig, X, degree)  # (degree + 1, 2)
         return c[1], 2.0 * c[2]
 
-    def _variance(self, old: EdgeSpline, tr, t_img: np.ndarray) -> float:
-        """The tangent's variance: the corrected knots' scatter about the refitted spline,
-        inflated by a poor mean vote, as the variance of the slope of a line through them."""
-        sp = tr.spline
+    def _variance(self, old: EdgeSpline, tr, t_img: np.ndarray, p_img: np.ndarray) -> float:
+        """The tangent's variance: the corrected knots' scatter about a cubic through them (in
+        the tangent/normal frame at the tangent point), inflated by a poor mean vote, as the
+        variance of the slope of a line through the knots within the tangent's window."""
         moved = old.knots + (tr.offsets * tr.good)[:, None] * self.outward * old.normal(old.s)
         moved = moved[tr.good]
-        res = np.array([sp.closest(q, n=60)[1] for q in moved])
-        sig = np.sqrt(np.mean(res ** 2) + 0.25 ** 2) / max(float(np.mean(tr.votes[tr.good])),
-                                                           0.1)
-        a = (moved - moved.mean(axis=0)) @ t_img  # positions along the tangent
-        var = sig ** 2 / max(float(np.sum(a ** 2)), 1.0)
+        n_img = np.array([-t_img[1], t_img[0]])
+        a, b = (moved - p_img) @ t_img, (moved - p_img) @ n_img
+        deg = 3 if len(a) >= 6 else 2
+        c = np.polynomial.polynomial.polyfit(a, b, deg)
+        r = b - np.polynomial.polynomial.polyval(a, c)
+        res2 = float(np.sum(r ** 2) / max(len(a) - deg - 1, 1))
+        vote = max(float(np.mean(tr.votes[tr.good])), 0.1)
+        sig2 = (res2 + 0.2 ** 2) / vote ** 2
+        spacing = old.length / max(len(old.knots) - 1, 1)
+        near = np.abs(a) <= self.cfg.fit_px + 0.5 * spacing
+        var = sig2 / max(float(np.sum(a[near] ** 2)), spacing ** 2)
         return float(max(var, self.cfg.var_floor))

@@ -102,7 +102,7 @@ def evaluate(log_path: str | Path = DEFAULT_LOG, quick: bool = False, dt: float 
     est = VisionContourEstimator(cam, VisionConfig())
     rep = Replay(scene)
     th_err, k_err, lost, t_render, t_proc, reinit = [], [], 0, [], [], 0
-    t_ok = []
+    t_ok, var = [], []
     need_seed = True
     for r in rows:
         d = rep.set(Q[r])
@@ -124,12 +124,14 @@ def evaluate(log_path: str | Path = DEFAULT_LOG, quick: bool = False, dt: float 
         e = (res.theta - log["true.y4"][r] + np.pi) % (2 * np.pi) - np.pi
         th_err.append(e)
         t_ok.append(t[r])
+        var.append(res.var)
         k_err.append(res.curvature - rep.curvature_at(log["true.contact_s"][r]))
     rend.close()
     th_err, k_err = np.array(th_err), np.array(k_err)
     n = len(rows)
-    extra = {"series": {"t": np.array(t_ok), "theta_error": th_err, "curvature_error": k_err}
-             } if series else {}
+    var = np.array(var)
+    extra = {"series": {"t": np.array(t_ok), "theta_error": th_err, "curvature_error": k_err,
+                        "var": var}} if series else {}
     return extra | {
         "frames": int(n),
         "duration_s": float(t[rows[-1]] - t[rows[0]]) if n else 0.0,
@@ -137,6 +139,9 @@ def evaluate(log_path: str | Path = DEFAULT_LOG, quick: bool = False, dt: float 
         if len(th_err) else None,
         "vision_tangent_max_error_deg": float(np.degrees(np.max(np.abs(th_err))))
         if len(th_err) else None,
+        # the reported standard deviation, to hold against the RMS error
+        "vision_tangent_rms_sigma_deg": float(np.degrees(np.sqrt(np.mean(var))))
+        if len(var) else None,
         "vision_curvature_rms_error_per_m": float(np.sqrt(np.mean(k_err ** 2)))
         if len(k_err) else None,
         "lost_fraction": lost / n if n else 1.0,
