@@ -63,7 +63,10 @@ class VisionResult:
 
 
 def _check(name: str, x, shape: tuple[int, ...]) -> np.ndarray:
-    a = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x.astype(float)
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{name} is not an array of numbers", value=type(x)) from e
     if a.shape != shape:
         raise InputError(f"{name} must have shape {shape}, got {a.shape}", value=a.shape)
     if not np.all(np.isfinite(a)):
@@ -98,6 +101,10 @@ class VisionContourEstimator:
     def process(self, image_rgb: np.ndarray, T_cam_plane: np.ndarray,
                 p_contact_cam: np.ndarray, R_cam_probe: np.ndarray,
                 seed_px: tuple[float, float] | None = None) -> VisionResult:
+        """One frame. Un-initialised or lost, a ``seed_px`` (a pixel on the plate) initialises
+        the tracker on this frame; while tracking, a seed is ignored. Lost (too few good knots,
+        a degenerate spline, the contact point outside the image or far from the spline),
+        the estimator stays lost until a new seed or ``reset()``."""
         cam, cfg = self.cam, self.cfg
         if not isinstance(image_rgb, np.ndarray) or image_rgb.dtype != np.uint8:
             raise InputError("image_rgb must be a uint8 numpy array",

@@ -80,7 +80,7 @@ class SegmentConfig:
     ring_px: int = 3
     contrast_weight: float = 2.0
     edge_radius: float = 70.0  # px around the contact point
-    n_knots: int = 9
+    n_knots: int = 13
 
 
 @dataclass

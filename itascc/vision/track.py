@@ -7,12 +7,16 @@ at that knot, the new position chosen by voting over
 - their difference across the candidate,
 - an ISEF edge detector (Shen & Castan 1992, "An optimal linear operator for step edge
   detection", CVGIP 54(2)): the infinite symmetric exponential filter, realised as a causal
-  and an anti-causal first-order recursion, smooths the grey profile along the search line;
-  edges are the zero crossings of the band-limited Laplacian (smoothed minus original) with a
-  large gradient of the smoothed profile,
+  and an anti-causal first-order recursion, smooths the grey and the saturation profiles along
+  the search line; edges are the zero crossings of the band-limited Laplacian (smoothed minus
+  original) with a large gradient of the smoothed profile, the crossing giving the sub-pixel
+  position,
 - the distance to the previous knot;
 
-then the spline is refitted through the corrected knots and the knots are redistributed at
+each of a few parallel search lines around the knot votes on its own and the knot takes the
+median of their winners; a knot whose correction stands out of a smooth (quadratic) function
+of the knot index is dropped (the plate's grain, the probe's silhouette); then the spline is
+refitted through the corrected knots and the knots are redistributed at
 equal arc length over a span centred on the contact point. Loss is detected when too few knots
 find a good vote, the spline degenerates, or the contact point is outside the image or far
 from the spline.
