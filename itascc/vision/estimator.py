@@ -1,0 +1,203 @@
+"""The vision-based contour estimator of camera 2 (Smits et al., iTASC, Sec. VI-B): the
+contour's tangent at the contact point (measurement z3 = theta_a) and its curvature, from
+a spline initialised by cue voting and a flood fill (``segment``) and tracked every frame by
+knot voting with an ISEF edge detector (``track``, Shen & Castan 1992).
+
+The outputs:
+
+- the contact point (camera frame) is projected onto the modelled front plane along its
+  normal (the probe centre lies 1 cm below the front face, whose edge is what the camera sees)
+  and into the image (where the tracker looks); the tangent point is the spline point
+  closest, in the plane, to the probe centre (the contact point + R along the probe's y
+  axis): the true contact's definition, independent of the normal's estimate;
+- the spline's tangent and second derivative there are mapped to the plane through the
+  plane-image homography (spline points within +-fit_px (+-curv_px for the curvature), each
+  back-projected onto the plane exactly, and a quadratic fitted to them), giving the metric
+  tangent and the signed curvature d(angle)/ds along the direction of travel (the probe's x
+  axis), the convention of ``itascc.sim.contour``;
+- theta_a = heading(probe x) - heading(tangent) about the plane's normal, the tangent oriented
+  within 90 degrees of the probe's x axis (the convention of ``y4_true`` in the simulation);
+- the tangent from a cubic over +-fit_px (a line-to-arc transition is followed without the lag
+  of a quadratic over that window), the curvature from a quadratic over +-curv_px;
+- its variance from the corrected knots' scatter about a cubic through them and their mean
+  vote, as the variance of the slope of a line through the knots within the tangent's window,
+  floored at ``var_floor``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from itascc.errors import InputError
+from itascc.vision.camera import CameraModel
+from itascc.vision.geometry import rays_to_plane
+from itascc.vision.segment import Segmentation, SegmentConfig, initialise
+from itascc.vision.spline import EdgeSpline
+from itascc.vision.track import TrackConfig, track
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    var_floor: float = np.radians(0.5) ** 2  # rad^2
+    probe_radius: float = 0.01  # m, R: the probe centre is the contact point + R y_probe
+    fit_px: float = 30.0  # px either side of the tangent point: the tangent's window
+    fit_degree: int = 3
+    curv_px: float = 30.0  # ... and the curvature's (a quadratic)
+    contact_margin: float = 2.0  # px, the contact point's image must be this far inside
+
+
+@dataclass
+class VisionResult:
+    ok: bool
+    theta: float
+    var: float
+    curvature: float
+    knots_px: np.ndarray
+    reason: str = ""
+    contact_px: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    initialised: bool = False  # this frame (re-)initialised the tracker
+
+
+def _check(name: str, x, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{name} is not an array of numbers", value=type(x)) from e
+    if a.shape != shape:
+        raise InputError(f"{name} must have shape {shape}, got {a.shape}", value=a.shape)
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} has non-finite values")
+    return a
+
+
+class VisionContourEstimator:
+    def __init__(self, cam: CameraModel, config: VisionConfig | None = None) -> None:
+        self.cam = cam
+        self.cfg = config or VisionConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self.spline: EdgeSpline | None = None
+        self.outward = 1.0
+        self.fg_hue = 0.0
+        self.fg_sat = 0.0
+        self.span = 0.0
+        self.lost = False
+        self.segmentation: Segmentation | None = None
+
+    @property
+    def tracking(self) -> bool:
+        return self.spline is not None and not self.lost
+
+    def _fail(self, reason: str, contact_px: np.ndarray, init: bool = False) -> VisionResult:
+        knots = self.spline.knots.copy() if self.spline is not None else np.zeros((0, 2))
+        return VisionResult(False, float("nan"), float("nan"), float("nan"), knots, reason,
+                            contact_px, init)
+
+    def process(self, image_rgb: np.ndarray, T_cam_plane: np.ndarray,
+                p_contact_cam: np.ndarray, R_cam_probe: np.ndarray,
+                seed_px: tuple[float, float] | None = None) -> VisionResult:
+        """One frame. Un-initialised or lost, a ``seed_px`` (a pixel on the plate) initialises
+        the tracker on this frame; while tracking, a seed is ignored. Lost (too few good knots,
+        a degenerate spline, the contact point outside the image or far from the spline),
+        the estimator stays lost until a new seed or ``reset()``."""
+        cam, cfg = self.cam, self.cfg
+        if not isinstance(image_rgb, np.ndarray) or image_rgb.dtype != np.uint8:
+            raise InputError("image_rgb must be a uint8 numpy array",
+                             value=getattr(image_rgb, "dtype", type(image_rgb)))
+        if image_rgb.shape != (cam.height, cam.width, 3):
+            raise InputError(f"image_rgb must have shape {(cam.height, cam.width, 3)}, got "
+                             f"{image_rgb.shape}", value=image_rgb.shape)
+        T = _check("T_cam_plane", T_cam_plane, (4, 4))
+        p = _check("p_contact_cam", p_contact_cam, (3,))
+        R = _check("R_cam_probe", R_cam_probe, (3, 3))
+        n = T[:3, 2]
+        p_plane = p - (n @ (p - T[:3, 3])) * n
+        c_px = cam.project(p_plane) if p_plane[2] < 0 else np.full(2, np.nan)
+        if not (np.all(np.isfinite(c_px)) and cam.inside(c_px, cfg.contact_margin)):
+            self.lost = self.spline is not None or self.lost
+            return self._fail("contact point outside the image", c_px)
+        init = False
+        if not self.tracking:
+            if seed_px is None:
+                return self._fail("lost" if self.lost else "not initialised", c_px)
+            seed = _check("seed_px", seed_px, (2,))
+            if not cam.inside(seed):
+                raise InputError("seed_px is outside the image", value=tuple(seed))
+            seg = initialise(image_rgb, (float(seed[0]), float(seed[1])), c_px, cfg.segment)
+            self.segmentation = seg
+            if seg.spline is None:
+                self.spline = None
+                return self._fail("initialisation found no edge near the contact point", c_px,
+                                  True)
+            self.spline = seg.spline
+            self.outward = -seg.inside_sign
+            self.fg_hue, self.fg_sat = seg.fg_hue, seg.fg_sat
+            self.span = seg.spline.length
+            self.lost = False
+            init = True
+        tr = track(image_rgb, self.spline, self.outward, c_px, self.fg_hue, self.fg_sat,
+                   self.span, cfg.segment.n_knots, cfg.track)
+        if not tr.ok:
+            self.lost = True
+            if tr.spline is not None:
+                self.spline = tr.spline
+            return self._fail(tr.reason, c_px, init)
+        old = self.spline
+        self.spline = tr.spline
+        centre = p + cfg.probe_radius * R[:, 1]
+        theta, kappa, t_img, p_img = self._tangent(tr.spline, centre, T, R)
+        var = self._variance(old, tr, t_img, p_img)
+        return VisionResult(True, theta, var, kappa, tr.spline.knots.copy(), "", c_px, init)
+
+    def _tangent(self, sp: EdgeSpline, centre: np.ndarray, T: np.ndarray, R: np.ndarray
+                 ) -> tuple[float, float, np.ndarray, np.ndarray]:
+        # the tangent point: the contour point closest to the probe centre, in the plane
+        # (metric, and independent of the normal used to place the contact point)
+        c = (T[:3, :3].T @ (centre - T[:3, 3]))[:2]
+        ss = np.linspace(0.0, sp.length, 300)
+        Xs = rays_to_plane(T, self.cam.ray(sp.point(ss)))
+        s0 = float(ss[int(np.argmin(np.sum((Xs - c) ** 2, axis=1)))])
+        # quadratics in the spline's parameter through back-projected points: the tangent
+        # from +-fit_px, the curvature (noisier: a second derivative) from +-curv_px
+        d1 = self._fit(sp, s0, T, self.cfg.fit_px, self.cfg.fit_degree)[0]
+        c1, c2 = self._fit(sp, s0, T, self.cfg.curv_px, 2)
+        kappa = float((c1[0] * c2[1] - c1[1] * c2[0]) / np.linalg.norm(c1) ** 3)
+        x_probe = (T[:3, :3].T @ R[:, 0])[:2]
+        if d1 @ x_probe < 0:  # along the direction of travel
+            d1, kappa = -d1, -kappa
+        theta = np.arctan2(x_probe[1], x_probe[0]) - np.arctan2(d1[1], d1[0])
+        theta = float((theta + np.pi) % (2 * np.pi) - np.pi)
+        return theta, kappa, sp.tangent(s0), sp.point(s0)
+
+    def _fit(self, sp: EdgeSpline, s0: float, T: np.ndarray, half: float, degree: int
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """First and second derivatives in the plane (m per px of the spline parameter) at s0,
+        of a polynomial fitted to spline points within +-half px back-projected onto it."""
+        sig = np.linspace(-1.0, 1.0, 13) * half
+        X = rays_to_plane(T, self.cam.ray(sp.point(s0 + sig)))
+        c = np.polynomial.polynomial.polyfit(sig, X, degree)  # (degree + 1, 2)
+        return c[1], 2.0 * c[2]
+
+    def _variance(self, old: EdgeSpline, tr, t_img: np.ndarray, p_img: np.ndarray) -> float:
+        """The tangent's variance: the corrected knots' scatter about a cubic through them (in
+        the tangent/normal frame at the tangent point), inflated by a poor mean vote, as the
+        variance of the slope of a line through the knots within the tangent's window."""
+        moved = old.knots + (tr.offsets * tr.good)[:, None] * self.outward * old.normal(old.s)
+        moved = moved[tr.good]
+        n_img = np.array([-t_img[1], t_img[0]])
+        a, b = (moved - p_img) @ t_img, (moved - p_img) @ n_img
+        deg = 3 if len(a) >= 6 else 2
+        c = np.polynomial.polynomial.polyfit(a, b, deg)
+        r = b - np.polynomial.polynomial.polyval(a, c)
+        res2 = float(np.sum(r ** 2) / max(len(a) - deg - 1, 1))
+        vote = max(float(np.mean(tr.votes[tr.good])), 0.1)
+        sig2 = (res2 + 0.2 ** 2) / vote ** 2
+        spacing = old.length / max(len(old.knots) - 1, 1)
+        near = np.abs(a) <= self.cfg.fit_px + 0.5 * spacing
+        var = sig2 / max(float(np.sum(a[near] ** 2)), spacing ** 2)
+        return float(max(var, self.cfg.var_floor))
