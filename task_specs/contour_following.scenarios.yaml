@@ -9,6 +9,7 @@ scenarios:
     duration: 122.0              # one lap of the 1.22 m contour at 1 cm/s
     solver: pinv
     person_source: tracker       # the laser-scanner people tracker (ground_truth: labelled)
+    vision: true                 # z3: camera 2's contour estimator
     seed: 1
     weights: {}
     persons:
@@ -32,7 +33,6 @@ scenarios:
     description: Experiment 1 with the contour's curvature, estimated by the vision estimator
       from camera 2, fed forward to the tangent angle (the paper's suggestion).
     extends: experiment1
-    vision: true
     curvature_feedforward: true
   experiment1_faults:
     description: Experiment 1 with every fault on - F/T spikes, laser dropouts, the scanner
@@ -52,9 +52,14 @@ scenarios:
       - {kind: ft_spike, at: [0.8], duration: 0.004, magnitude: 150}
       - {kind: laser_dropout, at: [1.0], duration: 0.6}
       - {kind: cycle_skip, at: [2.0], duration: 0.01}
+      - {kind: camera_lost, at: [1.5], duration: 0.4}
   experiment1_feedforward_oracle:
     description: Experiment 1 with the true curvature fed forward (labelled ground_truth; an
       upper bound for the vision estimator's curvature).
     extends: experiment1
     curvature_feedforward: true
     curvature_source: ground_truth
+  experiment2_feedforward:
+    description: Experiment 2 with the curvature feed-forward.
+    extends: experiment2
+    curvature_feedforward: true

@@ -54,6 +54,11 @@ uncertainty:
     model: constant
     sigma0: [0.003, 0.02, 0.02]
     reset_after: 0.5       # no laser distance for 0.5 s: back to zero, as the paper does
+  friction:                # the friction angle: the contact force leans this much off the
+    coords: [phi_f]        # normal, against the sliding (z2 reads it; camera 2's z3 does not)
+    model: constant
+    sigma0: [0.1]
+    process_noise: [0.002]
   person:                  # closest person's position on the floor, world frame
     coords: [x_p, y_p]
     model: constant_velocity
@@ -142,7 +147,7 @@ constraints:
 
 measurements:
   z1: {expr: K * (R - y_a), sigma: 0.5, gate: 8}   # contact force magnitude, F/T sensor (N)
-  z2: {expr: theta_a, sigma: 0.02, gate: 8}        # tangent from the force direction (rad)
+  z2: {expr: theta_a + phi_f, sigma: 0.02, gate: 8}  # tangent from the force direction (rad)
   z3: {expr: theta_a, sigma: 0.01}          # tangent from camera 2 (rad)
   z4: {expr: x_p, sigma: 0.05}              # closest person, people tracker (m)
   z5: {expr: y_p, sigma: 0.05}

@@ -39,6 +39,10 @@ def test_short_closed_loop_keeps_contact_and_converges(short_run):
     assert abs(np.mean(f[late]) - 30.0) <= abs(np.mean(f[t < 0.5]) - 30.0)  # converging
     assert summary["arc_length_m"] == pytest.approx(0.03, abs=0.005)
     assert summary["person_source"] == "tracker"  # the people tracker, fed by the scanner
+    # camera 2's vision estimate as z3, at 25 Hz, against the true tangent
+    assert summary["vision_lost_fraction"] == 0.0 and summary["vision_frames"] == 75
+    assert summary["vision_tangent_rms_error_deg"] < 3.0
+    assert np.isfinite(out["z"][::4, sim.task.index("z", "z3")]).all()
     assert summary["tracker_switches"][0][3] is not None  # a track became the closest person
     ix = sim.task.index("chi_u", "x_p")
     persons = out["persons"].reshape(len(t), -1, 2)
@@ -119,8 +123,8 @@ def test_faults_are_gated_bounded_and_recovered_from(compiled):
     assert s["all_commands_finite"] and s["max_qdot_over_limit"] <= 1.0 + 1e-9
     assert s["contact_lost_s"] == 0.0
     kinds = [f["kind"] for f in s["faults"]]
-    assert kinds == ["ft_spike", "laser_dropout", "cycle_skip"]
-    spike, dropout, skip = s["faults"]
+    assert kinds == ["ft_spike", "laser_dropout", "camera_lost", "cycle_skip"]
+    spike = s["faults"][0]
     assert spike["gated"] is True
     for f in s["faults"]:
         assert f["recovered_s"] is not None and f["recovered_s"] < 1.0, f
@@ -128,6 +132,12 @@ def test_faults_are_gated_bounded_and_recovered_from(compiled):
     z6 = out["z"][:, sim.task.index("z", "z6")]
     during = (out["t"] >= 1.0) & (out["t"] < 1.6)
     assert np.all(np.isnan(z6[during])) and np.all(np.isfinite(z6[out["t"] > 1.7]))
+    # camera frames lost: z3 absent (NaN) for the 0.4 s, the estimator copes and takes the
+    # camera again after it
+    t, z3 = out["t"], out["z"][:, sim.task.index("z", "z3")]
+    assert np.all(np.isnan(z3[(t >= 1.5) & (t < 1.9)]))
+    assert np.isfinite(z3[(t > 1.9) & (t < 2.1)]).any()
+    assert s["vision_tangent_rms_error_deg"] < 3.0
 
 
 @pytest.mark.parametrize("text, match", [

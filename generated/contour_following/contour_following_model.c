@@ -85,16 +85,16 @@ CASADI_SYMBOL_EXPORT int contour_following_model_casadi_real_size(void) { return
 
 static const casadi_int casadi_s0[3] = {12, 1, 1};
 static const casadi_int casadi_s1[3] = {24, 1, 1};
-static const casadi_int casadi_s2[3] = {7, 1, 1};
+static const casadi_int casadi_s2[3] = {8, 1, 1};
 static const casadi_int casadi_s3[3] = {3, 1, 1};
 static const casadi_int casadi_s4[3] = {22, 1, 1};
 static const casadi_int casadi_s5[3] = {22, 12, 1};
-static const casadi_int casadi_s6[3] = {22, 7, 1};
+static const casadi_int casadi_s6[3] = {22, 8, 1};
 static const casadi_int casadi_s7[3] = {6, 1, 1};
-static const casadi_int casadi_s8[3] = {6, 7, 1};
+static const casadi_int casadi_s8[3] = {6, 8, 1};
 static const casadi_int casadi_s9[3] = {24, 24, 1};
 
-/* contour_following_gn:(q[12],chi_f[24],chi_u[7],p[3])->(r[24],chi_f_next[24]) */
+/* contour_following_gn:(q[12],chi_f[24],chi_u[8],p[3])->(r[24],chi_f_next[24]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -741,7 +741,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a099=(a099+a103);
   a099=(a099+a078);
   a095=(a095+a099);
-  a099=arg[2]? arg[2][5] : 0;
+  a099=arg[2]? arg[2][6] : 0;
   a095=(a095-a099);
   if (res[0]!=0) res[0][6]=a095;
   a103=(a024*a081);
@@ -757,7 +757,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a105=(a105-a106);
   a105=(a105+a019);
   a104=(a104+a105);
-  a105=arg[2]? arg[2][6] : 0;
+  a105=arg[2]? arg[2][7] : 0;
   a104=(a104-a105);
   if (res[0]!=0) res[0][7]=a104;
   a106=(a029*a081);
@@ -4258,7 +4258,7 @@ CASADI_SYMBOL_EXPORT int contour_following_gn_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* contour_following_y:(q[12],chi_f[24],chi_u[7],p[3])->(y[22]) */
+/* contour_following_y:(q[12],chi_f[24],chi_u[8],p[3])->(y[22]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1;
   a0=arg[1]? arg[1][0] : 0;
@@ -4387,7 +4387,7 @@ CASADI_SYMBOL_EXPORT int contour_following_y_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* contour_following_yAB:(q[12],chi_f[24],chi_u[7],p[3])->(y[22],A[22x12],B[22x7]) */
+/* contour_following_yAB:(q[12],chi_f[24],chi_u[8],p[3])->(y[22],A[22x12],B[22x8]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -13168,6 +13168,28 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[2]!=0) res[2][113]=a328;
   if (res[2]!=0) res[2][114]=a328;
   if (res[2]!=0) res[2][115]=a328;
+  if (res[2]!=0) res[2][116]=a328;
+  if (res[2]!=0) res[2][117]=a328;
+  if (res[2]!=0) res[2][118]=a328;
+  if (res[2]!=0) res[2][119]=a328;
+  if (res[2]!=0) res[2][120]=a328;
+  if (res[2]!=0) res[2][121]=a328;
+  if (res[2]!=0) res[2][122]=a328;
+  if (res[2]!=0) res[2][123]=a328;
+  if (res[2]!=0) res[2][124]=a328;
+  if (res[2]!=0) res[2][125]=a328;
+  if (res[2]!=0) res[2][126]=a328;
+  if (res[2]!=0) res[2][127]=a328;
+  if (res[2]!=0) res[2][128]=a328;
+  if (res[2]!=0) res[2][129]=a328;
+  if (res[2]!=0) res[2][130]=a328;
+  if (res[2]!=0) res[2][131]=a328;
+  if (res[2]!=0) res[2][132]=a328;
+  if (res[2]!=0) res[2][133]=a328;
+  if (res[2]!=0) res[2][134]=a328;
+  if (res[2]!=0) res[2][135]=a328;
+  if (res[2]!=0) res[2][136]=a328;
+  if (res[2]!=0) res[2][137]=a328;
   a275=(a275/a250);
   a220=(a274*a275);
   a220=(a220-a002);
@@ -13191,7 +13213,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a272=(a280*a272);
   a220=(a220-a272);
   a220=(a220/a260);
-  if (res[2]!=0) res[2][116]=a220;
+  if (res[2]!=0) res[2][138]=a220;
   a312=(a312/a356);
   a220=(a141*a312);
   a220=(a220-a262);
@@ -13201,8 +13223,8 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a198=(a324*a262);
   a220=(a220-a198);
   a220=(a220/a361);
-  if (res[2]!=0) res[2][117]=a220;
-  if (res[2]!=0) res[2][118]=a262;
+  if (res[2]!=0) res[2][139]=a220;
+  if (res[2]!=0) res[2][140]=a262;
   a312=(a340*a312);
   a312=(a312-a218);
   a262=(a359*a262);
@@ -13210,25 +13232,25 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a220=(a344*a220);
   a312=(a312-a220);
   a312=(a312/a339);
-  if (res[2]!=0) res[2][119]=a312;
-  if (res[2]!=0) res[2][120]=a328;
-  if (res[2]!=0) res[2][121]=a328;
-  if (res[2]!=0) res[2][122]=a328;
-  if (res[2]!=0) res[2][123]=a328;
-  if (res[2]!=0) res[2][124]=a328;
-  if (res[2]!=0) res[2][125]=a328;
-  if (res[2]!=0) res[2][126]=a328;
-  if (res[2]!=0) res[2][127]=a328;
-  if (res[2]!=0) res[2][128]=a328;
-  if (res[2]!=0) res[2][129]=a328;
-  if (res[2]!=0) res[2][130]=a328;
-  if (res[2]!=0) res[2][131]=a328;
-  if (res[2]!=0) res[2][132]=a328;
-  if (res[2]!=0) res[2][133]=a328;
-  if (res[2]!=0) res[2][134]=a328;
-  if (res[2]!=0) res[2][135]=a328;
-  if (res[2]!=0) res[2][136]=a328;
-  if (res[2]!=0) res[2][137]=a328;
+  if (res[2]!=0) res[2][141]=a312;
+  if (res[2]!=0) res[2][142]=a328;
+  if (res[2]!=0) res[2][143]=a328;
+  if (res[2]!=0) res[2][144]=a328;
+  if (res[2]!=0) res[2][145]=a328;
+  if (res[2]!=0) res[2][146]=a328;
+  if (res[2]!=0) res[2][147]=a328;
+  if (res[2]!=0) res[2][148]=a328;
+  if (res[2]!=0) res[2][149]=a328;
+  if (res[2]!=0) res[2][150]=a328;
+  if (res[2]!=0) res[2][151]=a328;
+  if (res[2]!=0) res[2][152]=a328;
+  if (res[2]!=0) res[2][153]=a328;
+  if (res[2]!=0) res[2][154]=a328;
+  if (res[2]!=0) res[2][155]=a328;
+  if (res[2]!=0) res[2][156]=a328;
+  if (res[2]!=0) res[2][157]=a328;
+  if (res[2]!=0) res[2][158]=a328;
+  if (res[2]!=0) res[2][159]=a328;
   a278=(a278/a250);
   a274=(a274*a278);
   a274=(a274-a261);
@@ -13252,7 +13274,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a280=(a280*a259);
   a274=(a274-a280);
   a274=(a274/a260);
-  if (res[2]!=0) res[2][138]=a274;
+  if (res[2]!=0) res[2][160]=a274;
   a323=(a323/a356);
   a141=(a141*a323);
   a141=(a141-a330);
@@ -13262,8 +13284,8 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a324=(a324*a310);
   a141=(a141-a324);
   a141=(a141/a361);
-  if (res[2]!=0) res[2][139]=a141;
-  if (res[2]!=0) res[2][140]=a310;
+  if (res[2]!=0) res[2][161]=a141;
+  if (res[2]!=0) res[2][162]=a310;
   a340=(a340*a323);
   a340=(a340-a329);
   a359=(a359*a310);
@@ -13271,19 +13293,19 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a344=(a344*a141);
   a340=(a340-a344);
   a340=(a340/a339);
-  if (res[2]!=0) res[2][141]=a340;
-  if (res[2]!=0) res[2][142]=a328;
-  if (res[2]!=0) res[2][143]=a328;
-  if (res[2]!=0) res[2][144]=a328;
-  if (res[2]!=0) res[2][145]=a328;
-  if (res[2]!=0) res[2][146]=a328;
-  if (res[2]!=0) res[2][147]=a328;
-  if (res[2]!=0) res[2][148]=a328;
-  if (res[2]!=0) res[2][149]=a328;
-  if (res[2]!=0) res[2][150]=a328;
-  if (res[2]!=0) res[2][151]=a328;
-  if (res[2]!=0) res[2][152]=a328;
-  if (res[2]!=0) res[2][153]=a328;
+  if (res[2]!=0) res[2][163]=a340;
+  if (res[2]!=0) res[2][164]=a328;
+  if (res[2]!=0) res[2][165]=a328;
+  if (res[2]!=0) res[2][166]=a328;
+  if (res[2]!=0) res[2][167]=a328;
+  if (res[2]!=0) res[2][168]=a328;
+  if (res[2]!=0) res[2][169]=a328;
+  if (res[2]!=0) res[2][170]=a328;
+  if (res[2]!=0) res[2][171]=a328;
+  if (res[2]!=0) res[2][172]=a328;
+  if (res[2]!=0) res[2][173]=a328;
+  if (res[2]!=0) res[2][174]=a328;
+  if (res[2]!=0) res[2][175]=a328;
   return 0;
 }
 
@@ -13368,7 +13390,7 @@ CASADI_SYMBOL_EXPORT int contour_following_yAB_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
-/* contour_following_z:(q[12],chi_f[24],chi_u[7],p[3])->(z[6]) */
+/* contour_following_z:(q[12],chi_f[24],chi_u[8],p[3])->(z[6]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2;
   a0=5000.;
@@ -13378,11 +13400,13 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a0=(a0*a1);
   if (res[0]!=0) res[0][0]=a0;
   a0=arg[1]? arg[1][3] : 0;
-  if (res[0]!=0) res[0][1]=a0;
+  a1=arg[2]? arg[2][5] : 0;
+  a1=(a0+a1);
+  if (res[0]!=0) res[0][1]=a1;
   if (res[0]!=0) res[0][2]=a0;
-  a0=arg[2]? arg[2][5] : 0;
-  if (res[0]!=0) res[0][3]=a0;
   a0=arg[2]? arg[2][6] : 0;
+  if (res[0]!=0) res[0][3]=a0;
+  a0=arg[2]? arg[2][7] : 0;
   if (res[0]!=0) res[0][4]=a0;
   a0=arg[1]? arg[1][23] : 0;
   if (res[0]!=0) res[0][5]=a0;
@@ -13466,7 +13490,7 @@ CASADI_SYMBOL_EXPORT int contour_following_z_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* contour_following_Hu:(q[12],chi_f[24],chi_u[7],p[3])->(H_u[6x7]) */
+/* contour_following_Hu:(q[12],chi_f[24],chi_u[8],p[3])->(H_u[6x8]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -16372,17 +16396,23 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a125=(-a125);
   if (res[0]!=0) res[0][29]=a125;
   if (res[0]!=0) res[0][30]=a027;
-  if (res[0]!=0) res[0][31]=a027;
+  if (res[0]!=0) res[0][31]=a068;
   if (res[0]!=0) res[0][32]=a027;
-  if (res[0]!=0) res[0][33]=a068;
+  if (res[0]!=0) res[0][33]=a027;
   if (res[0]!=0) res[0][34]=a027;
   if (res[0]!=0) res[0][35]=a027;
   if (res[0]!=0) res[0][36]=a027;
   if (res[0]!=0) res[0][37]=a027;
   if (res[0]!=0) res[0][38]=a027;
-  if (res[0]!=0) res[0][39]=a027;
-  if (res[0]!=0) res[0][40]=a068;
+  if (res[0]!=0) res[0][39]=a068;
+  if (res[0]!=0) res[0][40]=a027;
   if (res[0]!=0) res[0][41]=a027;
+  if (res[0]!=0) res[0][42]=a027;
+  if (res[0]!=0) res[0][43]=a027;
+  if (res[0]!=0) res[0][44]=a027;
+  if (res[0]!=0) res[0][45]=a027;
+  if (res[0]!=0) res[0][46]=a068;
+  if (res[0]!=0) res[0][47]=a027;
   return 0;
 }
 
@@ -16463,7 +16493,7 @@ CASADI_SYMBOL_EXPORT int contour_following_Hu_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* contour_following_Jf:(q[12],chi_f[24],chi_u[7],p[3])->(J_f[24x24]) */
+/* contour_following_Jf:(q[12],chi_f[24],chi_u[8],p[3])->(J_f[24x24]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;

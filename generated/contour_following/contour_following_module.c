@@ -17,7 +17,7 @@
 
 #define NQ 12
 #define NF 24
-#define NU 7
+#define NU 8
 #define NP 3
 #define NY 22
 #define NZ 6
@@ -31,7 +31,7 @@
 #define GN_ACCEPT 1e-08
 #define GN_MAX_ITER 30
 
-static const char SPEC_HASH[] = "172e175484f0b03c8119be57c66abcd351afd1d9e5bb1fba8328959feccd6801";
+static const char SPEC_HASH[] = "0719ea480dbd7b45e3862afa69cc0a7eaae6db4dabdf1019a251ae76a7b3b7b9";
 static const char ITASCC_VERSION[] = "0.1.0";
 static const char* const LOOP_NAMES[NLOOPS] = { "a", "b", "c", "d" };
 static const int LOOP_ROW0[NLOOPS] = { 0, 6, 12, 18 };
@@ -610,14 +610,14 @@ static const int QP_NINEQ[NLEV] = { 1, 1 };
  *             from zero; the frame's trail is the estimated contour.
  * A group that no used measurement informed for reset_after seconds returns to its prior.
  */
-#define NX 9
-#define NGROUPS 3
+#define NX 10
+#define NGROUPS 4
 #define NCONT 1
 #define TRAIL_MAX 16384
 
 /* chi_u coordinate -> index of its rate in the state (NU + k), or -1 (constant model) */
-static const int VEL_INDEX[NU + 1] = { -1, -1, -1, -1, -1, 7, 8, -1 };
-static const int GROUP_OF[NU + 1] = { 0, 0, 1, 1, 1, 2, 2, -1 };
+static const int VEL_INDEX[NU + 1] = { -1, -1, -1, -1, -1, -1, 8, 9, -1 };
+static const int GROUP_OF[NU + 1] = { 0, 0, 1, 1, 1, 2, 3, 3, -1 };
 static const int CONT_P[NCONT] = { 0 };
 static const int CONT_ALONG[NCONT] = { 1 };
 static const int CONT_NABS[NCONT] = { 2 };

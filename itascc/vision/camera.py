@@ -98,18 +98,20 @@ class CameraModel:
             num = ndimage.gaussian_filter(img * m[..., None], (sk, sk, 0), truncate=2.5)
             den = ndimage.gaussian_filter(m, sk, truncate=2.5)[..., None]
             levels.append(np.where(den > 1e-3, num / np.maximum(den, 1e-3), img))
-        levels = np.stack(levels)
         step = sig[1] - sig[0]
-        x = np.clip(sigma_px / step, 0, self.blur_levels - 1 - 1e-6)
-        k0 = x.astype(int)
-        w = (x - k0).astype(np.float32)[..., None]
-        rows, cols = np.indices(k0.shape)
-        return (1 - w) * levels[k0, rows, cols] + w * levels[k0 + 1, rows, cols]
+        x = np.clip(sigma_px / step, 0, self.blur_levels - 1 - 1e-6).astype(np.float32)
+        # each pixel blends the two levels that bracket it: hat weights max(0, 1 - |x - k|)
+        out = np.zeros_like(img)
+        for k, level in enumerate(levels):
+            w = np.maximum(0.0, 1.0 - np.abs(x - k))
+            if w.any():
+                out += w[..., None] * level
+        return out
 
     def noise(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Read and shot noise on a float image (DN), quantised to uint8."""
         sd = np.sqrt(self.read_noise ** 2 + self.shot_noise * np.maximum(img, 0))
-        out = img + sd * rng.standard_normal(img.shape).astype(np.float32)
+        out = img + sd * rng.standard_normal(img.shape, dtype=np.float32)
         return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
     def apply(self, rgb: np.ndarray, depth: np.ndarray,
