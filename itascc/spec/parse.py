@@ -8,6 +8,7 @@ except the task name, and that only as a checked C identifier.
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -98,7 +99,15 @@ def _const_float(node: YNode) -> float:
         raise SpecError(f"{s.path}: expected a constant, got a name '{names[0].name}'",
                         location=e.loc_at(names[0].offset), value=names[0].name,
                         choices=sorted(ex.BUILTIN_CONSTANTS))
-    return float(ex.evaluate(e.ast, {}))
+    try:
+        x = complex(ex.evaluate(e.ast, {}))  # (-1) ^ 0.5 is complex in Python arithmetic
+    except (ArithmeticError, ValueError, TypeError) as err:  # 1/0, 10^400, 0^-1
+        raise SpecError(f"{s.path}: {s.text!r} has no value: {err}", location=s.loc,
+                        value=s.text) from None
+    if x.imag != 0 or not math.isfinite(x.real):
+        raise SpecError(f"{s.path}: {s.text!r} is not a finite real number", location=s.loc,
+                        value=s.text)
+    return x.real
 
 
 def _const_floats(node: YNode, n: int) -> list[float]:
