@@ -349,3 +349,35 @@ def test_expr_wrapper_turns_syntax_errors_into_located_spec_errors(tmp_path):
     with pytest.raises(SpecError) as e:
         _expr(node, "a test")
     check_error(e.value, tmp_path / "x.yaml")
+
+
+# ------------------------------------------------------------------ hand-written cases
+
+LT = BASES["laser_tracing"]
+CF = BASES["contour_following"]
+# name -> (spec text, error class or None for "compiles", message fragment)
+HAND = {
+    "urdf_nul_byte": (LT.replace("urdf: robots/ur5.urdf", 'urdf: "robots/ur5\\0.urdf"'),
+                      SpecError, "not a usable file name"),
+    "urdf_name_too_long": (LT.replace("urdf: robots/ur5.urdf", "urdf: " + "a" * 5000),
+                           SpecError, "not a usable file name"),
+    "urdf_folder": (LT.replace("urdf: robots/ur5.urdf", "urdf: robots"), SpecError,
+                    "URDF file not found"),
+    "urdf_dev_null": (LT.replace("urdf: robots/ur5.urdf", "urdf: /dev/null"), SpecError,
+                      "URDF file not found"),
+    "constant_div0": (LT.replace("q_nominal: [0,", "q_nominal: [pi/0,"), SpecError,
+                      "has no value"),
+    "constant_complex": (LT.replace("q_nominal: [0,", "q_nominal: [(-1)^0.5,"), SpecError,
+                         "not a finite real number"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(HAND))
+def test_hand_written_cases(folder, name):
+    text, cls, fragment = HAND[name]
+    p = write_spec(folder, text)
+    e = analyse_ok_or_located(p)
+    if cls is None:
+        assert e is None
+    else:
+        assert type(e) is cls and fragment in e.message, (name, e)

@@ -537,6 +537,18 @@ def _frame_tree(spec_frames: list[Frame], robots: list[Robot]) -> None:
             p = names[p].parent
 
 
+def _urdf_path(spec_path: Path, urdf: Path, node: YNode) -> Path:
+    """The URDF file, relative to the spec; an error at the urdf key if it is no file."""
+    try:
+        p = (spec_path.parent / urdf).resolve()
+        ok = p.is_file()
+    except (OSError, ValueError) as e:  # a NUL byte, a name too long, a loop of links
+        raise node.error(f"{node.path}: not a usable file name: {e}", value=str(urdf)) from None
+    if not ok:
+        raise node.error(f"{node.path}: URDF file not found: {p}", value=str(urdf))
+    return p
+
+
 def parse_spec(path: Path | str) -> TaskSpec:
     """Read and validate a task file."""
     path = Path(path)
@@ -692,8 +704,9 @@ def parse_spec(path: Path | str) -> TaskSpec:
         constraints.append(c)
     sources = [path.resolve()]
     resolved_robots = []
+    robots_node = root.req("robots").as_map()
     for r in robots:
-        urdf = (path.parent / r.urdf).resolve()
+        urdf = _urdf_path(path, r.urdf, robots_node.req(r.name).as_map().req("urdf"))
         resolved_robots.append(Robot(r.name, urdf, r.base, r.joints, r.q_nominal, r.loc))
         sources.append(urdf)
     control = _control(root.get("control"))
