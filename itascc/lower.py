@@ -169,7 +169,27 @@ def lower(model: TaskModel, *, strict: bool = True) -> LoweredTask:
     if strict:
         require_valid(model, checks)
     y0 = np.asarray(functions["y"](model.q_nominal, chi_f0, model.chi_u0, model.p0)).ravel()
+    if strict:
+        require_finite(model, functions, chi_f0)
     return LoweredTask(model, functions, chi_f0, checks, y0)
+
+
+def require_finite(model: TaskModel, functions: dict[str, ca.Function],
+                   chi_f0: np.ndarray) -> None:
+    """Every output and measurement, and its row of A, B or H_u, is finite at the nominal
+    configuration (``x / 0``, ``log(0)``, ``sqrt(-1)`` would reach the controller as NaN)."""
+    args = (model.q_nominal, chi_f0, model.chi_u0, model.p0)
+    y, A, B = (np.asarray(v) for v in functions["yAB"](*args))
+    z, H = np.asarray(functions["z"](*args)), np.asarray(functions["Hu"](*args))
+    spec = model.spec
+    for what, items, rows in (("output", spec.outputs, np.c_[y, A, B]),
+                              ("measurement", spec.measurements, np.c_[z, H])):
+        for item, row in zip(items, rows):
+            if not np.all(np.isfinite(row)):
+                part = "its value" if not np.isfinite(row[0]) else "its Jacobian"
+                raise ModelError(f"{what} {item.name} = {item.expr.text}: {part} is not finite "
+                                 "at the nominal configuration", location=item.expr.loc,
+                                 value=item.name)
 
 
 def require_valid(model: TaskModel, checks: list[LoopCheck]) -> None:

@@ -24,7 +24,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import itascc
-from itascc.errors import ItasccError, SpecError
+from itascc.errors import ItasccError, ModelError, SpecError
 from itascc.spec import expr as ex
 from itascc.spec.parse import _expr
 from itascc.spec.yamlsrc import load_yaml
@@ -355,27 +355,39 @@ def test_expr_wrapper_turns_syntax_errors_into_located_spec_errors(tmp_path):
 
 LT = BASES["laser_tracing"]
 CF = BASES["contour_following"]
-# name -> (spec text, error class or None for "compiles", message fragment)
+URDF = "urdf: robots/ur5.urdf"
+SPOT_X = "spot_x: x_s "
+# name -> (base text, replaced, replacement, error class or None for "compiles", fragment)
 HAND = {
-    "urdf_nul_byte": (LT.replace("urdf: robots/ur5.urdf", 'urdf: "robots/ur5\\0.urdf"'),
-                      SpecError, "not a usable file name"),
-    "urdf_name_too_long": (LT.replace("urdf: robots/ur5.urdf", "urdf: " + "a" * 5000),
-                           SpecError, "not a usable file name"),
-    "urdf_folder": (LT.replace("urdf: robots/ur5.urdf", "urdf: robots"), SpecError,
-                    "URDF file not found"),
-    "urdf_dev_null": (LT.replace("urdf: robots/ur5.urdf", "urdf: /dev/null"), SpecError,
-                      "URDF file not found"),
-    "constant_div0": (LT.replace("q_nominal: [0,", "q_nominal: [pi/0,"), SpecError,
-                      "has no value"),
-    "constant_complex": (LT.replace("q_nominal: [0,", "q_nominal: [(-1)^0.5,"), SpecError,
+    "urdf_nul_byte": (LT, URDF, 'urdf: "robots/ur5\\0.urdf"', SpecError,
+                      "not a usable file name"),
+    "urdf_name_too_long": (LT, URDF, "urdf: " + "a" * 5000, SpecError, "not a usable file name"),
+    "urdf_folder": (LT, URDF, "urdf: robots", SpecError, "URDF file not found"),
+    "urdf_dev_null": (LT, URDF, "urdf: /dev/null", SpecError, "URDF file not found"),
+    "constant_div0": (LT, "q_nominal: [0,", "q_nominal: [pi/0,", SpecError, "has no value"),
+    "constant_complex": (LT, "q_nominal: [0,", "q_nominal: [(-1)^0.5,", SpecError,
                          "not a finite real number"),
+    "output_div0": (LT, SPOT_X, "spot_x: x_s / 0 ", ModelError, "its value is not finite"),
+    "output_log0": (LT, SPOT_X, "spot_x: log(x_s) ", ModelError, "its value is not finite"),
+    "output_overflow": (LT, SPOT_X, "spot_x: x_s * 1e308 * 1e308 ", ModelError,
+                        "its value is not finite"),
+    "output_kink_at_0": (LT, SPOT_X, "spot_x: sqrt(arm.wrist_3_joint) ", ModelError,
+                         "its Jacobian is not finite"),
+    "measurement_nan": (LT, "{expr: d_s,", "{expr: sqrt(-1) * d_s,", ModelError,
+                        "its value is not finite"),
 }
+
+
+def hand_text(name: str) -> str:
+    base, old, new = HAND[name][:3]
+    assert old in base, name
+    return base.replace(old, new)
 
 
 @pytest.mark.parametrize("name", sorted(HAND))
 def test_hand_written_cases(folder, name):
-    text, cls, fragment = HAND[name]
-    p = write_spec(folder, text)
+    cls, fragment = HAND[name][3:]
+    p = write_spec(folder, hand_text(name))
     e = analyse_ok_or_located(p)
     if cls is None:
         assert e is None
