@@ -375,6 +375,19 @@ HAND = {
                          "its Jacobian is not finite"),
     "measurement_nan": (LT, "{expr: d_s,", "{expr: sqrt(-1) * d_s,", ModelError,
                         "its value is not finite"),
+    "sigma0_squared_overflows": (LT, "sigma0: [0.02,", "sigma0: [1e308,", SpecError,
+                                 "number out of range"),
+    "gain_huge": (LT, "equal: 0.35, gain: 2.0", "equal: 0.35, gain: 1e200", SpecError,
+                  "number out of range"),
+    "q_nominal_expression_huge": (LT, "q_nominal: [0,", "q_nominal: [10^13,", SpecError,
+                                  "number out of range"),
+    "sigma_denormal": (LT, "sigma: 0.0005", "sigma: 1e-320", SpecError, "too small"),
+    "qp_max_iter_negative": (LT, "\nmeasurements:", "\ncontrol: {qp_max_iter: -5}\n"
+                             "measurements:", SpecError, "from 1 to 1000000"),
+    "qp_max_iter_huge": (LT, "\nmeasurements:", "\ncontrol: {qp_max_iter: 1e11}\n"
+                         "measurements:", SpecError, "from 1 to 1000000"),
+    "regain_after_huge": (LT, "\nmeasurements:", "\nestimation: {regain_after: 1e10}\n"
+                          "measurements:", SpecError, "from 0 to 1000000000"),
 }
 
 

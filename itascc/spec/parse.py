@@ -107,7 +107,7 @@ def _const_float(node: YNode) -> float:
     if x.imag != 0 or not math.isfinite(x.real):
         raise SpecError(f"{s.path}: {s.text!r} is not a finite real number", location=s.loc,
                         value=s.text)
-    return x.real
+    return s.in_range(x.real)
 
 
 def _const_floats(node: YNode, n: int) -> list[float]:
@@ -402,7 +402,7 @@ def _control(node: YNode | None) -> ControlSpec:
     if "qp_regularization" in m:
         kw["qp_regularization"] = _positive(m.req("qp_regularization"), "qp_regularization")
     if "qp_max_iter" in m:
-        kw["qp_max_iter"] = m.req("qp_max_iter").as_scalar().as_int()
+        kw["qp_max_iter"] = m.req("qp_max_iter").as_scalar().as_int_in(1, 1_000_000)
     if "safe_command" in m:
         sc = m.req("safe_command")
         if sc.as_str() not in ("zero", "last"):
@@ -485,8 +485,11 @@ def _measurements(node: YNode | None) -> list[Measurement]:
         mm = mn.as_map()
         mm.check_keys(("expr", "sigma", "gate"), required=("expr", "sigma"))
         gate = _positive(mm.req("gate"), "a gate") if "gate" in mm else 3.5
+        sigma = _positive(mm.req("sigma"), "a noise level")
+        if sigma * sigma < 1e-300:  # its variance would be 0: a singular innovation covariance
+            raise mm.req("sigma").error(f"{mm.path}.sigma: too small ({sigma:g})", value=sigma)
         out.append(Measurement(name, _expr(mm.req("expr"), f"measurement {name}"),
-                               _positive(mm.req("sigma"), "a noise level"), mm.loc, gate))
+                               sigma, mm.loc, gate))
     return out
 
 
@@ -715,11 +718,8 @@ def parse_spec(path: Path | str) -> TaskSpec:
         em = root.req("estimation").as_map()
         em.check_keys(("regain_after",))
         if "regain_after" in em:
-            regain = em.req("regain_after").as_scalar().as_int()
-            if regain < 0:
-                raise em.req("regain_after").error("estimation.regain_after: cycles >= 0 "
-                                                   "(0: a gated measurement stays gated)",
-                                                   value=regain)
+            # cycles (0: a gated measurement stays gated)
+            regain = em.req("regain_after").as_scalar().as_int_in(0, 1_000_000_000)
     nq = sum(len(r.joints or ()) for r in robots)
     if control.joint_weights is not None and len(control.joint_weights) != nq:
         raise root.req("control").as_map().req("joint_weights").error(

@@ -18,6 +18,9 @@ import yaml
 from itascc.errors import Location, SpecError
 
 MAX_NODES = 200_000
+# No quantity of a task (SI units: m, rad, s, N, gains, weights) comes near this; its square
+# and its products with another stay finite in double precision.
+MAX_NUMBER = 1e12
 MAX_DEPTH = 64
 _TRUE = {"true", "True", "TRUE", "yes", "Yes", "YES", "on", "On", "ON"}
 _FALSE = {"false", "False", "FALSE", "no", "No", "NO", "off", "Off", "OFF"}
@@ -111,8 +114,21 @@ class YScalar(YNode):
         except ValueError:
             raise self.error(f"{self.path}: expected a number, got {self.text!r}",
                              value=self.text) from None
-        if not math.isfinite(x):
-            raise self.error(f"{self.path}: number out of range: {self.text}", value=self.text)
+        return self.in_range(x)
+
+    def in_range(self, x: float) -> float:
+        """``x`` if finite and at most MAX_NUMBER in magnitude, else an error here."""
+        if not math.isfinite(x) or abs(x) > MAX_NUMBER:
+            raise self.error(f"{self.path}: number out of range: {self.text} (at most "
+                             f"{MAX_NUMBER:g} in magnitude)", value=self.text)
+        return x
+
+    def as_int_in(self, lo: int, hi: int) -> int:
+        """A whole number in [lo, hi]."""
+        x = self.as_int()
+        if not lo <= x <= hi:
+            raise self.error(f"{self.path}: expected a whole number from {lo} to {hi}, got "
+                             f"{self.text}", value=x)
         return x
 
     def as_int(self) -> int:
