@@ -388,6 +388,15 @@ HAND = {
                          "measurements:", SpecError, "from 1 to 1000000"),
     "regain_after_huge": (LT, "\nmeasurements:", "\nestimation: {regain_after: 1e10}\n"
                           "measurements:", SpecError, "from 0 to 1000000000"),
+    "tag_python_object": (LT, "task: laser_tracing", 'task: !!python/object/apply:os.system '
+                          '["echo pwned"]', SpecError, "YAML tag"),
+    "tag_python_name_key": (LT, "spot_x: x_s", "!!python/name:os.system spot_x: x_s", SpecError,
+                            "YAML tag"),
+    "tag_on_a_mapping": (LT, "robots:\n", "robots: !!python/object:collections.OrderedDict\n",
+                         SpecError, "YAML tag"),
+    "tag_custom": (LT, "task: laser_tracing", "task: !foo laser_tracing", SpecError, "YAML tag"),
+    "tag_binary": (LT, "task: laser_tracing", "task: !!binary bGFzZXI=", SpecError, "YAML tag"),
+    "root_null": (LT, LT, "null\n", SpecError, "the document: expected a mapping"),
 }
 
 

@@ -25,6 +25,9 @@ MAX_DEPTH = 64
 _TRUE = {"true", "True", "TRUE", "yes", "Yes", "YES", "on", "On", "ON"}
 _FALSE = {"false", "False", "FALSE", "no", "No", "NO", "off", "Off", "OFF"}
 _NULL = {"", "~", "null", "Null", "NULL"}
+# the tags of plain data (what the safe resolver gives untagged nodes)
+_TAGS = {f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "map", "seq",
+                                             "timestamp", "merge", "value")}
 
 
 class YNode:
@@ -36,12 +39,16 @@ class YNode:
         self.loc = loc
         self.path = path
 
+    @property
+    def where(self) -> str:
+        return self.path or "the document"
+
     def error(self, message: str, *, value: object = None, choices: Iterable[str] | None = None,
               cls: type[SpecError] = SpecError) -> SpecError:
         return cls(message, location=self.loc, value=value, choices=choices)
 
     def _expect(self, kind: str) -> SpecError:
-        return self.error(f"{self.path}: expected a {kind}, got a {self.kind}"
+        return self.error(f"{self.where}: expected a {kind}, got a {self.kind}"
                           + (f" ({self.text!r})" if isinstance(self, YScalar) else ""))
 
     # typed views; each raises where the node has the wrong kind
@@ -203,7 +210,7 @@ class YMap(YNode):
     def req(self, key: str) -> YNode:
         e = self.entries.get(key)
         if e is None:
-            raise self.error(f"{self.path}: missing required key '{key}'", value=key,
+            raise self.error(f"{self.where}: missing required key '{key}'", value=key,
                              choices=self.keys() or None)
         return e[1]
 
@@ -211,7 +218,7 @@ class YMap(YNode):
         allowed = tuple(allowed)
         for k, (knode, _) in self.entries.items():
             if k not in allowed:
-                raise knode.error(f"{self.path}: unknown key '{k}'", value=k, choices=allowed)
+                raise knode.error(f"{self.where}: unknown key '{k}'", value=k, choices=allowed)
         for k in required:
             self.req(k)
 
@@ -233,6 +240,10 @@ class _Converter:
                             "(aliases nested too deeply?)", location=loc)
         if depth > MAX_DEPTH:
             raise SpecError(f"{path}: nesting deeper than {MAX_DEPTH} levels", location=loc)
+        if node.tag not in _TAGS:  # !!python/object, !!binary, !custom: not plain data
+            raise SpecError(f"{path or 'the document'}: YAML tag '{node.tag}' is not supported "
+                            "(a task file is plain mappings, lists and scalars)", location=loc,
+                            value=node.tag)
         if isinstance(node, yaml.ScalarNode):
             plain = node.style is None
             text_loc = loc
