@@ -43,12 +43,19 @@ def _c_ident(value: str) -> str:
     return value
 
 
+def _c_comment(value: str) -> str:
+    """Jinja filter: text for inside a C comment (a file name may hold a newline, '*' or
+    bytes that are not UTF-8)."""
+    return re.sub(r"[^A-Za-z0-9._+-]", "?", str(value))
+
+
 def _env() -> jinja2.Environment:
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("itascc", "templates"),
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
         keep_trailing_newline=True, autoescape=False)
     env.filters["c_ident"] = _c_ident
+    env.filters["c_comment"] = _c_comment
     return env
 
 
@@ -61,7 +68,7 @@ def spec_hash(spec: TaskSpec) -> str:
     """sha256 over the spec file and the robot files it names (by file name and content)."""
     h = hashlib.sha256()
     for src in spec.sources:
-        h.update(src.name.encode() + b"\0" + src.read_bytes() + b"\0")
+        h.update(os.fsencode(src.name) + b"\0" + src.read_bytes() + b"\0")  # any bytes
     return h.hexdigest()
 
 
