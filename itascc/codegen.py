@@ -29,6 +29,7 @@ from itascc.errors import CodegenError
 from itascc.lower import GN_ACCEPT, GN_FLOOR, GN_MAX_ITER, GN_TOL, LoweredTask
 from itascc.qpgen import emit_level, levels
 from itascc.spec.schema import Constraint, Profile, TaskSpec
+from itascc.spec.yamlsrc import MAX_NUMBER
 
 MANIFEST_FORMAT = 1
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
@@ -223,7 +224,7 @@ def emit(lowered: LoweredTask) -> Emitted:
         module_c = _env().get_template("module.c.j2").render(
             version=__version__, spec_name=m.spec.file.name, task=task, dims=m.dims, work=work,
             gn_tol=repr(GN_TOL), gn_floor=repr(GN_FLOOR), gn_accept=repr(GN_ACCEPT),
-            gn_max_iter=GN_MAX_ITER, spec_hash=shash,
+            gn_max_iter=GN_MAX_ITER, spec_hash=shash, max_input=repr(MAX_NUMBER),
             loop_names=[lp.name for lp in m.loops], loop_rows=loop_rows,
             chi_f_nominal=[repr(_r(v)) for v in lowered.chi_f_nominal],
             p0=[repr(_r(v)) for v in m.p0], n_levels=max(len(lidx), 1), tab_max=tab_max,

@@ -12,11 +12,13 @@ ones above (pinv) or as a QP that keeps the levels above (qp). See ``templates/c
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from itascc.errors import InputError
+from itascc.spec.yamlsrc import MAX_NUMBER
 
 SOLVERS = {"pinv": 0, "qp": 1}
 _KIND = {"equal": 1, "rate": 2, "inequality": 3}
@@ -26,6 +28,30 @@ OSQP_STATUS = {0: "not run", 1: "solved", 2: "solved inaccurate", 3: "primal inf
                4: "primal infeasible inaccurate", 5: "dual infeasible",
                6: "dual infeasible inaccurate", 7: "max iterations", 8: "time limit",
                9: "non convex", 10: "interrupted", 11: "unsolved"}
+
+
+def _number(what: str, value: Any, lo: float = 0.0, *, lo_open: bool = False,
+            hi: float = MAX_NUMBER) -> float:
+    """``value`` as a float in [lo, hi] (or (lo, hi]), else an InputError naming ``what``."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not (math.isfinite(x) and (x > lo if lo_open else x >= lo) and x <= hi):
+        raise InputError(f"{what}: expected a finite number {'>' if lo_open else '>='} {lo:g} "
+                         f"and at most {hi:g}, got {value!r}", value=value)
+    return x
+
+
+def _array(what: str, value: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """``value`` as a float array (of ``shape``, broadcasting a number), else an InputError."""
+    try:
+        a = np.asarray(value, dtype=float)
+        return a if shape is None else np.broadcast_to(a, shape).copy()
+    except (TypeError, ValueError):
+        got = np.shape(value) if isinstance(value, (list, tuple, np.ndarray)) else type(value)
+        raise InputError(f"{what}: expected {'numbers' if shape is None else f'shape {shape}'}"
+                         f", got {got}", value=value) from None
 
 
 class Controller:
@@ -100,16 +126,17 @@ class Controller:
     # -------------------------------------------------------------- configuration
 
     def _put_profile(self, i: int, prof: dict[str, Any]) -> None:
-        kind = prof["kind"]
+        kind = prof.get("kind") if isinstance(prof, dict) else None
         if kind not in _PROFILE:
             raise InputError(f"unknown profile {kind!r}", value=kind, choices=list(_PROFILE))
-        params = np.asarray(prof.get("params", [0.0] * 4), dtype=float)
-        if params.shape != (4,) or not np.all(np.isfinite(params)):
-            raise InputError("profile params: 4 finite numbers")
+        params = _array("profile params", prof.get("params", [0.0] * 4))
+        if params.shape != (4,) or not np.all(np.abs(params) <= MAX_NUMBER):
+            raise InputError(f"profile params: 4 finite numbers at most {MAX_NUMBER:g} in "
+                             "magnitude")
         if kind == "table":
-            pts = np.asarray(prof["table"], dtype=float)
+            pts = _array("profile table", prof.get("table", []))
             if (pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2
-                    or np.any(np.diff(pts[:, 0]) <= 0) or not np.all(np.isfinite(pts))):
+                    or np.any(np.diff(pts[:, 0]) <= 0) or not np.all(np.abs(pts) <= MAX_NUMBER)):
                 raise InputError("a table is [[t, value], ...] with increasing t, 2 points or more")
             used = sum(len(v) for r, v in self._tables.items() if r != i)
             if used + len(pts) > self._capacity:
@@ -138,42 +165,44 @@ class Controller:
     def rows(self, name: str) -> list[int]:
         """Rows of an output name, of ``q`` (every joint row), of ``q.ROBOT`` (that robot's
         joint rows) or of a level ("level:2")."""
+        if not isinstance(name, str):
+            raise InputError(f"expected an output name (a str), got {name!r}", value=name)
         if name == "q" or (name.startswith("q.") and name not in self._cons):
             rows = [i for i, n in enumerate(self.y_names) if n.startswith(name + ".")]
             if rows:
                 return rows
-        if name.startswith("level:"):
-            lv = int(name.split(":", 1)[1])
-            return [c["row"] for c in self._cons.values() if c["level"] == lv]
+        if name.startswith("level:") and name[6:].isdigit():
+            rows = [c["row"] for c in self._cons.values() if c["level"] == int(name[6:])]
+            if rows:
+                return rows
         if name in self._cons:
             return [self._cons[name]["row"]]
         raise InputError(f"no constrained output named {name!r}", value=name,
                          choices=[*self._cons, "q", "q.ROBOT", "level:N"])
 
-    def _update(self, key: str, name: str, value: float) -> None:
-        if not np.isfinite(value) or value < 0:
-            raise InputError(f"{key} of {name}: expected a finite number >= 0, got {value!r}",
-                             value=value)
+    def _update(self, key: str, name: str, value: Any) -> None:
+        value = _number(f"{key} of {name}", value)
         for i in self.rows(name):
             self._a[key][i] = value
         self._impl._set(key, self._a[key])
 
     def set_weight(self, name: str, w: float) -> None:
         """Constraint weight (0 switches the constraint off, as the paper's experiment 2)."""
-        self._update("weight", name, float(w))
+        self._update("weight", name, w)
 
     def set_gain(self, name: str, k: float) -> None:
         """Feedback gain K_p (1/s) of a constraint."""
-        self._update("gain", name, float(k))
+        self._update("gain", name, k)
 
     def set_max_rate(self, name: str, rate: float) -> None:
         """Bound on a constraint's feedback term |K (y_d - y)| (0: unbounded)."""
-        self._update("max_rate", name, float(rate))
+        self._update("max_rate", name, rate)
 
     def set_target(self, name: str, value: float | dict[str, Any]) -> None:
         """Desired value: a number, or a profile {"kind": "ramp"|"sine"|"table", ...}."""
-        prof = value if isinstance(value, dict) else {"kind": "constant",
-                                                      "params": [float(value), 0, 0, 0]}
+        prof = value if isinstance(value, dict) else {
+            "kind": "constant", "params": [_number(f"target of {name}", value, -MAX_NUMBER), 0, 0,
+                                           0]}
         rows = self.rows(name)
         if any(self._a["kind"][i] == _KIND["inequality"] for i in rows):
             raise InputError(f"{name} is an inequality: use set_bounds")
@@ -184,57 +213,79 @@ class Controller:
             self._impl._set(k, self._a[k])
 
     def set_bounds(self, name: str, lower: float | None = None, upper: float | None = None) -> None:
+        lo = -np.inf if lower is None else _number(f"lower of {name}", lower, -MAX_NUMBER)
+        hi = np.inf if upper is None else _number(f"upper of {name}", upper, -MAX_NUMBER)
+        if lo > hi:
+            raise InputError(f"bounds of {name}: lower {lo:g} is above upper {hi:g}")
         for i in self.rows(name):
             if self._a["kind"][i] != _KIND["inequality"]:
                 raise InputError(f"{name} is not an inequality constraint")
-            self._a["lower"][i] = -np.inf if lower is None else float(lower)
-            self._a["upper"][i] = np.inf if upper is None else float(upper)
+            self._a["lower"][i], self._a["upper"][i] = lo, hi
         self._impl._set("lower", self._a["lower"])
         self._impl._set("upper", self._a["upper"])
 
     def set_damping(self, lam_max: float | None = None,
                     sigma_threshold: float | None = None) -> None:
         if lam_max is not None:
-            self._scalars[0] = float(lam_max)
+            self._scalars[0] = _number("damping lam_max", lam_max)
         if sigma_threshold is not None:
-            self._scalars[1] = float(sigma_threshold)
+            self._scalars[1] = _number("damping sigma_threshold", sigma_threshold)
         self._impl._set("scalars", self._scalars)
 
     def set_joint_limits(self, lower: Any = None, upper: Any = None,
                          velocity: Any = None) -> None:
-        for arr, key, attr in ((lower, "q_lo", "q_lower"), (upper, "q_hi", "q_upper"),
-                               (velocity, "v_max", "v_max")):
-            if arr is not None:
-                v = np.broadcast_to(np.asarray(arr, dtype=float), (self.task.dims["n_q"],)).copy()
-                setattr(self, attr, v)
-                self._impl._set(key, v)
+        """Joint position limits (rad or m; +-inf: none) and velocity limits (> 0; inf: none),
+        one number for every joint or one a joint."""
+        n = (self.task.dims["n_q"],)
+        lo = self.q_lower if lower is None else _array("joint limits lower", lower, n)
+        hi = self.q_upper if upper is None else _array("joint limits upper", upper, n)
+        v = self.v_max if velocity is None else _array("joint limits velocity", velocity, n)
+        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+            raise InputError("joint limits: lower and upper must be numbers with lower <= upper")
+        if not np.all(v > 0):  # 0 or less would mean "no limit" to the C: never silently
+            raise InputError(f"joint limits velocity: expected numbers > 0 (inf: no limit), got "
+                             f"{v.tolist()}")
+        for arr, key, attr in ((lo, "q_lo", "q_lower"), (hi, "q_hi", "q_upper"),
+                               (v, "v_max", "v_max")):
+            setattr(self, attr, arr)
+            self._impl._set(key, arr)
 
     def set_joint_weights(self, w: Any) -> None:
-        w = np.asarray(w, dtype=float)
-        if w.shape != (self.task.dims["n_q"],) or np.any(w <= 0) or not np.all(np.isfinite(w)):
-            raise InputError(f"joint weights: expected {self.task.dims['n_q']} positive numbers")
+        w = _array("joint weights", w)
+        if w.shape != (self.task.dims["n_q"],) or not np.all((w >= 1 / MAX_NUMBER)
+                                                             & (w <= MAX_NUMBER)):
+            raise InputError(f"joint weights: expected {self.task.dims['n_q']} positive numbers "
+                             f"from {1 / MAX_NUMBER:g} to {MAX_NUMBER:g}")
         self.joint_weights = w
         self._impl._set("wq", w)
 
     def set_uncertainty(self, chi_u: Any, chi_u_dot: Any = None) -> None:
         """chi_u and its rate as used by the control law (the prior until the estimator)."""
-        self._impl._set("chi_u", np.asarray(chi_u, dtype=float))
-        if chi_u_dot is not None:
-            self._impl._set("chi_u_dot", np.asarray(chi_u_dot, dtype=float))
+        u = _array("chi_u", chi_u)
+        ud = None if chi_u_dot is None else _array("chi_u_dot", chi_u_dot)
+        if ud is not None:  # both checked before either is set
+            bad = np.flatnonzero(~(np.abs(ud) <= MAX_NUMBER))
+            if bad.size:
+                raise InputError(f"chi_u_dot[{bad[0]}] is out of range (finite, at most "
+                                 f"{MAX_NUMBER:g} in magnitude)", value=ud[bad[0]])
+        self._impl._set("chi_u", u)
+        if ud is not None:
+            self._impl._set("chi_u_dot", ud)
 
     def set_frame_state(self, p: Any) -> None:
         """Parameters of the velocity-level feature frames (the contour state); reset()
         restores the spec's start, so call this after it."""
-        self._impl._set("p", np.asarray(p, dtype=float))
+        self._impl._set("p", _array("p", p))
 
     def set_measurement_sigma(self, name: str, sigma: float) -> None:
         """Noise level of one measurement from now on (an external estimator such as the
         people tracker gives its own covariance each cycle)."""
         if name not in self.z_names:
             raise InputError(f"no measurement named {name!r}", value=name, choices=self.z_names)
-        if not (np.isfinite(sigma) and sigma > 0):
-            raise InputError(f"sigma of {name}: expected a number > 0, got {sigma!r}")
-        self.z_sigma[self.z_names.index(name)] = float(sigma)
+        sigma = _number(f"sigma of {name}", sigma, lo_open=True)
+        if sigma * sigma == 0.0:
+            raise InputError(f"sigma of {name}: too small ({sigma:g}): its variance is 0")
+        self.z_sigma[self.z_names.index(name)] = sigma
         self._impl._set("z_sigma", self.z_sigma)
 
     def set_estimation(self, enabled: bool) -> None:

@@ -462,9 +462,9 @@ def test_step_input_errors(tasks):
     q = t.q_nominal
     with pytest.raises(itascc.InputError, match=r"q: expected shape \(12,\)"):
         ctrl.step(q[:5], np.full(6, np.nan), 0.0)
-    with pytest.raises(itascc.InputError, match="z: expected 6 measurements"):
+    with pytest.raises(itascc.InputError, match=r"z: expected shape \(6,\), got \(5,\)"):
         ctrl.step(q, np.zeros(5), 0.0)
-    with pytest.raises(itascc.InputError, match="z\\[2\\] is infinite"):
+    with pytest.raises(itascc.InputError, match=r"z\[2\] is not finite \(inf\): use NaN"):
         ctrl.step(q, np.array([0, 0, np.inf, 0, 0, 0.0]), 0.0)
     with pytest.raises(itascc.InputError, match="t is not finite"):
         ctrl.step(q, np.full(6, np.nan), np.nan)

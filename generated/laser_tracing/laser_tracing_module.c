@@ -63,50 +63,72 @@ typedef struct {
 
 /* ------------------------------------------------------------------ input checking */
 
-/* Copy a length-n float vector into dst. Accepts any 1-D array-like that converts safely to
- * float64 (any strides); raises InputError naming the argument for anything else. */
-static int read_vec(PyObject* obj, double* dst, npy_intp n, const char* name) {
-    PyArrayObject* arr;
-    if (PyArray_Check(obj) && PyArray_TYPE((PyArrayObject*)obj) == NPY_DOUBLE
-        && PyArray_ISNOTSWAPPED((PyArrayObject*)obj) && PyArray_ISALIGNED((PyArrayObject*)obj)) {
-        arr = (PyArrayObject*)obj;
-        Py_INCREF(arr);
-    } else {
-        arr = (PyArrayObject*)PyArray_FROMANY(obj, NPY_DOUBLE, 0, 0, NPY_ARRAY_ALIGNED);
-        if (arr == NULL) {
-            PyErr_Clear();
-            PyErr_Format(InputError, "%s: expected %zd numbers as a float array, got %.100s",
-                         name, (Py_ssize_t)n, Py_TYPE(obj)->tp_name);
-            return -1;
-        }
-    }
-    if (PyArray_NDIM(arr) == 0) {
-        PyErr_Format(InputError, "%s: expected %zd numbers as a float array, got %.100s",
-                     name, (Py_ssize_t)n, Py_TYPE(obj)->tp_name);
-        Py_DECREF(arr);
-        return -1;
-    }
-    if (PyArray_NDIM(arr) != 1 || PyArray_DIM(arr, 0) != n) {
-        PyObject* shape = PyObject_GetAttrString((PyObject*)arr, "shape");
-        PyErr_Format(InputError, "%s: expected shape (%zd,), got %R", name, (Py_ssize_t)n,
+/* Inputs beyond this magnitude are refused: no joint angle, measurement or time comes near
+ * it, and products and squares of such numbers stay finite (the spec's bound too). */
+#define MAX_INPUT 1000000000000.0
+#define MAX_INPUT_TEXT "1e+12"
+enum { FINITE = 0, NAN_ABSENT = 1 };
+
+/* A bad argument: "expected 12 numbers as a float array, got numpy.ndarray of dtype
+ * complex128" when it does not convert to floats (or is one number), "expected shape (12,),
+ * got (1, 12)" when it converts with the wrong shape. */
+static int bad_vec(PyObject* obj, PyArrayObject* converted, npy_intp n, const char* name) {
+    if (converted != NULL && PyArray_NDIM(converted) > 0) {
+        PyObject* shape = PyObject_GetAttrString((PyObject*)converted, "shape");
+        PyErr_Format(InputError, "%s: expected shape (%zd,), got %S", name, (Py_ssize_t)n,
                      shape ? shape : Py_None);
         Py_XDECREF(shape);
+    } else if (PyArray_Check(obj)) {
+        PyErr_Format(InputError, "%s: expected %zd numbers as a float array, got %.100s of "
+                     "dtype %S", name, (Py_ssize_t)n, Py_TYPE(obj)->tp_name,
+                     (PyObject*)PyArray_DESCR((PyArrayObject*)obj));
+    } else {
+        PyErr_Format(InputError, "%s: expected %zd numbers as a float array, got %.100s", name,
+                     (Py_ssize_t)n, Py_TYPE(obj)->tp_name);
+    }
+    return -1;
+}
+
+/* Copy a length-n float vector into dst. Accepts any 1-D array-like that converts safely to
+ * float64 (any strides, byte order, alignment); raises InputError naming the argument, the
+ * expected shape and what it got for anything else, for an infinite value, a NaN (unless
+ * nan == NAN_ABSENT: z marks an absent measurement by NaN) or a magnitude above MAX_INPUT.
+ * dst is written only when every entry is valid. */
+static int read_vec(PyObject* obj, double* dst, npy_intp n, const char* name, int nan) {
+    PyArrayObject* arr = (PyArrayObject*)PyArray_FROMANY(obj, NPY_DOUBLE, 0, 0, NPY_ARRAY_ALIGNED);
+    if (arr == NULL) {
+        PyErr_Clear();
+        return bad_vec(obj, NULL, n, name);
+    }
+    if (PyArray_NDIM(arr) != 1 || PyArray_DIM(arr, 0) != n) {
+        bad_vec(obj, arr, n, name);
         Py_DECREF(arr);
         return -1;
     }
     const char* data = (const char*)PyArray_DATA(arr);
     npy_intp stride = PyArray_STRIDE(arr, 0);
-    for (npy_intp i = 0; i < n; ++i) {
-        double v;
-        memcpy(&v, data + i * stride, sizeof(double));
-        if (!isfinite(v)) {
-            PyErr_Format(InputError, "%s[%zd] is not finite (%s)", name, (Py_ssize_t)i,
-                         isnan(v) ? "nan" : (v > 0 ? "inf" : "-inf"));
-            Py_DECREF(arr);
-            return -1;
+    for (int pass = 0; pass < 2; ++pass)
+        for (npy_intp i = 0; i < n; ++i) {
+            double v;
+            memcpy(&v, data + i * stride, sizeof(double));
+            if (pass == 1) { dst[i] = v; continue; }
+            if (isnan(v) && nan == NAN_ABSENT) continue;
+            if (!isfinite(v)) {
+                PyErr_Format(InputError, "%s[%zd] is not finite (%s)%s", name, (Py_ssize_t)i,
+                             isnan(v) ? "nan" : (v > 0 ? "inf" : "-inf"),
+                             nan == NAN_ABSENT ? ": use NaN for an absent measurement" : "");
+                Py_DECREF(arr);
+                return -1;
+            }
+            if (fabs(v) > MAX_INPUT) {
+                char num[32];
+                snprintf(num, sizeof num, "%.6g", v);
+                PyErr_Format(InputError, "%s[%zd] = %s is out of range (at most "
+                             MAX_INPUT_TEXT " in magnitude)", name, (Py_ssize_t)i, num);
+                Py_DECREF(arr);
+                return -1;
+            }
         }
-        dst[i] = v;
-    }
     Py_DECREF(arr);
     return 0;
 }
@@ -207,8 +229,8 @@ static int close_loops(Model* s) {
 /* Read (q, chi_u) into the object and close the loops. */
 static int prepare(Model* s, PyObject* const* args, Py_ssize_t nargs, const char* fn) {
     if (check_nargs(nargs, 2, fn, "(q, chi_u)") < 0) return -1;
-    if (read_vec(args[0], s->q, NQ, "q") < 0) return -1;
-    if (read_vec(args[1], s->chi_u, NU, "chi_u") < 0) return -1;
+    if (read_vec(args[0], s->q, NQ, "q", FINITE) < 0) return -1;
+    if (read_vec(args[1], s->chi_u, NU, "chi_u", FINITE) < 0) return -1;
     return close_loops(s);
 }
 
@@ -317,7 +339,7 @@ static int Task_set_chi_f(TaskObject* self, PyObject* v, void* c) {
     (void)c;
     if (v == NULL) { PyErr_SetString(PyExc_AttributeError, "chi_f cannot be deleted"); return -1; }
     double tmp[NF + 1];
-    if (read_vec(v, tmp, NF, "chi_f") < 0) return -1;
+    if (read_vec(v, tmp, NF, "chi_f", FINITE) < 0) return -1;
     memcpy(s->chi_f, tmp, sizeof(double) * NF);
     s->solved = 0;
     return 0;
@@ -328,7 +350,7 @@ static int Task_set_p(TaskObject* self, PyObject* v, void* c) {
     (void)c;
     if (v == NULL) { PyErr_SetString(PyExc_AttributeError, "p cannot be deleted"); return -1; }
     double tmp[NP + 1];
-    if (read_vec(v, tmp, NP, "p") < 0) return -1;
+    if (read_vec(v, tmp, NP, "p", FINITE) < 0) return -1;
     memcpy(s->p, tmp, sizeof(double) * NP);
     s->solved = 0;
     return 0;
@@ -1201,28 +1223,10 @@ static int controller_cycle(ControllerObject* c, double t) {
 
 static PyObject* Controller_step(ControllerObject* c, PyObject* const* args, Py_ssize_t nargs) {
     if (check_nargs(nargs, 3, "step", "(q, z, t)") < 0) return NULL;
-    if (read_vec(args[0], c->m.q, NQ, "q") < 0) return NULL;
-    /* z: NaN marks a measurement absent this cycle (no row in the correction) */
-    double z[NZ + 1];
-    if (NZ > 0 || args[1] != Py_None) {
-        PyArrayObject* za = (PyArrayObject*)PyArray_FROMANY(args[1], NPY_DOUBLE, 1, 1, NPY_ARRAY_ALIGNED);
-        if (za == NULL || PyArray_DIM(za, 0) != NZ) {
-            Py_XDECREF(za);
-            PyErr_Clear();
-            PyErr_Format(InputError, "z: expected %d measurements (NaN where absent)", NZ);
-            return NULL;
-        }
-        for (int i = 0; i < NZ; ++i) {
-            double v = *(double*)((char*)PyArray_DATA(za) + i * PyArray_STRIDE(za, 0));
-            if (isinf(v)) {
-                Py_DECREF(za);
-                PyErr_Format(InputError, "z[%d] is infinite (use NaN for an absent measurement)", i);
-                return NULL;
-            }
-            z[i] = v;
-        }
-        Py_DECREF(za);
-    }
+    double q[NQ + 1], z[NZ + 1];  /* z: NaN marks a measurement absent this cycle */
+    if (read_vec(args[0], q, NQ, "q", FINITE) < 0) return NULL;
+    if ((NZ > 0 || args[1] != Py_None) && read_vec(args[1], z, NZ, "z", NAN_ABSENT) < 0)
+        return NULL;
     double t = PyFloat_AsDouble(args[2]);
     if (t == -1.0 && PyErr_Occurred()) {
         PyErr_Clear();
@@ -1230,6 +1234,11 @@ static PyObject* Controller_step(ControllerObject* c, PyObject* const* args, Py_
         return NULL;
     }
     if (!isfinite(t)) { PyErr_SetString(InputError, "t is not finite"); return NULL; }
+    if (fabs(t) > MAX_INPUT) {
+        PyErr_SetString(InputError, "t is out of range (at most " MAX_INPUT_TEXT " s in magnitude)");
+        return NULL;
+    }
+    memcpy(c->m.q, q, sizeof(double) * NQ);
     predict_features(c);
     if (estimate_cycle(c, z, t) < 0 || controller_cycle(c, t) < 0) {
         if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);  /* last solution */
@@ -1246,7 +1255,7 @@ static PyObject* Controller_step(ControllerObject* c, PyObject* const* args, Py_
 static PyObject* Controller_reset(ControllerObject* c, PyObject* const* args, Py_ssize_t nargs) {
     if (check_nargs(nargs, 1, "reset", "(q0)") < 0) return NULL;
     double q0[NQ + 1];
-    if (read_vec(args[0], q0, NQ, "q0") < 0) return NULL;
+    if (read_vec(args[0], q0, NQ, "q0", FINITE) < 0) return NULL;
     model_reset(&c->m);
     memcpy(c->m.q, q0, sizeof(double) * NQ);
     for (int i = 0; i < NY; ++i) c->active[i] = 0;
@@ -1301,9 +1310,16 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
             return PyErr_Format(InputError, "%s: expected %s%d values, got %zd", key,
                                 exact ? "" : "at most ", dbl[k].n, len);
         }
+        /* bounds may be infinite (no bound); everything else finite and in range */
+        int bound = dbl[k].dst == c->lower || dbl[k].dst == c->upper || dbl[k].dst == c->q_lo
+                    || dbl[k].dst == c->q_hi || dbl[k].dst == c->v_max;
         for (Py_ssize_t i = 0; i < len; ++i) {
             double v = ((double*)PyArray_DATA(a))[i];
-            if (isnan(v)) { Py_DECREF(a); return PyErr_Format(InputError, "%s[%zd] is NaN", key, i); }
+            if (isnan(v) || (!bound && !(fabs(v) <= MAX_INPUT))) {
+                Py_DECREF(a);
+                return PyErr_Format(InputError, "%s[%zd] is %s", key, i, isnan(v) ? "NaN"
+                                    : "out of range (finite, at most " MAX_INPUT_TEXT " in magnitude)");
+            }
         }
         memcpy(dbl[k].dst, PyArray_DATA(a), sizeof(double) * len);
         Py_DECREF(a);
@@ -1331,8 +1347,8 @@ static PyObject* Controller_set(ControllerObject* c, PyObject* const* args, Py_s
         /* lam_max, eps_sigma, limit_gain, qp_reg, safe_last, estimation on, trail spacing,
          * cycles after which a gated measurement is taken again */
         double v[8];
-        if (read_vec(args[1], v, 8, "scalars") < 0) return NULL;
-        c->est.regain = (int)v[7];
+        if (read_vec(args[1], v, 8, "scalars", FINITE) < 0) return NULL;
+        c->est.regain = v[7] < 0.0 ? 0 : v[7] > 1e9 ? 1000000000 : (int)v[7];
         c->lam_max = v[0]; c->eps_sigma = v[1]; c->limit_gain = v[2]; c->qp_reg = v[3];
         c->safe_last = v[4] != 0.0;
         int on = v[5] != 0.0;
