@@ -348,6 +348,27 @@ def test_private_set_refuses_bad_keys_and_values(pinv):
 # ------------------------------------------------------------------ the estimator
 
 
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_an_outlier_taken_after_gating_is_undone_not_fatal(tasks, solver):
+    """The people tracker reports 1e6 m for 40 cycles: gated, then (regain_after) taken,
+    which moves the person where the loops cannot close. The correction is undone (counted
+    in estimate()["undone"]), the command stays finite, and good measurements are used
+    again at once (before: the safe command for ever)."""
+    t = tasks[CF]
+    c = t.controller(solver)
+    z = Z_ABSENT.copy()
+    for k in range(40):
+        z[3] = 1e6
+        qd = c.step(t.q_nominal, z, 0.002 * k)
+        assert np.all(np.isfinite(qd))
+    assert c.estimate()["undone"] > 0
+    for k in range(40, 80):
+        z[3] = -3.6
+        qd = c.step(t.q_nominal, z, 0.002 * k)
+    assert c.diagnostics()["status_text"] == "ok"
+    assert c.estimate()["chi_u"][t.index("chi_u", "x_p")] == pytest.approx(-3.6, abs=1e-3)
+
+
 def test_time_going_backwards_keeps_a_finite_state(tasks, ctrl):
     t = tasks[CF]
     z = t.measurements(t.q_nominal, t.chi_u0)

@@ -661,6 +661,7 @@ typedef struct {
     /* the last correction */
     double zhat[NZ + 1], H[NZ * NU + 1], innov[NZ + 1], S[NZ * NZ + 1], nis;
     int used[NZ + 1], n_used, resets;
+    int undone;             /* corrections undone: the loops did not close after them */
     /* contour trails: (arc length, x, y, angle) in the plane of o1 */
     double s_total[NCONT + 1];
     double trail[4 * TRAIL_MAX + 4];
@@ -1207,11 +1208,29 @@ static int estimate_cycle(ControllerObject* c, const double* z, double t) {
     if (contour_following_z(s->arg, s->res, s->iw, s->w, 0) != 0) goto fail;
     s->res[0] = e->H;
     if (contour_following_Hu(s->arg, s->res, s->iw, s->w, 0) != 0) goto fail;
+    double u_pred[NU + 1], xv_pred[NU + 1], P_pred[NX * NX + 1];
+    memcpy(u_pred, c->chi_u, sizeof(double) * NU);
+    memcpy(xv_pred, e->xv, sizeof(double) * NU);
+    memcpy(P_pred, e->P, sizeof(double) * NX * NX);
     if (est_correct(e, c->chi_u, z, t) < 0) e->n_used = -1;  /* S singular: prediction only */
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    if (close_loops(s) < 0) {
+        /* the correction took chi_u where the loops do not close (an outlier taken again after
+         * a run of gated cycles): undo it and keep the prediction, or the controller would
+         * stay on the safe command with every later measurement unused */
+        PyErr_Clear();
+        memcpy(c->chi_u, u_pred, sizeof(double) * NU);
+        memcpy(e->xv, xv_pred, sizeof(double) * NU);
+        memcpy(e->P, P_pred, sizeof(double) * NX * NX);
+        for (int i = 0; i < NZ; ++i)
+            if (e->used[i] == 1) { e->used[i] = 2; e->gated_run[i] = 1; }
+        e->n_used = 0;
+        e->undone++;
+        memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+        if (close_loops(s) < 0) return -1;
+    }
     for (int i = 0; i < NU; ++i)
         if (VEL_INDEX[i] >= 0) c->chi_u_dot[i] = e->xv[i];
-    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
-    if (close_loops(s) < 0) return -1;
     absorb_contours(c);
     return 0;
 fail:
@@ -1301,6 +1320,7 @@ static PyObject* Controller_reset(ControllerObject* c, PyObject* const* args, Py
     c->est.have_t = 0;
     c->est.n_used = 0;
     c->est.resets = 0;
+    c->est.undone = 0;
     c->est.nis = 0.0;
     c->est.trail_n = 0;
     for (int k = 0; k < NCONT + 1; ++k) c->est.s_total[k] = 0.0;
@@ -1465,6 +1485,7 @@ static PyObject* Controller_raw_estimate(ControllerObject* c, PyObject* Py_UNUSE
         {"z_hat", get_vec(e->zhat, NZ)}, {"H_u", NULL}, {"innovation", get_vec(e->innov, NZ)},
         {"S", S}, {"nis", PyFloat_FromDouble(e->nis)}, {"used", ivec(e->used, NZ)},
         {"n_used", PyLong_FromLong(e->n_used)}, {"resets", PyLong_FromLong(e->resets)},
+        {"undone", PyLong_FromLong(e->undone)},
         {"s_total", get_vec(e->s_total, NCONT)},
         {"p", get_vec(c->m.p, NP)}, {"enabled", PyBool_FromLong(e->enabled)},
     };
