@@ -7,6 +7,7 @@ grows faster than the code). OSQP and other C added by later stages go through t
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import logging
 import os
@@ -27,6 +28,21 @@ BUILD_DIR = "build"
 EXTRA_FLAGS = ("-std=c11", "-fPIC", "-shared", "-fno-strict-aliasing", "-fvisibility=hidden",
                "-Wall", "-Wno-unused-variable", "-Wno-unused-function",
                "-Wno-unused-but-set-variable")
+
+
+SANITIZERS = ("address", "undefined", "address,undefined")
+
+
+def _flags() -> tuple[str, ...]:
+    """The compiler flags; ``ITASCC_SANITIZE=address`` (or undefined, address,undefined) adds
+    a sanitizer, and being part of the build key, a separate build (``make asan``)."""
+    san = os.environ.get("ITASCC_SANITIZE", "")
+    if not san:
+        return EXTRA_FLAGS
+    if san not in SANITIZERS:
+        raise BuildError(f"ITASCC_SANITIZE={san!r}: expected one of {', '.join(SANITIZERS)}",
+                         value=san, choices=SANITIZERS)
+    return (*EXTRA_FLAGS, f"-fsanitize={san}", "-fno-omit-frame-pointer", "-g")
 
 
 def _compiler() -> str:
@@ -56,7 +72,7 @@ def build_key(src_dir: Path, module: str, opt: str, extra: tuple[str, ...] = ())
     for name in sorted(os.listdir(src_dir)):
         if name.endswith((".c", ".h")):
             h.update(name.encode() + b"\0" + (src_dir / name).read_bytes())
-    for part in (module, opt, *extra, *EXTRA_FLAGS, _compiler_id(cc), ext_suffix(),
+    for part in (module, opt, *extra, *_flags(), _compiler_id(cc), ext_suffix(),
                  np.__version__):
         h.update(part.encode() + b"\0")
     return h.hexdigest()[:16]
@@ -104,13 +120,23 @@ def build_extension(src_dir: Path, module: str, opt: str, *,
     target = target_dir / f"{module}-{key}{ext_suffix()}"
     if target.exists():
         return target
+    target_dir.mkdir(parents=True, exist_ok=True)
+    with open(target_dir / f".{module}.lock", "w") as lock:  # one build at a time per folder
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if target.exists():  # built by another process while this one waited
+            return target
+        return _build(src_dir, module, opt, extra_flags, extra_sources, target)
+
+
+def _build(src_dir: Path, module: str, opt: str, extra_flags: tuple[str, ...],
+           extra_sources: list[Path], target: Path) -> Path:
+    target_dir = target.parent
     cc = _compiler()
     sources = sorted(str(p) for p in src_dir.glob("*.c")) + [str(p) for p in extra_sources]
     includes = [sysconfig.get_paths()["include"], np.get_include(), str(src_dir)]
-    target_dir.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{module}-", suffix=ext_suffix(), dir=target_dir)
     os.close(fd)
-    cmd = [cc, opt, *EXTRA_FLAGS, *extra_flags, *(f"-I{i}" for i in includes), *sources,
+    cmd = [cc, opt, *_flags(), *extra_flags, *(f"-I{i}" for i in includes), *sources,
            "-o", tmp, "-lm"]
     log.info("building %s (%s)", target.name, opt)
     t0 = time.perf_counter()

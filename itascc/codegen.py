@@ -81,11 +81,16 @@ class Emitted:
 
     @property
     def source_hash(self) -> str:
-        h = hashlib.sha256()
-        for name in sorted(self.files):
-            if name.endswith((".c", ".h")):
-                h.update(name.encode() + b"\0" + self.files[name] + b"\0")
-        return h.hexdigest()
+        return source_hash_of(self.files)
+
+
+def source_hash_of(files: dict[str, bytes]) -> str:
+    """sha256 over the C sources and headers among ``files`` (name -> content)."""
+    h = hashlib.sha256()
+    for name in sorted(files):
+        if name.endswith((".c", ".h")):
+            h.update(name.encode() + b"\0" + files[name] + b"\0")
+    return h.hexdigest()
 
 
 def level_index(spec: TaskSpec) -> dict[int, int]:
