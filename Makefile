@@ -6,7 +6,7 @@ SPECS  := task_specs/contour_following.yaml task_specs/laser_tracing.yaml
 # Debian libraries for MuJoCo's off-screen rendering (EGL through Mesa) and the C toolchain
 DEBS   := gcc libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1
 
-.PHONY: setup system-deps test demo bench golden lint clean
+.PHONY: setup system-deps test demo bench golden lint asan clean
 
 setup: $(STAMP)
 
@@ -34,6 +34,13 @@ demo: setup
 	@echo "== itascc simulate task_specs/contour_following.yaml --scenario experiment1 (122 s of the paper's experiment 1)"
 	@MUJOCO_GL=egl $(VENV)/bin/itascc simulate task_specs/contour_following.yaml --scenario experiment1 --out out/experiment1
 	@echo "== plots, log and summary: $$(pwd)/out/experiment1/ (fig6_contour.png fig7_persons.png fig8_outputs.png run.gif log.csv summary.json)"
+
+# The runtime fuzz, control and estimator tests against extensions built with AddressSanitizer
+# (a separate build key). CPython leaks by design: leak detection off.
+ASAN_TESTS := tests/test_fuzz_runtime.py tests/test_control.py tests/test_estimate.py
+asan: setup
+	ITASCC_SANITIZE=address LD_PRELOAD=$$(gcc -print-file-name=libasan.so) \
+	  ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider $(ASAN_TESTS)
 
 bench: setup
 	$(PY) -m itascc.bench

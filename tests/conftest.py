@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -14,6 +16,25 @@ GENERATED = ROOT / "generated"
 TASKS = ("contour_following", "laser_tracing")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _compile_in_a_child(spec, out="generated"):
+    """``make asan`` preloads AddressSanitizer, under which CasADi's code generator cannot be
+    loaded (it is dlopen-ed with RTLD_DEEPBIND): compile in a child process without the
+    preload (ITASCC_SANITIZE still applies), load and run here."""
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    code = "import sys, itascc; print(itascc.compile(sys.argv[1], sys.argv[2]).path)"
+    proc = subprocess.run([sys.executable, "-c", code, str(spec), str(out)], env=env,
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling {spec} failed:\n{proc.stderr[-3000:]}")
+    return SimpleNamespace(path=Path(proc.stdout.strip().splitlines()[-1]))
+
+
+if os.environ.get("ITASCC_SANITIZE") and "asan" in os.environ.get("LD_PRELOAD", ""):
+    import itascc
+
+    itascc.compile = _compile_in_a_child
 
 
 @pytest.fixture(scope="session")
