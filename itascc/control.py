@@ -57,6 +57,9 @@ def _array(what: str, value: Any, shape: tuple[int, ...] | None = None) -> np.nd
 class Controller:
     """The generated iTASC controller of one task (one instance per running control loop)."""
 
+    UNMET_TOL = 1e-9  # an inequality row this far outside its bound is unmet
+    LEVEL_TOL = 1e-6  # a level whose weighted residual exceeds this (relative) is not met
+
     def __init__(self, task: Any, solver: str = "pinv") -> None:
         if solver not in SOLVERS:
             raise InputError(f"unknown solver {solver!r}", value=solver, choices=list(SOLVERS))
@@ -326,14 +329,26 @@ class Controller:
         return {"s": s, "x": x, "y": y, "angle": a, "curvature": curv}
 
     def diagnostics(self) -> dict[str, Any]:
-        """The last cycle: y_hat, y_d, ydot_d, the active inequality rows, each level's
-        residual, rank, smallest singular value and damping, the solver status and
+        """The last cycle: y_hat, y_d, ydot_d, the active inequality rows and those still
+        outside their bounds (``unmet_inequalities``), each level's residual, whether it was
+        met (``level_met``), rank, smallest singular value and damping, the solver status and
         iterations, whether the command was scaled to the joint velocity limits."""
         d = self._impl._diagnostics()
         kind = self._a["kind"]
         # pinv: the rows switched on (hysteresis); qp: the rows binding at the solution
         d["active_inequalities"] = [self.y_names[i] for i in range(len(kind))
                                     if kind[i] == _KIND["inequality"] and d["active"][i] != 0]
+        # infeasibility, stated: inequality rows outside their bounds after this cycle's
+        # command, and per level whether its rows were met (residual within a tolerance of
+        # the size of its right-hand sides)
+        y, lo, hi = d["y"], self._a["lower"], self._a["upper"]
+        d["unmet_inequalities"] = [
+            self.y_names[i] for i in range(len(kind)) if kind[i] == _KIND["inequality"]
+            and self._a["weight"][i] > 0 and not lo[i] - self.UNMET_TOL <= y[i]
+            <= hi[i] + self.UNMET_TOL]
+        b, lev, w = d["b"], np.asarray(self._a["level"]), d["weight_used"]
+        d["level_met"] = [bool(r <= self.LEVEL_TOL * (1.0 + float(np.sqrt(np.sum(
+            w[lev == k] * b[lev == k] ** 2))))) for k, r in enumerate(d["level_residual"])]
         d["status_text"] = STATUS.get(d["status"], str(d["status"]))
         d["qp_status_text"] = [OSQP_STATUS.get(s, str(s)) for s in d["qp_status"]]
         d["solver"] = self.solver
