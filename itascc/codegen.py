@@ -29,6 +29,7 @@ from itascc.errors import CodegenError
 from itascc.lower import GN_ACCEPT, GN_FLOOR, GN_MAX_ITER, GN_TOL, LoweredTask
 from itascc.qpgen import emit_level, levels
 from itascc.spec.schema import Constraint, Profile, TaskSpec
+from itascc.spec.yamlsrc import MAX_NUMBER
 
 MANIFEST_FORMAT = 1
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
@@ -43,12 +44,19 @@ def _c_ident(value: str) -> str:
     return value
 
 
+def _c_comment(value: str) -> str:
+    """Jinja filter: text for inside a C comment (a file name may hold a newline, '*' or
+    bytes that are not UTF-8)."""
+    return re.sub(r"[^A-Za-z0-9._+-]", "?", str(value))
+
+
 def _env() -> jinja2.Environment:
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("itascc", "templates"),
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
         keep_trailing_newline=True, autoescape=False)
     env.filters["c_ident"] = _c_ident
+    env.filters["c_comment"] = _c_comment
     return env
 
 
@@ -61,7 +69,7 @@ def spec_hash(spec: TaskSpec) -> str:
     """sha256 over the spec file and the robot files it names (by file name and content)."""
     h = hashlib.sha256()
     for src in spec.sources:
-        h.update(src.name.encode() + b"\0" + src.read_bytes() + b"\0")
+        h.update(os.fsencode(src.name) + b"\0" + src.read_bytes() + b"\0")  # any bytes
     return h.hexdigest()
 
 
@@ -73,11 +81,16 @@ class Emitted:
 
     @property
     def source_hash(self) -> str:
-        h = hashlib.sha256()
-        for name in sorted(self.files):
-            if name.endswith((".c", ".h")):
-                h.update(name.encode() + b"\0" + self.files[name] + b"\0")
-        return h.hexdigest()
+        return source_hash_of(self.files)
+
+
+def source_hash_of(files: dict[str, bytes]) -> str:
+    """sha256 over the C sources and headers among ``files`` (name -> content)."""
+    h = hashlib.sha256()
+    for name in sorted(files):
+        if name.endswith((".c", ".h")):
+            h.update(name.encode() + b"\0" + files[name] + b"\0")
+    return h.hexdigest()
 
 
 def level_index(spec: TaskSpec) -> dict[int, int]:
@@ -220,7 +233,7 @@ def emit(lowered: LoweredTask) -> Emitted:
         module_c = _env().get_template("module.c.j2").render(
             version=__version__, spec_name=m.spec.file.name, task=task, dims=m.dims, work=work,
             gn_tol=repr(GN_TOL), gn_floor=repr(GN_FLOOR), gn_accept=repr(GN_ACCEPT),
-            gn_max_iter=GN_MAX_ITER, spec_hash=shash,
+            gn_max_iter=GN_MAX_ITER, spec_hash=shash, max_input=repr(MAX_NUMBER),
             loop_names=[lp.name for lp in m.loops], loop_rows=loop_rows,
             chi_f_nominal=[repr(_r(v)) for v in lowered.chi_f_nominal],
             p0=[repr(_r(v)) for v in m.p0], n_levels=max(len(lidx), 1), tab_max=tab_max,

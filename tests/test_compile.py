@@ -136,15 +136,15 @@ def test_solve_features_closes_every_loop(tasks):
 
 def test_dims_and_names(tasks):
     t = tasks["contour_following"]
-    assert t.dims == {"n_q": 12, "n_f": 24, "n_u": 7, "n_p": 3, "n_y": 22, "n_z": 6,
+    assert t.dims == {"n_q": 12, "n_f": 24, "n_u": 8, "n_p": 3, "n_y": 22, "n_z": 6,
                       "n_loops": 4}
-    assert t.names["chi_u"] == ["y_u", "theta_u", "h_u", "alpha_u", "beta_u", "x_p", "y_p"]
+    assert t.names["chi_u"] == ["y_u", "theta_u", "h_u", "alpha_u", "beta_u", "phi_f", "x_p", "y_p"]
     assert t.names["y"][:10] == [f"y{i}" for i in range(1, 11)]
     assert t.names["y"][10] == "q.robot1.shoulder_pan_joint"
     assert t.names["p"] == ["a.contour.x", "a.contour.y", "a.contour.angle"]
     assert len(t.manifest["q_nominal"]) == 12
     A, B = t.jacobians(t.q_nominal, t.chi_u0)
-    assert A.shape == (22, 12) and B.shape == (22, 7)
+    assert A.shape == (22, 12) and B.shape == (22, 8)
     # secondary outputs y_si = q_i: their rows of A are the identity
     np.testing.assert_allclose(A[10:], np.eye(12), atol=1e-15)
     assert t.index("z", "z6") == 5
@@ -205,7 +205,7 @@ def test_check_json_budget(tmp_path):
                          capture_output=True, text=True, check=True, cwd=ROOT)
     rep = json.loads(out.stdout)
     assert (rep["dof"], rep["primary"], rep["inequality"], rep["uncertainty"],
-            rep["measurements"], rep["secondary"]) == (12, 10, 1, 7, 6, 12)
+            rep["measurements"], rep["secondary"]) == (12, 10, 1, 8, 6, 12)
     assert set(rep["loops"]) == {"a", "b", "c", "d"} and rep["rank_ok"]
     assert rep["loops"]["b"]["uncertainty"] == ["x_p", "y_p"]
 

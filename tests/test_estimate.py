@@ -348,7 +348,7 @@ def test_external_estimate_weighs_by_its_own_covariance(tasks):
         e = ctrl.estimate()
         assert e["used_names"] == ["z4", "z5"]
         moved[sigma] = e["chi_u"][ix] - t.chi_u0[ix]
-    prior = t.manifest["uncertainty"][2]["sigma0"][0] ** 2
+    prior = next(g for g in t.manifest["uncertainty"] if g["name"] == "person")["sigma0"][0] ** 2
     assert moved[0.01] == pytest.approx(0.3 * prior / (prior + 0.01 ** 2), rel=1e-9)
     assert moved[1.0] == pytest.approx(0.3 * prior / (prior + 1.0), rel=1e-9)
     with pytest.raises(itascc.InputError, match="no measurement named 'z9'"):

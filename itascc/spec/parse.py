@@ -8,6 +8,7 @@ except the task name, and that only as a checked C identifier.
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -99,7 +100,15 @@ def _const_float(node: YNode) -> float:
         raise SpecError(f"{s.path}: expected a constant, got a name '{names[0].name}'",
                         location=e.loc_at(names[0].offset), value=names[0].name,
                         choices=sorted(ex.BUILTIN_CONSTANTS))
-    return float(ex.evaluate(e.ast, {}))
+    try:
+        x = complex(ex.evaluate(e.ast, {}))  # (-1) ^ 0.5 is complex in Python arithmetic
+    except (ArithmeticError, ValueError, TypeError) as err:  # 1/0, 10^400, 0^-1
+        raise SpecError(f"{s.path}: {s.text!r} has no value: {err}", location=s.loc,
+                        value=s.text) from None
+    if x.imag != 0 or not math.isfinite(x.real):
+        raise SpecError(f"{s.path}: {s.text!r} is not a finite real number", location=s.loc,
+                        value=s.text)
+    return s.in_range(x.real)
 
 
 def _const_floats(node: YNode, n: int) -> list[float]:
@@ -400,7 +409,7 @@ def _control(node: YNode | None) -> ControlSpec:
     if "qp_regularization" in m:
         kw["qp_regularization"] = _positive(m.req("qp_regularization"), "qp_regularization")
     if "qp_max_iter" in m:
-        kw["qp_max_iter"] = m.req("qp_max_iter").as_scalar().as_int()
+        kw["qp_max_iter"] = m.req("qp_max_iter").as_scalar().as_int_in(1, 1_000_000)
     if "safe_command" in m:
         sc = m.req("safe_command")
         if sc.as_str() not in ("zero", "last"):
@@ -483,8 +492,11 @@ def _measurements(node: YNode | None) -> list[Measurement]:
         mm = mn.as_map()
         mm.check_keys(("expr", "sigma", "gate"), required=("expr", "sigma"))
         gate = _positive(mm.req("gate"), "a gate") if "gate" in mm else 3.5
+        sigma = _positive(mm.req("sigma"), "a noise level")
+        if sigma * sigma < 1e-300:  # its variance would be 0: a singular innovation covariance
+            raise mm.req("sigma").error(f"{mm.path}.sigma: too small ({sigma:g})", value=sigma)
         out.append(Measurement(name, _expr(mm.req("expr"), f"measurement {name}"),
-                               _positive(mm.req("sigma"), "a noise level"), mm.loc, gate))
+                               sigma, mm.loc, gate))
     return out
 
 
@@ -533,6 +545,18 @@ def _frame_tree(spec_frames: list[Frame], robots: list[Robot]) -> None:
                                 location=f.parent_loc, value=cycle)
             seen.append(p)
             p = names[p].parent
+
+
+def _urdf_path(spec_path: Path, urdf: Path, node: YNode) -> Path:
+    """The URDF file, relative to the spec; an error at the urdf key if it is no file."""
+    try:
+        p = (spec_path.parent / urdf).resolve()
+        ok = p.is_file()
+    except (OSError, ValueError) as e:  # a NUL byte, a name too long, a loop of links
+        raise node.error(f"{node.path}: not a usable file name: {e}", value=str(urdf)) from None
+    if not ok:
+        raise node.error(f"{node.path}: URDF file not found: {p}", value=str(urdf))
+    return p
 
 
 def parse_spec(path: Path | str) -> TaskSpec:
@@ -695,8 +719,9 @@ def parse_spec(path: Path | str) -> TaskSpec:
         constraints.append(c)
     sources = [path.resolve()]
     resolved_robots = []
+    robots_node = root.req("robots").as_map()
     for r in robots:
-        urdf = (path.parent / r.urdf).resolve()
+        urdf = _urdf_path(path, r.urdf, robots_node.req(r.name).as_map().req("urdf"))
         resolved_robots.append(Robot(r.name, urdf, r.base, r.joints, r.q_nominal, r.loc))
         sources.append(urdf)
     control = _control(root.get("control"))
@@ -705,11 +730,8 @@ def parse_spec(path: Path | str) -> TaskSpec:
         em = root.req("estimation").as_map()
         em.check_keys(("regain_after",))
         if "regain_after" in em:
-            regain = em.req("regain_after").as_scalar().as_int()
-            if regain < 0:
-                raise em.req("regain_after").error("estimation.regain_after: cycles >= 0 "
-                                                   "(0: a gated measurement stays gated)",
-                                                   value=regain)
+            # cycles (0: a gated measurement stays gated)
+            regain = em.req("regain_after").as_scalar().as_int_in(0, 1_000_000_000)
     nq = sum(len(r.joints or ()) for r in robots)
     if control.joint_weights is not None and len(control.joint_weights) != nq:
         raise root.req("control").as_map().req("joint_weights").error(
