@@ -11,7 +11,11 @@ scenarios:
     person_source: tracker       # the laser-scanner people tracker (ground_truth: labelled)
     vision: true                 # z3: camera 2's contour estimator
     seed: 1
-    weights: {}
+    # robot 1's nominal-position rows weighted 100 times more than robot 2's: the holder
+    # moves only for its own constraints (the person, camera 1) and leaves the contour motion
+    # to robot 2 (with equal weights the minimum-norm solution shares it, and the holder's
+    # motion makes the contact bounce; the paper does not say how it weighted these rows)
+    weights: {q.robot1: 1.0}
     persons:
       - {name: standing, path: [[0, -3.5, 0.8]]}
       - {name: walker, path: [[0, -2.85, -7.5], [122, -2.85, 5.9]]}
@@ -20,11 +24,6 @@ scenarios:
     description: Only the contour constraints (the weights of y7 to y10 are zero).
     extends: experiment1
     weights: {y7: 0, y8: 0, y9: 0, y10: 0}
-  experiment2_holder_still:
-    description: Experiment 2 with robot 1's nominal-position rows weighted 100 times more, so
-      that robot 2 alone moves along the contour while robot 1 holds the workpiece.
-    extends: experiment2
-    weights: {q.robot1: 1.0}
   short:
     description: A few seconds, for the tests.
     extends: experiment1

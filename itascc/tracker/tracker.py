@@ -27,10 +27,12 @@ Per scan (``PeopleTracker.update``):
    (``max_pos_std``), or coalesced with an older track;
 5. closest: ``closest(point)`` returns the confirmed track nearest a point, switching only
    when another track is nearer by ``hysteresis`` (5 mm; optionally for ``switch_scans``
-   consecutive calls): the choice does not flicker between two near-equidistant tracks with
-   the estimates' noise, yet follows a real change at once. (A wide distance band
-   would keep the wrong person, metres away, for as long as two slowly changing distances
-   take to drift apart by it.)
+   consecutive calls). The distances compared are each track's distance fitted by a straight
+   line over the last ``trend_s`` (1 s) and evaluated now: for distances that change
+   steadily (a person walking past) this smooths the estimates' noise without lag, so the
+   choice does not flicker between two near-equidistant tracks, yet follows a real change
+   at once. (A wide distance band instead would keep the wrong person, metres away, for as
+   long as two slowly changing distances take to drift apart by it.)
 """
 
 from __future__ import annotations
@@ -93,6 +95,7 @@ class TrackerConfig:
     # ``switch_scans`` consecutive scans
     hysteresis: float = 0.005  # m
     switch_scans: int = 1
+    trend_s: float = 1.0  # s of distances fitted by a line (0: the raw distances)
 
 
 @dataclass
@@ -163,6 +166,7 @@ class PeopleTracker:
         self._t: float | None = None
         self._closest: int | None = None
         self._nearer = 0  # consecutive calls another track was nearer than the current one
+        self._dist: dict[int, list[tuple[float, float]]] = {}  # track id -> (t, distance)
         self.switches: list[tuple[float, int | None, int | None]] = []
         self.last_features: list[Feature] = []
         self.n_estimate = 0
@@ -313,6 +317,18 @@ class PeopleTracker:
         return [Track(s.id, s.filt.mean.copy(), s.filt.cov.copy(), s.confirmed, s.age, s.missed)
                 for s in self._tracks]
 
+    def _trend(self, track_id: int, d: float) -> float:
+        """The track's distance now, from a line fitted to its last ``trend_s`` of them."""
+        t = self._t if self._t is not None else 0.0
+        hist = [h for h in self._dist.get(track_id, []) if t - h[0] < self.cfg.trend_s]
+        hist.append((t, d))
+        self._dist[track_id] = hist
+        if len(hist) < 3 or self.cfg.trend_s <= 0:
+            return d
+        ts, ds = np.array(hist).T
+        a, b = np.polyfit(ts - t, ds, 1)
+        return float(b)
+
     def closest(self, point_xy: np.ndarray) -> tuple[int, np.ndarray, np.ndarray] | None:
         """(id, xy, 2x2 covariance) of the confirmed track nearest point_xy, with hysteresis:
         the previous choice is kept unless another track is nearer by ``hysteresis``."""
@@ -323,7 +339,9 @@ class PeopleTracker:
         if not conf:
             new = None
         else:
-            d = np.array([np.hypot(*(s.filt.mean[:2] - p[:2])) for s in conf])
+            d = np.array([self._trend(s.id, float(np.hypot(*(s.filt.mean[:2] - p[:2]))))
+                          for s in conf])
+            self._dist = {s.id: self._dist[s.id] for s in conf}
             best = int(np.argmin(d))
             cur = [k for k, s in enumerate(conf) if s.id == self._closest]
             if cur and best != cur[0]:
