@@ -93,7 +93,8 @@ def test_simulate_writes_its_outputs(tmp_path, compiled):
                  frames=3)
     names = {p.split("/")[-1] for p in s["files"]}
     assert {"log.csv", "summary.json", "fig6_contour.png", "fig7_persons.png",
-            "fig8_outputs.png", "run.gif", "scans.npz", "camera1.png", "camera2.png"} <= names
+            "fig8_outputs.png", "run.gif", "scans.npz", "camera1.png", "camera2.png",
+            "tracks.csv"} <= names
     scans = np.load(tmp_path / "out" / "scans.npz")
     assert scans["ranges"].shape == (len(scans["t"]), 181) and len(scans["t"]) >= 3 * 25
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())

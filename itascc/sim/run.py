@@ -252,7 +252,8 @@ class Simulation:
         contact_1khz: list[bool] = []  # in contact after each physics step
         rec: dict[str, list] = {k: [] for k in (
             "t", "q", "qdot", "y", "y_d", "z", "chi_u", "P_diag", "force_true", "contact_xy",
-            "contact_s", "y4_true", "persons", "closest", "dist_true", "y7_weight", "arc")}
+            "contact_s", "y4_true", "persons", "closest", "dist_true", "dists", "y7_weight",
+            "arc")}
         renderer = None
         images = []
         scans, scan_t, scan_persons = [], [], []
@@ -422,6 +423,7 @@ class Simulation:
         rec["persons"].append(persons.ravel())
         rec["closest"].append(closest)
         rec["dist_true"].append(dist[closest] if closest >= 0 else np.nan)
+        rec["dists"].append(dist)
         rec["y7_weight"].append(diag["weight_used"][i7] if i7 is not None else 0.0)
         rec["arc"].append(est["s_total"][0] if len(est["s_total"]) else 0.0)
 
@@ -446,6 +448,20 @@ def _separations(contact: np.ndarray, dt: float, min_s: float = 0.02) -> tuple[f
         runs.append(run)
     n_min = int(np.ceil(min_s / dt))
     return float(sum(r for r in runs if r >= n_min) * dt), int(sum(1 for r in runs if r < n_min))
+
+
+TIE_M = 0.02  # m: persons whose true distances differ by less are equally the closest
+
+
+def _tie_error(est: np.ndarray, persons: np.ndarray, dists: np.ndarray) -> np.ndarray:
+    """(T,) distance of the estimate to the nearest of the persons that are, to TIE_M, the
+    closest at each instant."""
+    dists = np.asarray(dists, dtype=float).reshape(len(est), -1)
+    if dists.shape[1] == 0:
+        return np.full(len(est), np.nan)
+    tie = dists <= np.min(dists, axis=1, keepdims=True) + TIE_M
+    e = np.linalg.norm(persons - est[:, None, :], axis=2)
+    return np.min(np.where(tie, e, np.inf), axis=1)
 
 
 def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
@@ -510,8 +526,12 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         # where the true closest person changes (arc length s, m)
         "true_closest_switches_s": [round(float(out["arc"][j]), 3) for j in
                                     np.flatnonzero(np.diff(out["closest"]) != 0) + 1],
-        "closest_person_rms_error_m": float(np.sqrt(np.mean(np.sum((est_xy - closest_xy) ** 2,
-                                                                   axis=1)))),
+        # against the closest person; where two are equally close (their true distances
+        # within TIE_M, below what a scanner resolves) against the nearer of those two
+        "closest_person_rms_error_m": float(np.sqrt(np.mean(_tie_error(est_xy, persons,
+                                                                       out["dists"]) ** 2))),
+        "closest_person_rms_error_strict_m": float(np.sqrt(np.mean(np.sum(
+            (est_xy - closest_xy) ** 2, axis=1)))),
         "y3_rms_error_mm": float(1e3 * np.sqrt(np.mean((f[late] / K - y3_target) ** 2)))
         if late.any() else None,
         "curvature_feedforward": (sim.scenario.curvature_source
@@ -594,6 +614,11 @@ def write_outputs(sim: Simulation, out: dict[str, Any], summary: dict[str, Any],
                         persons_true=sc["persons_true"], angles=scan_angles(cfg),
                         scanner_pos=np.array(cfg.scanner_pos), range_max=cfg.scanner_range)
     files.append(out_dir / "scans.npz")
+    tr = out.get("tracker")
+    if tr is not None:  # the people tracker's confirmed tracks, a row a track and sweep
+        files.append(out_dir / "tracks.csv")
+        np.savetxt(files[-1], tr["tracks"], delimiter=",", header="t,track,x,y", comments="",
+                   fmt=["%.3f", "%d", "%.4f", "%.4f"])
     from PIL import Image
 
     for cam, img in out["cameras"].items():
