@@ -18,7 +18,11 @@ scenarios:
     weights: {q.robot1: 1.0}
     persons:
       - {name: standing, path: [[0, -3.5, 0.8]]}
-      - {name: walker, path: [[0, -2.85, -7.5], [122, -2.85, 5.9]]}
+      # the walker strides (0.5 m/s) past the two moments where it is as far as the standing
+      # person (t = 47 s and 88 s) and strolls (0.05 m/s) past the workpiece in between: the
+      # closest person switches crisply, not back and forth within a centimetre for seconds
+      - {name: walker, path: [[0, -2.85, -7.5], [44, -2.85, -3.82], [50, -2.85, -0.82],
+                              [85, -2.85, 0.92], [91, -2.85, 3.92], [122, -2.85, 5.9]]}
       - {name: far_walker, path: [[0, -6.5, 4.0], [122, -6.0, -4.0]]}
   experiment2:
     description: Only the contour constraints (the weights of y7 to y10 are zero).

@@ -8,9 +8,12 @@ Each fault is ``{kind: K, at: [t, ...], duration: d, ...}`` (times in s of simul
   should gate them; recovered when the true force is back within 3 N of its target;
 - ``laser_dropout``: the laser distance sensor gives nothing (z6 absent) for ``duration``;
   recovered when the estimator uses z6 again after it;
-- ``scanner_occlusion``: an object close to the scanner blocks the beams between ``from_deg``
-  and ``to_deg`` (beam headings relative to the scanner's middle beam) for ``duration``;
-  recovered when the closest-person estimate is within 0.15 m of the truth again;
+- ``scanner_occlusion``: the beams between ``from_deg`` and ``to_deg`` (headings relative to
+  the scanner's middle beam) return no echo (the sensor's maximum range, as with a covered or
+  dazzled window) for ``duration``: the persons there are hidden and the tracker carries
+  them on its motion model; recovered when the closest-person estimate is within 0.15 m of
+  the truth again. (An object standing close in front of the scanner would instead read as
+  a person who appeared: that is ``person_appears``.)
 - ``person_appears``: a person stands at ``xy`` from t to t + duration, closer than the
   minimum distance; recovered (counted from t) when robot 1 has backed off so far that the
   true distance is back at the bound (minus 5 cm) while the person still stands there;
@@ -136,13 +139,14 @@ class FaultInjector:
         a = self.rng.uniform(-np.pi, np.pi)
         return np.array([np.cos(a), np.sin(a), 0.0])
 
-    def occlude(self, t: float, ranges: np.ndarray, angles_rel: np.ndarray) -> np.ndarray:
-        """The scan with the blocked beams reading an object 0.25 m in front of the scanner."""
+    def occlude(self, t: float, ranges: np.ndarray, angles_rel: np.ndarray,
+                range_max: float) -> np.ndarray:
+        """The scan with the blocked beams returning no echo (``range_max``)."""
         for e in self.active("scanner_occlusion", t):
             lo, hi = np.radians(sorted((e.detail["from_deg"], e.detail["to_deg"])))
             blocked = (angles_rel >= lo) & (angles_rel <= hi)
             ranges = ranges.copy()
-            ranges[blocked] = 0.25 + 0.01 * self.rng.standard_normal(int(blocked.sum()))
+            ranges[blocked] = range_max
         return ranges
 
     def follow(self, t: float, state: dict[str, Any]) -> None:

@@ -276,7 +276,8 @@ class Simulation:
             closest = int(np.argmin(dist)) if len(dist) else -1
             if k % SCAN_EVERY == 0:
                 mujoco.mj_kinematics(m, d)  # the persons where they are now
-                ranges = self.faults.occlude(t, scan(sc, d, self.rng), rel_angles)
+                ranges = self.faults.occlude(t, scan(sc, d, self.rng), rel_angles,
+                                             sc.config.scanner_range)
                 source.on_scan(t, ranges, wp)
                 scans.append(ranges)
                 scan_t.append(t)
@@ -526,12 +527,12 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         # where the true closest person changes (arc length s, m)
         "true_closest_switches_s": [round(float(out["arc"][j]), 3) for j in
                                     np.flatnonzero(np.diff(out["closest"]) != 0) + 1],
-        # against the closest person; where two are equally close (their true distances
-        # within TIE_M, below what a scanner resolves) against the nearer of those two
-        "closest_person_rms_error_m": float(np.sqrt(np.mean(_tie_error(est_xy, persons,
-                                                                       out["dists"]) ** 2))),
-        "closest_person_rms_error_strict_m": float(np.sqrt(np.mean(np.sum(
+        "closest_person_rms_error_m": float(np.sqrt(np.mean(np.sum(
             (est_xy - closest_xy) ** 2, axis=1)))),
+        # where two persons are equally close (true distances within TIE_M, below what the
+        # scanner resolves) the estimate counts against the nearer of the two
+        "closest_person_rms_error_tie_m": float(np.sqrt(np.mean(_tie_error(
+            est_xy, persons, out["dists"]) ** 2))),
         "y3_rms_error_mm": float(1e3 * np.sqrt(np.mean((f[late] / K - y3_target) ** 2)))
         if late.any() else None,
         "curvature_feedforward": (sim.scenario.curvature_source
@@ -596,8 +597,9 @@ def write_outputs(sim: Simulation, out: dict[str, Any], summary: dict[str, Any],
     cols += ["true.force_N", "true.contact_x", "true.contact_y", "true.contact_s", "true.y4"]
     blocks += [out["force_true"][:, None], out["contact_xy"], out["contact_s"][:, None],
                out["y4_true"][:, None]]
-    for p in sim.scenario.persons:
-        cols += [f"true.{p.name}.x", f"true.{p.name}.y"]
+    for name in [p.name for p in sim.scenario.persons] + [
+            f"fault_person{i}" for i in range(sim.faults.n_persons())]:
+        cols += [f"true.{name}.x", f"true.{name}.y"]
     blocks.append(out["persons"])
     cols += ["true.closest_person", "true.closest_distance_m"]
     blocks += [out["closest"][:, None], out["dist_true"][:, None]]
