@@ -169,10 +169,9 @@ def _add_materials(s: mujoco.MjSpec) -> None:
 
 
 def _paint_robots(s: mujoco.MjSpec, robots: list[str]) -> None:
-    """Industrial colours on the arms' visual geoms: robot 1 (behind the plate, as camera 2
-    sees it) in an orange close to the wood's hue, robot 2 in blue-grey; links alternate
-    between the colour and a dark grey."""
-    paints = [([0.85, 0.45, 0.12, 1], [0.30, 0.28, 0.26, 1]),
+    """The UR5's own colours on the arms' visual geoms: light grey-blue links alternating with
+    dark grey joints (robot 1 a shade lighter)."""
+    paints = [([0.70, 0.74, 0.78, 1], [0.28, 0.28, 0.30, 1]),
               ([0.55, 0.62, 0.70, 1], [0.22, 0.23, 0.26, 1])]
     for k, name in enumerate(robots):
         main, dark = paints[k % len(paints)]

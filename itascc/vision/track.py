@@ -11,7 +11,9 @@ at that knot, the new position chosen by voting over
   the search line; edges are the zero crossings of the band-limited Laplacian (smoothed minus
   original) with a large gradient of the smoothed profile, the crossing giving the sub-pixel
   position,
-- the distance to the previous knot;
+- the distance to the previous knot,
+- defocus: the sharpness (grey gradient energy) on the inner side against the outer side
+  (the plate is at the focus distance, what lies behind its edge is not);
 
 each of a few parallel search lines around the knot votes on its own and the knot takes the
 median of their winners; a knot whose correction stands out of a smooth (quadratic) function
@@ -85,6 +87,7 @@ class TrackConfig:
     isef_b: float = 0.6  # ISEF pole (larger: smoother)
     dist_sigma: float = 5.0  # px, the distance-to-previous vote
     weights: tuple[float, float, float, float] = (1.0, 1.0, 1.5, 0.3)  # side, diff, ISEF, dist
+    sharp_weight: float = 1.0  # the defocus vote: the plate side sharp, the far side blurred
     good_vote: float = 0.55
     min_good_frac: float = 0.5
     max_contact_dist: float = 25.0  # px, contact point to spline
@@ -128,6 +131,8 @@ def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: 
     pts = (knots[:, None, None, :] + a[None, :, None, None] * tang[:, None, None, :]
            + ext[None, None, :, None] * normals[:, None, None, :])
     rgb = _sample(img, pts)  # (k, n_lines, n_ext, 3): each parallel line votes on its own
+    g = img.mean(axis=-1)
+    sharp = _sample(np.hypot(ndimage.sobel(g, 0), ndimage.sobel(g, 1))[..., None], pts)[..., 0]
     h, s, _ = rgb_to_hsv(rgb)
     grey = rgb.mean(axis=-1)
     # side averages through cumulative sums: the inner window ends at the candidate, the
@@ -167,8 +172,14 @@ def knot_votes(img: np.ndarray, knots: np.ndarray, normals: np.ndarray, fg_hue: 
             zc = np.where(e > v_isef, z, zc)
             v_isef = 0.5 * (v_isef + e)
     v_dist = np.exp(-0.5 * (offs / cfg.dist_sigma) ** 2)
+    # defocus: the plate, at the focus distance, is sharp (its grain), what lies behind its
+    # edge far out of focus; a candidate with a blurred inner side (a red jacket behind the
+    # edge, of a hue near the wood's) is not the plate's edge
+    sh_in, sh_out = box(sharp)
+    v_sharp = sh_in / (sh_in + sh_out + 1.0)
     wt = np.asarray(cfg.weights)
-    votes = (wt[0] * v_side + wt[1] * v_diff + wt[2] * v_isef + wt[3] * v_dist) / wt.sum()
+    votes = (wt[0] * v_side + wt[1] * v_diff + wt[2] * v_isef + wt[3] * v_dist
+             + cfg.sharp_weight * v_sharp) / (wt.sum() + cfg.sharp_weight)
     return np.broadcast_to(offs, votes.shape), votes, zc
 
 
