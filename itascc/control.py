@@ -286,7 +286,7 @@ class Controller:
                              choices=groups)
         g = self.task.manifest["uncertainty"][groups.index(group)]
         if mean is not None:
-            m = np.atleast_1d(np.asarray(mean, dtype=float))
+            m = np.atleast_1d(_array(f"restart_uncertainty({group!r})", mean))
             if m.shape != (len(g["coords"]),) or not np.all(np.isfinite(m)):
                 raise InputError(f"restart_uncertainty({group!r}): expected {len(g['coords'])} "
                                  f"finite numbers for {', '.join(g['coords'])}, got {mean!r}")
@@ -303,7 +303,7 @@ class Controller:
         and B carries it into the tangent-angle output's setpoint. NaN or None: no
         feed-forward (the default). Held until set again."""
         n = len(self.task.manifest["contours"])
-        k = np.full(n, np.nan) if kappa is None else np.atleast_1d(np.asarray(kappa, float))
+        k = np.full(n, np.nan) if kappa is None else np.atleast_1d(_array("set_curvature", kappa))
         if k.shape != (n,):
             raise InputError(f"set_curvature: expected {n} value(s), one a contour, got shape "
                              f"{k.shape}")

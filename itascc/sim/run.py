@@ -208,6 +208,9 @@ class Simulation:
         self.noise = SensorNoise()
         self.mocap = [self.scene.model.body(f"person{i}").mocapid[0] for i in range(n_persons)]
         self.z_index = role_index(self.task.names["z"])
+        # the minimum distance to the closest person (y7's lower bound)
+        self.distance_bound = next((c["lower"] for c in self.task.manifest["constraints"]
+                                    if c["output"] == "y7"), None)
         # the uncertainty group the external people tracker feeds
         self.person_group = next((g["name"] for g in self.task.manifest["uncertainty"]
                                   if g["external"]), None)
@@ -264,7 +267,8 @@ class Simulation:
         i7 = task.index("y", "y7") if "y7" in task.names["y"] else None
         rel_angles = scan_angles(sc.config) - sc.config.scanner_heading
         force_target = _targets(self)[0]
-        K = float(self.spec.constants.get("K", 5000.0))
+        # where the curvature fed forward comes from (None: no feed-forward)
+        ff = self.scenario.curvature_source if self.scenario.curvature_feedforward else None
         skipped = 0
         t_wall = time.perf_counter()
         for k in range(n):
@@ -282,20 +286,19 @@ class Simulation:
                 scans.append(ranges)
                 scan_t.append(t)
                 scan_persons.append(persons.ravel())
-            ff = self.scenario.curvature_feedforward
             z3 = None
             if k % VISION_EVERY == 0:
-                if ff and self.scenario.curvature_source == "ground_truth":
+                if ff == "ground_truth":
                     ctrl.set_curvature(self.truth.kap[self._true_contact()[0]])  # the oracle
-                if vision is not None and not self.faults.any("camera_lost", t):
-                    res = vision.frame(t)
-                    if res.ok:
+                if vision is not None:
+                    # a lost frame gives no z3 and no curvature to feed
+                    res = None if self.faults.any("camera_lost", t) else vision.frame(t)
+                    ok = res is not None and res.ok
+                    if ok:
                         z3 = res.theta
                         ctrl.set_measurement_sigma(self.z3_name, float(np.sqrt(res.var)))
-                    if ff and self.scenario.curvature_source == "vision":
-                        ctrl.set_curvature(res.curvature if res.ok else None)
-                elif vision is not None and ff and self.scenario.curvature_source == "vision":
-                    ctrl.set_curvature(None)  # the frame is lost: no curvature to feed
+                    if ff == "vision":
+                        ctrl.set_curvature(res.curvature if ok else None)
             person = source.reading(persons, closest)
             if person is not None and self.person_names is not None:
                 for axis in ("x", "y"):
@@ -318,9 +321,10 @@ class Simulation:
             d.ctrl[sc.actuators] = qd
             for _ in range(sub):
                 mujoco.mj_step(m, d)
-                contact_1khz.append(contact_force(sc, d) > 1.0)
+                f_now = contact_force(sc, d)
+                contact_1khz.append(f_now > 1.0)
             if self.faults.watching(t):
-                self._follow_faults(t, z, persons, closest, dist, force_target, K)
+                self._follow_faults(t, z, persons, closest, dist, abs(f_now - force_target))
             if k % LOG_EVERY == 0:
                 self._record(rec, t, q, qd, z, persons, closest, dist, i7)
             if renderer is not None and k % max(n // frames, 1) == 0:
@@ -361,12 +365,11 @@ class Simulation:
             renderer.close()
         return out
 
-    def _follow_faults(self, t, z, persons, closest, dist, force_target, K) -> None:
+    def _follow_faults(self, t, z, persons, closest, dist, force_err) -> None:
         """This cycle's figures for the recovery of the faults (only while one is followed)."""
         est = self.ctrl.estimate()
         zi = self.z_index
-        state: dict[str, Any] = {"force_err": abs(contact_force(self.scene, self.data)
-                                                  - force_target)}
+        state: dict[str, Any] = {"force_err": force_err}
         used = est["used"]
         if "laser" in zi:
             state["laser_used"] = used[zi["laser"]] == 1
@@ -379,9 +382,8 @@ class Simulation:
             state["person_err"] = float(np.linalg.norm(est["chi_u"][ix:ix + 2]
                                                        - persons[closest]))
             state["person_dist"] = float(dist[closest])
-            bound = next(c["lower"] for c in self.task.manifest["constraints"]
-                         if c["output"] == "y7")
-            state["person_dist_ok"] = dist[closest] >= bound - 0.05
+            if self.distance_bound is not None:
+                state["person_dist_ok"] = dist[closest] >= self.distance_bound - 0.05
         self.faults.follow(t, state)
 
     def _true_contact(self) -> tuple[int, np.ndarray, np.ndarray]:
@@ -500,15 +502,14 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         centering.append(np.hypot(y[task.index("y", "y8")], y[task.index("y", "y9")]))
     lost, bounces = _separations(out["contact_1khz"], out["physics_dt"])
     K = float(sim.spec.constants.get("K", 5000.0))
-    y3_target = force_target / K
+    force_rms = float(np.sqrt(np.mean((f[late] - force_target) ** 2))) if late.any() else None
     dt_log = t[1] - t[0] if len(t) > 1 else 0.0
     return {
         "scenario": sim.scenario.name,
         "solver": sim.scenario.solver,
         "duration_s": float(sim.scenario.duration),
         "force_target_N": force_target,
-        "force_rms_error_N": float(np.sqrt(np.mean((f[late] - force_target) ** 2)))
-        if late.any() else None,
+        "force_rms_error_N": force_rms,
         "contact_lost_s": lost,
         "contact_bounces": bounces,
         "tangential_speed_rms_error_mps": float(np.sqrt(np.mean((speed_late - speed_target)
@@ -533,8 +534,8 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         # scanner resolves) the estimate counts against the nearer of the two
         "closest_person_rms_error_tie_m": float(np.sqrt(np.mean(_tie_error(
             est_xy, persons, out["dists"]) ** 2))),
-        "y3_rms_error_mm": float(1e3 * np.sqrt(np.mean((f[late] / K - y3_target) ** 2)))
-        if late.any() else None,
+        # the indentation error is the force error over the contact stiffness (y3 = F / K)
+        "y3_rms_error_mm": 1e3 * force_rms / K if force_rms is not None else None,
         "curvature_feedforward": (sim.scenario.curvature_source
                                   if sim.scenario.curvature_feedforward else False),
         "faults": out.get("faults", []),
