@@ -4,9 +4,9 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 SPECS  := task_specs/contour_following.yaml task_specs/laser_tracing.yaml
 # Debian libraries for MuJoCo's off-screen rendering (EGL through Mesa) and the C toolchain
-DEBS   := gcc libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1
+DEBS   := gcc g++ binutils libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1
 
-.PHONY: setup system-deps test demo bench experiments golden lint asan clean
+.PHONY: setup system-deps test demo bench experiments golden lint asan c-example clean
 
 setup: $(STAMP)
 
@@ -41,6 +41,16 @@ ASAN_TESTS := tests/test_fuzz_runtime.py tests/test_control.py tests/test_estima
 asan: setup
 	ITASCC_SANITIZE=address LD_PRELOAD=$$(gcc -print-file-name=libasan.so) \
 	  ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider $(ASAN_TESTS)
+
+# The paper task's kinematic closed loop in plain C (examples/c_loop): no Python at run time.
+# The library is built from the committed sources (generated/contour_following) if needed.
+CF := generated/contour_following
+c-example: setup
+	@$(PY) -c "import itascc; itascc.load('$(CF)')"
+	@mkdir -p out
+	cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic -I$(CF) examples/c_loop/main.c \
+	  $(CF)/build/libcontour_following.a -lm -o out/c_loop
+	./out/c_loop 1000000
 
 bench: setup
 	$(PY) -m itascc.bench

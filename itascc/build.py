@@ -1,8 +1,11 @@
 """Generated C -> a built CPython extension, with gcc, cached by a key over the sources, the
 flags, the compiler and the Python ABI.
 
-The optimisation level comes from the manifest (chosen by code size at emit time: gcc's time
-grows faster than the code). OSQP and other C added by later stages go through the same call.
+A task's build is two products: ``build/lib<task>.a``, the C API of ``<task>.h`` (the static
+runtime of ``itascc/csrc``, the task's tables and its CasADi functions, partially linked into
+one object whose internal symbols are local), and the CPython extension, a thin wrapper
+linked against that library. The optimisation level of the CasADi functions comes from the
+manifest (chosen by code size at emit time: gcc's time grows faster than the code).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import subprocess
 import sysconfig
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -25,24 +29,34 @@ from itascc.errors import BuildError
 log = logging.getLogger(__name__)
 
 BUILD_DIR = "build"
+# the static runtime, compiled into every task's library
+CSRC = Path(__file__).resolve().parent / "csrc"
+# the runtime and the task's tables: strict C99, no warning allowed
+LIB_FLAGS = ("-std=c99", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
+             "-pedantic")
+# CasADi's generated functions: C99, its own style
+MODEL_FLAGS = ("-std=c99", "-fPIC", "-fvisibility=hidden")
 EXTRA_FLAGS = ("-std=c11", "-fPIC", "-shared", "-fno-strict-aliasing", "-fvisibility=hidden",
                "-Wall", "-Wno-unused-variable", "-Wno-unused-function",
                "-Wno-unused-but-set-variable")
+RUNTIME_OPT = "-O2"
 
 
 SANITIZERS = ("address", "undefined", "address,undefined")
 
 
-def _flags() -> tuple[str, ...]:
-    """The compiler flags; ``ITASCC_SANITIZE=address`` (or undefined, address,undefined) adds
-    a sanitizer, and being part of the build key, a separate build (``make asan``)."""
+def _flags(compile_only: bool = False) -> tuple[str, ...]:
+    """The extension's compiler flags (``compile_only``: the sanitizer's alone, for the
+    library's objects); ``ITASCC_SANITIZE=address`` (or undefined, address,undefined) adds a
+    sanitizer, and being part of the build key, a separate build (``make asan``)."""
     san = os.environ.get("ITASCC_SANITIZE", "")
+    base = () if compile_only else EXTRA_FLAGS
     if not san:
-        return EXTRA_FLAGS
+        return base
     if san not in SANITIZERS:
         raise BuildError(f"ITASCC_SANITIZE={san!r}: expected one of {', '.join(SANITIZERS)}",
                          value=san, choices=SANITIZERS)
-    return (*EXTRA_FLAGS, f"-fsanitize={san}", "-fno-omit-frame-pointer", "-g")
+    return (*base, f"-fsanitize={san}", "-fno-omit-frame-pointer", "-g")
 
 
 def _compiler() -> str:
@@ -65,6 +79,14 @@ def ext_suffix() -> str:
     return sysconfig.get_config_var("EXT_SUFFIX") or ".so"
 
 
+def runtime_sources() -> list[Path]:
+    return sorted(CSRC.glob("*.c"))
+
+
+def _runtime_files() -> list[Path]:
+    return sorted(p for p in CSRC.iterdir() if p.suffix in (".c", ".h"))
+
+
 def build_key(src_dir: Path, module: str, opt: str, extra: tuple[str, ...] = ()) -> str:
     """Hash of everything the binary depends on: sources, flags, compiler, ABI."""
     cc = _compiler()
@@ -72,8 +94,10 @@ def build_key(src_dir: Path, module: str, opt: str, extra: tuple[str, ...] = ())
     for name in sorted(os.listdir(src_dir)):
         if name.endswith((".c", ".h")):
             h.update(name.encode() + b"\0" + (src_dir / name).read_bytes())
-    for part in (module, opt, *extra, *_flags(), _compiler_id(cc), ext_suffix(),
-                 np.__version__):
+    for path in _runtime_files():
+        h.update(b"csrc/" + path.name.encode() + b"\0" + path.read_bytes())
+    for part in (module, opt, *extra, *_flags(), *LIB_FLAGS, *MODEL_FLAGS, RUNTIME_OPT,
+                 _compiler_id(cc), ext_suffix(), np.__version__):
         h.update(part.encode() + b"\0")
     return h.hexdigest()[:16]
 
@@ -82,77 +106,117 @@ def built_path(src_dir: Path, module: str, key: str) -> Path:
     return Path(src_dir) / BUILD_DIR / f"{module}-{key}{ext_suffix()}"
 
 
-def task_inputs(manifest: dict) -> tuple[tuple[str, ...], list[Path]]:
-    """Extra flags (include folders, key parts) and sources a generated task needs: OSQP's
-    library sources for the QP levels, from the installed osqp package."""
-    if not manifest.get("qp", {}).get("levels"):
-        return (), []
-    from itascc.qpgen import osqp_source_dir
-
-    root = osqp_source_dir()
-    flags = (f"-I{root / 'inc' / 'public'}", f"-I{root / 'inc' / 'private'}",
-             f"-DOSQP_VERSION_KEY={manifest['qp']['osqp_version']}")
-    return flags, sorted((root / "src").glob("*.c"))
+def library_path(src_dir: Path, task: str) -> Path:
+    """The task's static library (the C API of ``<task>.h``, no Python in it)."""
+    return Path(src_dir) / BUILD_DIR / f"lib{task}.a"
 
 
 def build_task(src_dir: Path, manifest: dict) -> Path:
-    """Build (or reuse) the extension of a generated task folder."""
-    flags, sources = task_inputs(manifest)
+    """Build (or reuse) the static library and the extension of a generated task folder."""
     return build_extension(src_dir, manifest["module"], manifest["build"]["opt"],
-                           extra_flags=flags, extra_sources=sources)
+                           task=manifest["task"])
 
 
 def task_built_path(src_dir: Path, manifest: dict) -> Path:
-    flags, _ = task_inputs(manifest)
-    key = build_key(src_dir, manifest["module"], manifest["build"]["opt"], flags)
+    key = build_key(src_dir, manifest["module"], manifest["build"]["opt"])
     return built_path(src_dir, manifest["module"], key)
 
 
-def build_extension(src_dir: Path, module: str, opt: str, *,
-                    extra_flags: tuple[str, ...] = (), extra_sources: list[Path] = (),
+def build_extension(src_dir: Path, module: str, opt: str, *, task: str,
                     out_dir: Path | None = None) -> Path:
-    """Compile every ``.c`` in ``src_dir`` into one extension module; reuse a build with the
-    same key. The file name carries the key, so a rebuilt module is never shadowed by an
-    older copy that the process has already loaded."""
+    """Compile the task's library and its extension module; reuse a build with the same
+    key. The extension's file name carries the key, so a rebuilt module is never shadowed
+    by an older copy that the process has already loaded."""
     src_dir = Path(src_dir)
-    key = build_key(src_dir, module, opt, extra_flags)
+    key = build_key(src_dir, module, opt)
     target_dir = Path(out_dir) if out_dir else src_dir / BUILD_DIR
     target = target_dir / f"{module}-{key}{ext_suffix()}"
-    if target.exists():
+    lib = target_dir / f"lib{task}.a"
+    if target.exists() and lib.exists():
         return target
     target_dir.mkdir(parents=True, exist_ok=True)
     with open(target_dir / f".{module}.lock", "w") as lock:  # one build at a time per folder
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if target.exists():  # built by another process while this one waited
+        if target.exists() and lib.exists():  # built by another process while this one waited
             return target
-        return _build(src_dir, module, opt, extra_flags, extra_sources, target)
+        return _build(src_dir, task, module, opt, target)
 
 
-def _build(src_dir: Path, module: str, opt: str, extra_flags: tuple[str, ...],
-           extra_sources: list[Path], target: Path) -> Path:
-    target_dir = target.parent
-    cc = _compiler()
-    sources = sorted(str(p) for p in src_dir.glob("*.c")) + [str(p) for p in extra_sources]
-    includes = [sysconfig.get_paths()["include"], np.get_include(), str(src_dir)]
-    fd, tmp = tempfile.mkstemp(prefix=f".{module}-", suffix=ext_suffix(), dir=target_dir)
-    os.close(fd)
-    cmd = [cc, opt, *_flags(), *extra_flags, *(f"-I{i}" for i in includes), *sources,
-           "-o", tmp, "-lm"]
-    log.info("building %s (%s)", target.name, opt)
-    t0 = time.perf_counter()
+def _run(cmd: list[str], what: str) -> None:
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
     except (OSError, subprocess.SubprocessError) as e:
-        os.unlink(tmp)
-        raise BuildError(f"could not run the C compiler {cc}: {e}") from e
+        raise BuildError(f"could not run {cmd[0]}: {e}") from e
     if proc.returncode != 0:
-        os.unlink(tmp)
-        tail = "\n".join(proc.stderr.strip().splitlines()[-30:])
-        raise BuildError(f"compiling {module} failed ({cc} exit {proc.returncode}):\n{tail}",
+        tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-30:])
+        raise BuildError(f"{what} failed ({cmd[0]} exit {proc.returncode}):\n{tail}",
                          value=proc.returncode)
-    os.chmod(tmp, 0o755)
-    for old in target_dir.glob(f"{module}-*{ext_suffix()}"):
-        old.unlink()  # one build per folder; a process that loaded it keeps its mapping
-    os.replace(tmp, target)
+
+
+def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> list[Path]:
+    """Compile the runtime, the task's tables and its CasADi functions, two at a time."""
+    cc = _compiler()
+    config = f"-DITASCC_CONFIG=\"{task}_config.h\""
+    inc = [f"-I{src_dir}", f"-I{CSRC}"]
+    jobs = [([cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), config, *inc, "-c",
+              str(p), "-o", str(work / f"rt_{p.stem}.o")], work / f"rt_{p.stem}.o")
+            for p in [*runtime_sources(), src_dir / f"{task}_task.c"]]
+    model = src_dir / f"{task}_model.c"
+    jobs.insert(0, ([cc, opt, *MODEL_FLAGS, *_flags(compile_only=True), *inc, "-c", str(model),
+                     "-o", str(work / "model.o")], work / "model.o"))
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
+        for f in [pool.submit(_run, cmd, f"compiling {module}") for cmd, _ in jobs]:
+            f.result()
+    return [o for _, o in jobs]
+
+
+def _build(src_dir: Path, task: str, module: str, opt: str, target: Path) -> Path:
+    target_dir = target.parent
+    cc = _compiler()
+    log.info("building %s and lib%s.a (%s)", target.name, task, opt)
+    t0 = time.perf_counter()
+    work = Path(tempfile.mkdtemp(prefix=f".{module}-", dir=target_dir))
+    try:
+        objs = _objects(src_dir, task, module, opt, work)
+        # one relocatable object whose hidden symbols (the runtime's internals, the CasADi
+        # functions) are local: two tasks' libraries link into one program without clashes
+        whole = work / f"{task}.o"
+        _run(["ld", "-r", "-o", str(whole), *map(str, objs)], f"linking lib{task}.a")
+        _run(["objcopy", "--localize-hidden", str(whole)], f"linking lib{task}.a")
+        lib_tmp = work / f"lib{task}.a"
+        _run(["ar", "rcs", str(lib_tmp), str(whole)], f"archiving lib{task}.a")
+        so_tmp = work / f"{module}{ext_suffix()}"
+        includes = [sysconfig.get_paths()["include"], np.get_include(), str(src_dir)]
+        _run([cc, "-O2", *_flags(), *(f"-I{i}" for i in includes),
+              str(src_dir / f"{task}_module.c"), str(lib_tmp), "-o", str(so_tmp), "-lm"],
+             f"compiling {module}")
+        os.chmod(so_tmp, 0o755)
+        for old in target_dir.glob(f"{module}-*{ext_suffix()}"):
+            old.unlink()  # one build per folder; a process that loaded it keeps its mapping
+        os.replace(lib_tmp, target_dir / f"lib{task}.a")
+        _write_link_files(target_dir, task)
+        os.replace(so_tmp, target)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     log.info("built %s in %.1f s", target.name, time.perf_counter() - t0)
     return target
+
+
+def _write_link_files(build_dir: Path, task: str) -> None:
+    """How a C or C++ build links the library: a compile line and a CMake snippet."""
+    src = build_dir.parent
+    (build_dir / "link.txt").write_text(
+        f"# compile and link a C (or C++) program against the controller of task {task}\n"
+        f"cc -std=c99 -O2 -I{src} your_loop.c {build_dir / f'lib{task}.a'} -lm\n")
+    (build_dir / f"{task}.cmake").write_text(f"""\
+# Generated by itascc: the controller of task {task} as an imported static library.
+#   include(path/to/{task}.cmake)
+#   target_link_libraries(your_target PRIVATE itascc::{task})
+if(NOT TARGET itascc::{task})
+  add_library(itascc::{task} STATIC IMPORTED)
+  set_target_properties(itascc::{task} PROPERTIES
+    IMPORTED_LOCATION "${{CMAKE_CURRENT_LIST_DIR}}/lib{task}.a"
+    INTERFACE_INCLUDE_DIRECTORIES "${{CMAKE_CURRENT_LIST_DIR}}/.."
+    INTERFACE_LINK_LIBRARIES m)
+endif()
+""")

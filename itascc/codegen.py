@@ -12,6 +12,7 @@ import contextlib
 import fcntl
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -22,17 +23,19 @@ from pathlib import Path
 
 import casadi as ca
 import jinja2
-import osqp
 
+from itascc import contract
 from itascc._version import __version__
+from itascc.build import BUILD_DIR
 from itascc.errors import CodegenError
 from itascc.lower import GN_ACCEPT, GN_FLOOR, GN_MAX_ITER, GN_TOL, LoweredTask
-from itascc.qpgen import emit_level, levels
+from itascc.qpgen import levels
 from itascc.spec.schema import Constraint, Profile, TaskSpec
 from itascc.spec.yamlsrc import MAX_NUMBER
 
 MANIFEST_FORMAT = 1
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_C_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*\Z")
 # gcc's time grows faster than the code: above this many CasADi instructions, -O1
 O2_MAX_INSTRUCTIONS = 30_000
 
@@ -57,6 +60,7 @@ def _env() -> jinja2.Environment:
         keep_trailing_newline=True, autoescape=False)
     env.filters["c_ident"] = _c_ident
     env.filters["c_comment"] = _c_comment
+    env.filters["c_name"] = _c_name
     return env
 
 
@@ -206,8 +210,39 @@ def _estimator_layout(m) -> dict:
             "vel_index": vel, "group_of": group_of, "contours": contours}
 
 
+def _c_name(value: str) -> str:
+    """Jinja filter: a spec name (an identifier, or identifiers joined by dots, such as
+    ``q.robot1.shoulder_pan_joint``) for inside a C string literal, re-checked here."""
+    if not isinstance(value, str) or not _C_NAME.match(value):
+        raise CodegenError(f"refusing to emit {value!r} into C: not a (dotted) identifier",
+                           value=value)
+    return value
+
+
+def _c_double(x: float) -> str:
+    x = float(x)
+    if math.isnan(x):
+        return "NAN"
+    if math.isinf(x):
+        return "INF" if x > 0 else "-INF"
+    return repr(x)
+
+
+def _dvec(values) -> str:
+    return ", ".join(_c_double(v) for v in values) or "0"
+
+
+def _ivec(values) -> str:
+    return ", ".join(str(int(v)) for v in values) or "0"
+
+
 def emit(lowered: LoweredTask) -> Emitted:
-    """Render all sources of a task in memory. Raises ``CodegenError``."""
+    """Render all sources of a task in memory. Raises ``CodegenError``.
+
+    Per task: the CasADi functions (``<task>_model.c/.h``), the C API header (``<task>.h``),
+    the runtime's configuration (``<task>_config.h``), the task as data (``<task>_task.c``),
+    the CPython wrapper (``<task>_module.c``) and the manifest. The loop itself is the static
+    runtime in ``itascc/csrc``, compiled next to them."""
     task = _c_ident(lowered.name)
     m = lowered.model
     shash = spec_hash(m.spec)
@@ -225,27 +260,49 @@ def emit(lowered: LoweredTask) -> Emitted:
     lidx = level_index(m.spec)
     rows = [(c.kind, lidx[c.level]) for c in m.spec.constraints]
     qp = levels(task, rows, len(lidx))
-    nq = m.dims["n_q"]
-    for lv in qp:
-        files.update(emit_level(lv, nq, m.spec.control.qp_eps, m.spec.control.qp_max_iter))
-    tab_max = table_capacity(m.spec)
+    manifest = manifest_of(lowered, shash, opt)
+    manifest["qp"] = {"solver": "dense dual active set (itascc/csrc/qp_dense.c)",
+                      "levels": [{"n_eq": lv.n_eq, "n_ineq": lv.n_ineq} for lv in qp]}
+    manifest["c_api"] = {"abi": contract.ABI_VERSION, "header": f"{task}.h",
+                         "library": f"{BUILD_DIR}/lib{task}.a"}
+    est = _estimator_layout(m)
+    defaults = contract.defaults(manifest)
+    ctx = dict(
+        version=__version__, spec_name=m.spec.file.name, task=task, P=task.upper(),
+        dims=m.dims, work=work, gn_tol=repr(GN_TOL), gn_floor=repr(GN_FLOOR),
+        gn_accept=repr(GN_ACCEPT), gn_max_iter=GN_MAX_ITER, spec_hash=shash,
+        max_input=repr(MAX_NUMBER), n_levels=max(len(lidx), 1), tab_max=table_capacity(m.spec),
+        n_x=est["n_x"], n_groups=est["n_groups"], n_groups_named=len(m.spec.uncertainty),
+        n_cont=len(est["contours"]), qp_max_m=max([lv.n_dense for lv in qp] + [1]),
+        abi=contract.ABI_VERSION, n_scalars=len(contract.SCALARS),
+        n_settings=len(contract.SETTINGS), enums=contract.c_tables(),
+        settings=[{"name": s.name, "id": i, "integer": s.integer, "length": s.length,
+                   "bound": s.bound} for i, s in enumerate(contract.SETTINGS)],
+        # the task as data
+        loop_names=[lp.name for lp in m.loops], loop_rows=loop_rows,
+        chi_f_nominal=manifest["chi_f_nominal"], p0=manifest["p0"],
+        q_nominal=manifest["q_nominal"],
+        names={**manifest["names"], "group": [g.name for g in m.spec.uncertainty]},
+        rows={k: defaults[k] for k in ("kind", "level", "prof", "tab_off", "tab_len", "gain",
+                                       "weight", "lower", "upper", "band", "max_rate",
+                                       "prof_par")},
+        tab=defaults["tab"],
+        joints={k: defaults[k] for k in ("wq", "q_lo", "q_hi", "v_max")},
+        est={"mean0": defaults["u_mean0"], "sigma0": defaults["u_sigma0"],
+             "qn": defaults["u_qn"], "reset_after": defaults["reset_after"],
+             "z_sigma": defaults["z_sigma"], "z_gate": defaults["z_gate"]},
+        scalars=defaults["scalars"], vel_index=est["vel_index"], group_of=est["group_of"],
+        contours=est["contours"], qp_neq=[lv.n_eq for lv in qp] or [0],
+        qp_nineq=[lv.n_ineq for lv in qp] or [0], qp_max_iter=m.spec.control.qp_max_iter,
+        dvec=_dvec, ivec=_ivec)
+    env = _env()
     try:
-        module_c = _env().get_template("module.c.j2").render(
-            version=__version__, spec_name=m.spec.file.name, task=task, dims=m.dims, work=work,
-            gn_tol=repr(GN_TOL), gn_floor=repr(GN_FLOOR), gn_accept=repr(GN_ACCEPT),
-            gn_max_iter=GN_MAX_ITER, spec_hash=shash, max_input=repr(MAX_NUMBER),
-            loop_names=[lp.name for lp in m.loops], loop_rows=loop_rows,
-            chi_f_nominal=[repr(_r(v)) for v in lowered.chi_f_nominal],
-            p0=[repr(_r(v)) for v in m.p0], n_levels=max(len(lidx), 1), tab_max=tab_max,
-            qp_levels=[{"prefix": lv.prefix, "n_eq": lv.n_eq, "n_ineq": lv.n_ineq} for lv in qp],
-            qp_max_m=max([lv.n_dense for lv in qp] + [1]), **_estimator_layout(m))
+        for template, name in (("api.h.j2", f"{task}.h"), ("config.h.j2", f"{task}_config.h"),
+                               ("task.c.j2", f"{task}_task.c"),
+                               ("module.c.j2", f"{task}_module.c")):
+            files[name] = env.get_template(template).render(**ctx).encode()
     except jinja2.TemplateError as e:
         raise CodegenError(f"template rendering failed: {e}") from e
-    files[f"{task}_module.c"] = module_c.encode()
-    manifest = manifest_of(lowered, shash, opt)
-    manifest["qp"] = {"osqp_version": osqp.__version__,
-                      "levels": [{"prefix": lv.prefix, "n_eq": lv.n_eq, "n_ineq": lv.n_ineq}
-                                 for lv in qp]}
     emitted = Emitted(task, files, manifest)
     manifest["source_hash"] = emitted.source_hash
     files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=False) + "\n").encode()

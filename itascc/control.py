@@ -7,7 +7,7 @@ name, and diagnostics. ``step`` itself is the generated C (bound directly, no Py
 
 Per constraint row the setpoint is ``ydot_d + K (y_d - y_hat) + (B chi_u_dot)`` (rate rows:
 feed-forward only); the levels are solved in priority order, each in the null space of the
-ones above (pinv) or as a QP that keeps the levels above (qp). See ``templates/control.c.j2``.
+ones above (pinv) or as a QP that keeps the levels above (qp). See ``itascc/csrc``.
 """
 
 from __future__ import annotations
@@ -17,17 +17,16 @@ from typing import Any
 
 import numpy as np
 
+from itascc import contract
 from itascc.errors import InputError
 from itascc.spec.yamlsrc import MAX_NUMBER
 
-SOLVERS = {"pinv": 0, "qp": 1}
-_KIND = {"equal": 1, "rate": 2, "inequality": 3}
-_PROFILE = {"constant": 0, "ramp": 1, "sine": 2, "table": 3}
-STATUS = {0: "ok", 1: "solver failed: safe command", 2: "loops not closed: safe command"}
-OSQP_STATUS = {0: "not run", 1: "solved", 2: "solved inaccurate", 3: "primal infeasible",
-               4: "primal infeasible inaccurate", 5: "dual infeasible",
-               6: "dual infeasible inaccurate", 7: "max iterations", 8: "time limit",
-               9: "non convex", 10: "interrupted", 11: "unsolved"}
+SOLVERS = {name: i for i, name in enumerate(contract.SOLVERS)}
+_KIND = {name: i for i, name in enumerate(contract.ROW_KINDS) if name != "none"}
+_PROFILE = {name: i for i, name in enumerate(contract.PROFILES)}
+STATUS = contract.CYCLE_STATUS
+QP_STATUS = contract.QP_STATUS
+_SCALAR = {name: i for i, name in enumerate(contract.SCALARS)}
 
 
 def _number(what: str, value: Any, lo: float = 0.0, *, lo_open: bool = False,
@@ -68,62 +67,27 @@ class Controller:
         self._impl = task.module.Controller(SOLVERS[solver])
         self.step = self._impl.step  # step(q, z, t) -> qdot: straight into the C
         mf = task.manifest
-        ny, nq = task.dims["n_y"], task.dims["n_q"]
         self.y_names: list[str] = task.names["y"]
         self._cons = {c["output"]: c for c in mf["constraints"]}
-        self._a = {
-            "kind": np.zeros(ny, dtype=np.int32), "level": np.zeros(ny, dtype=np.int32),
-            "prof": np.zeros(ny, dtype=np.int32), "tab_off": np.zeros(ny, dtype=np.int32),
-            "tab_len": np.zeros(ny, dtype=np.int32), "gain": np.zeros(ny),
-            "weight": np.zeros(ny), "lower": np.full(ny, -np.inf), "upper": np.full(ny, np.inf),
-            "band": np.zeros(ny), "max_rate": np.zeros(ny), "prof_par": np.zeros(4 * ny),
-        }
+        # mirrors of the C side's settings, which start from the same defaults (compiled into
+        # the task's tables by contract.defaults)
+        d = contract.defaults(mf)
+        self._a = {k: np.array(d[k], dtype=np.int32 if contract.SETTINGS[
+            contract.SETTING_ID[k]].integer else float)
+            for k in ("kind", "level", "prof", "tab_off", "tab_len", "gain", "weight", "lower",
+                      "upper", "band", "max_rate", "prof_par")}
         self._tables: dict[int, np.ndarray] = {}  # row -> its (t, v) points
         self._capacity = int(mf["control"]["table_capacity"])
         for c in mf["constraints"]:
-            i = c["row"]
-            self._a["kind"][i] = _KIND[c["kind"]]
-            self._a["level"][i] = c["level_index"]
-            self._a["gain"][i] = c["gain"]
-            self._a["weight"][i] = c["weight"]
-            self._a["band"][i] = c["band"]
-            self._a["max_rate"][i] = c.get("max_rate") or 0.0
-            if c["lower"] is not None:
-                self._a["lower"][i] = c["lower"]
-            if c["upper"] is not None:
-                self._a["upper"][i] = c["upper"]
-            if c["profile"] is not None:
-                self._put_profile(i, c["profile"])
-        self._send_tables()
-        for k, v in self._a.items():
-            self._impl._set(k, v)
-        ctl = mf["control"]
-        lim = mf["joint_limits"]
-        self.joint_weights = np.array(ctl["joint_weights"] or [1.0] * nq, dtype=float)
-        self.q_lower = np.array([j["lower"] for j in lim], dtype=float)
-        self.q_upper = np.array([j["upper"] for j in lim], dtype=float)
-        self.v_max = ctl["velocity_scale"] * np.array([j["velocity"] for j in lim], dtype=float)
-        self._impl._set("wq", self.joint_weights)
-        self._impl._set("q_lo", self.q_lower)
-        self._impl._set("q_hi", self.q_upper)
-        self._impl._set("v_max", self.v_max)
-        self._scalars = np.array([ctl["damping"], ctl["sigma_threshold"], ctl["limit_gain"],
-                                  ctl["qp_regularization"],
-                                  1.0 if ctl["safe_command"] == "last" else 0.0, 1.0, 1e-3,
-                                  float(mf["estimation"]["regain_after"])])
-        self._impl._set("scalars", self._scalars)
-        groups = mf["uncertainty"]
-        self._impl._set("u_mean0", np.array([v for g in groups for v in g["mean0"]], float))
-        self._impl._set("u_sigma0", np.array([v for g in groups for v in g["sigma0"]], float))
-        self._impl._set("u_qn", np.array([v for g in groups for v in g["process_noise"]], float))
-        # one entry a group (the C side keeps one even for a task without uncertainty)
-        self._impl._set("reset_after", np.array([g["reset_after"] or 0.0 for g in groups]
-                                                or [0.0]))
+            if c["profile"] is not None and c["profile"]["kind"] == "table":
+                self._tables[c["row"]] = np.array(c["profile"]["table"], dtype=float)
+        self.joint_weights = np.array(d["wq"], dtype=float)
+        self.q_lower = np.array(d["q_lo"], dtype=float)
+        self.q_upper = np.array(d["q_hi"], dtype=float)
+        self.v_max = np.array(d["v_max"], dtype=float)
+        self._scalars = np.array(d["scalars"], dtype=float)
         self.z_names: list[str] = task.names["z"]
-        self.z_sigma = np.array([z["sigma"] for z in mf["measurements"]], float)
-        self._impl._set("z_sigma", self.z_sigma)
-        self._impl._set("z_gate", np.array([z["gate"] for z in mf["measurements"]], float))
-        self._impl._set("p", task.p0)
+        self.z_sigma = np.array(d["z_sigma"], dtype=float)
         self.reset(task.q_nominal)  # the estimator on its prior, the loops closed
 
     # -------------------------------------------------------------- configuration
@@ -230,9 +194,10 @@ class Controller:
     def set_damping(self, lam_max: float | None = None,
                     sigma_threshold: float | None = None) -> None:
         if lam_max is not None:
-            self._scalars[0] = _number("damping lam_max", lam_max)
+            self._scalars[_SCALAR["lam_max"]] = _number("damping lam_max", lam_max)
         if sigma_threshold is not None:
-            self._scalars[1] = _number("damping sigma_threshold", sigma_threshold)
+            self._scalars[_SCALAR["eps_sigma"]] = _number("damping sigma_threshold",
+                                                          sigma_threshold)
         self._impl._set("scalars", self._scalars)
 
     def set_joint_limits(self, lower: Any = None, upper: Any = None,
@@ -335,7 +300,7 @@ class Controller:
 
     def set_estimation(self, enabled: bool) -> None:
         """Switch the estimator off (chi_u then stays where set_uncertainty puts it)."""
-        self._scalars[5] = 1.0 if enabled else 0.0
+        self._scalars[_SCALAR["estimation"]] = 1.0 if enabled else 0.0
         self._impl._set("scalars", self._scalars)
 
     # -------------------------------------------------------------- running
@@ -392,6 +357,6 @@ class Controller:
         d["level_met"] = [bool(r <= self.LEVEL_TOL * (1.0 + float(np.sqrt(np.sum(
             w[lev == k] * b[lev == k] ** 2))))) for k, r in enumerate(d["level_residual"])]
         d["status_text"] = STATUS.get(d["status"], str(d["status"]))
-        d["qp_status_text"] = [OSQP_STATUS.get(s, str(s)) for s in d["qp_status"]]
+        d["qp_status_text"] = [QP_STATUS.get(s, str(s)) for s in d["qp_status"]]
         d["solver"] = self.solver
         return d

@@ -1,67 +1,26 @@
-/* ==================================================================== model update and estimation
- *
- * The "M+E" block of the iTASC scheme, inside the same cycle as the control law:
+/* Model update and estimation: the "M+E" block of the iTASC scheme, in the same cycle as the
+ * control law.
  *   predict   chi_u with each group's motion model (constant: random walk; constant velocity:
  *             chi_u_dot a random walk), P <- F P F' + Q;
  *   correct   with the measurements present this cycle (NaN: no row), z_hat = h(q, chi_f, chi_u)
  *             and H_u = dh/dchi_u - dh/dchi_f J_f^-1 J_u from the generated functions; rows whose
- *             innovation exceeds their Mahalanobis gate are rejected; Joseph-form update;
- *   update    chi_f re-solved from q and the new chi_u (Gauss-Newton), then the velocity-level
- *             contour frames absorb their slide and the estimated contour error, which restart
- *             from zero; the frame's trail is the estimated contour.
+ *             innovation exceeds their Mahalanobis gate are rejected; Joseph-form update.
+ * (The re-closure of the loops and the contour frames' absorption are in controller.c.)
  * A group that no used measurement informed for reset_after seconds returns to its prior.
+ * Work: O(NX^3 + NX^2 NZ) flops a correction, no iteration.
  */
-#define NX {{ n_x }}
-#define NGROUPS {{ n_groups }}
-#define NCONT {{ contours | length }}
-#define TRAIL_MAX 16384
-
-/* chi_u coordinate -> index of its rate in the state (NU + k), or -1 (constant model) */
-static const int VEL_INDEX[NU + 1] = { {% for v in vel_index %}{{ v }}, {% endfor %}-1 };
-static const int GROUP_OF[NU + 1] = { {% for g in group_of %}{{ g }}, {% endfor %}-1 };
-{% if contours %}
-static const int CONT_P[NCONT] = { {% for c in contours %}{{ c.p }}{{ ", " if not loop.last }}{% endfor %} };
-static const int CONT_ALONG[NCONT] = { {% for c in contours %}{{ c.along }}{{ ", " if not loop.last }}{% endfor %} };
-static const int CONT_NABS[NCONT] = { {% for c in contours %}{{ c.absorb | length }}{{ ", " if not loop.last }}{% endfor %} };
-/* absorbed motions: kind (0 tx, 1 ty, 2 rz) and chi_u index, 4 at most a contour */
-static const int CONT_ABS_KIND[NCONT][4] = { {% for c in contours %}{ {% for k in c.kinds %}{{ k }}, {% endfor %}-1 }{{ ", " if not loop.last }}{% endfor %} };
-static const int CONT_ABS_U[NCONT][4] = { {% for c in contours %}{ {% for u in c.us %}{{ u }}, {% endfor %}-1 }{{ ", " if not loop.last }}{% endfor %} };
-/* curvature feed-forward: the rotation coordinate that turns at kappa * s_dot, or -1 */
-static const int CONT_FF_U[NCONT] = { {% for c in contours %}{{ c.ff_u }}{{ ", " if not loop.last }}{% endfor %} };
-{% endif %}
-
-typedef struct {
-    int enabled;
-    double xv[NU + 1];                 /* rates of the constant-velocity coordinates */
-    double P[NX * NX + 1];             /* covariance of (chi_u, rates), column-major */
-    double mean0[NU + 1], sigma0[NU + 1], qn[NU + 1], reset_after[NGROUPS + 1];
-    double z_sigma[NZ + 1], z_gate[NZ + 1];
-    int gated_run[NZ + 1];  /* consecutive cycles each row was gated */
-    int regain;             /* after this many, a gated row is taken again (the world moved) */
-    double last_info[NGROUPS + 1];
-    double t_prev;
-    int have_t;
-    /* the last correction */
-    double zhat[NZ + 1], H[NZ * NU + 1], innov[NZ + 1], S[NZ * NZ + 1], nis;
-    int used[NZ + 1], n_used, resets;
-    int undone;             /* corrections undone: the loops did not close after them */
-    /* contour trails: (arc length, x, y, angle) in the plane of o1 */
-    double s_total[NCONT + 1];
-    double trail[4 * TRAIL_MAX + 4];
-    int trail_n;
-    double trail_ds, trail_last;
-} Estimator;
+#include "itascc_rt.h"
 
 /* The rates of a group (-1: all groups) restart from zero and its covariance from the prior,
  * its mean staying where it is. Also what a group whose measurement came back after a run of
  * gated cycles gets: the world jumped (the closest person switched), and keeping the mean (h
  * and H_u were evaluated there) the correction takes the new value as it is instead of
  * reading the jump as a velocity. */
-static void est_inflate(Estimator* e, int group) {
+void itascc_est_inflate(itascc_estimator* e, int group) {
     for (int i = 0; i < NU; ++i) {
-        if (group >= 0 && GROUP_OF[i] != group) continue;
+        if (group >= 0 && itascc_task.group_of[i] != group) continue;
         e->xv[i] = 0.0;
-        int a[2] = {i, VEL_INDEX[i]};
+        int a[2] = {i, itascc_task.vel_index[i]};
         for (int k = 0; k < 2; ++k) {
             if (a[k] < 0) continue;
             for (int j = 0; j < NX; ++j) { e->P[a[k] + (size_t)j * NX] = 0.0; e->P[j + (size_t)a[k] * NX] = 0.0; }
@@ -71,33 +30,33 @@ static void est_inflate(Estimator* e, int group) {
 }
 
 /* A group (-1: all groups) back on its prior: mean0, zero rates, sigma0. */
-static void est_prior(Estimator* e, double* chi_u, int only_group) {
+void itascc_est_prior(itascc_estimator* e, double* chi_u, int only_group) {
     for (int i = 0; i < NU; ++i)
-        if (only_group < 0 || GROUP_OF[i] == only_group) chi_u[i] = e->mean0[i];
-    est_inflate(e, only_group);
+        if (only_group < 0 || itascc_task.group_of[i] == only_group) chi_u[i] = e->mean0[i];
+    itascc_est_inflate(e, only_group);
 }
 
 /* x <- F x + dt u, P <- F P F' + Q with F = I + dt E, E: rate -> value; u: the known rates
  * of constant-model coordinates (the curvature feed-forward), zero elsewhere */
-static void est_predict(Estimator* e, double* chi_u, double dt, const double* u) {
+void itascc_est_predict(itascc_estimator* e, double* chi_u, double dt, const double* u) {
     if (dt <= 0.0) return;
     for (int i = 0; i < NU; ++i) {
-        int v = VEL_INDEX[i];
+        int v = itascc_task.vel_index[i];
         chi_u[i] += dt * (v >= 0 ? e->xv[i] : u[i]);
     }
     for (int i = 0; i < NU; ++i) {  /* rows: P <- F P */
-        int v = VEL_INDEX[i];
+        int v = itascc_task.vel_index[i];
         if (v < 0) continue;
         for (int j = 0; j < NX; ++j) e->P[i + (size_t)j * NX] += dt * e->P[v + (size_t)j * NX];
     }
     for (int i = 0; i < NU; ++i) {  /* columns: P <- P F' */
-        int v = VEL_INDEX[i];
+        int v = itascc_task.vel_index[i];
         if (v < 0) continue;
         for (int j = 0; j < NX; ++j) e->P[j + (size_t)i * NX] += dt * e->P[j + (size_t)v * NX];
     }
     for (int i = 0; i < NU; ++i) {
         double q2 = e->qn[i] * e->qn[i];
-        int v = VEL_INDEX[i];
+        int v = itascc_task.vel_index[i];
         if (v < 0) {
             e->P[i + (size_t)i * NX] += q2 * dt;
         } else {  /* white noise on the rate: the discretised constant-velocity model */
@@ -142,14 +101,14 @@ static void chol_solve(const double* L, int m, double* x) {
 
 /* The correction with the rows of z that are present and pass their gate. e->zhat and e->H
  * hold h and H_u at the predicted state. Returns -1 if S is not positive definite. */
-static int est_correct(Estimator* e, double* chi_u, const double* z, double t) {
+int itascc_est_correct(itascc_estimator* e, double* chi_u, const double* z, double t) {
     int rows[NZ + 1];
     int m = 0;
     e->nis = 0.0;
     for (int i = 0; i < NZ; ++i) {  /* re-acquisition after a run of gated cycles */
         if (isnan(z[i]) || e->regain <= 0 || e->gated_run[i] < e->regain) continue;
         for (int b = 0; b < NU; ++b)
-            if (e->H[i + (size_t)b * NZ] != 0.0) est_inflate(e, GROUP_OF[b]);
+            if (e->H[i + (size_t)b * NZ] != 0.0) itascc_est_inflate(e, itascc_task.group_of[b]);
     }
     for (int i = 0; i < NZ; ++i) {
         e->innov[i] = NAN;
@@ -208,7 +167,7 @@ static int est_correct(Estimator* e, double* chi_u, const double* z, double t) {
         double dx = 0.0;
         for (int k = 0; k < m; ++k) dx += K[a + (size_t)k * NX] * nu[k];
         if (a < NU) chi_u[a] += dx;
-        else for (int i = 0; i < NU; ++i) if (VEL_INDEX[i] == a) e->xv[i] += dx;
+        else for (int i = 0; i < NU; ++i) if (itascc_task.vel_index[i] == a) e->xv[i] += dx;
     }
     /* Joseph form: P <- (I - K H) P (I - K H)' + K R K' */
     double IKH[NX * NX + 1], T[NX * NX + 1];
@@ -239,6 +198,6 @@ static int est_correct(Estimator* e, double* chi_u, const double* z, double t) {
     /* which groups this correction informed */
     for (int k = 0; k < m; ++k)
         for (int b = 0; b < NU; ++b)
-            if (e->H[rows[k] + (size_t)b * NZ] != 0.0) e->last_info[GROUP_OF[b]] = t;
+            if (e->H[rows[k] + (size_t)b * NZ] != 0.0) e->last_info[itascc_task.group_of[b]] = t;
     return 0;
 }

@@ -1,0 +1,685 @@
+/* The controller: one cycle of the iTASC control and estimation loop, and its C API.
+ *
+ * step(q, z, t): predict chi_f by extrapolating the last two cycles' solutions, run the
+ * estimator (predict, correct with the measurements present, re-close the loops, absorb the
+ * contour frames), evaluate y, A, B, form the setpoints and solve the priority levels (pinv:
+ * prioritised damped least squares; qp: one exact QP a level), scale to the velocity limits.
+ *
+ * Worst-case work per cycle (fixed by the task's dimensions, no allocation):
+ *   Gauss-Newton: at most 3 closures a cycle, each at most GN_MAX_ITER + 1 evaluations of gn;
+ *   pinv: per level one one-sided Jacobi SVD of at most SVD_SWEEPS (40) sweeps, O(m n^2) each;
+ *   qp: per level one Cholesky O(n^3) and at most qp_max_iter active-set changes O(n^2) each;
+ *   estimator: one correction O(NX^3 + NX^2 NZ).
+ */
+#include "itascc_rt.h"
+
+/* One control cycle: predict chi_f by extrapolating the last two cycles' solutions (a
+ * control loop moves smoothly: Gauss-Newton then starts within O(dt^2) of the solution), close
+ * the loops, evaluate y, A, B, form the setpoints, solve. */
+#define PRED_MAX_STEP 0.05  /* no extrapolation past jumps larger than this (rad or m) */
+static void predict_features(itascc_controller* c) {
+    itascc_model* s = &c->m;
+    int moved = memcmp(s->q, s->solved_q, sizeof(double) * NQ) != 0
+                || memcmp(c->chi_u, s->solved_u, sizeof(double) * NU) != 0;
+    if (!c->have_pred) {
+        memcpy(c->f_pred, s->chi_f, sizeof(double) * NF);
+        c->have_pred = 1;
+    } else if (moved) {
+        double big = 0.0;
+        for (int i = 0; i < NF; ++i) big = fmax(big, fabs(s->chi_f[i] - c->f_pred[i]));
+        for (int i = 0; i < NF; ++i) {
+            double x = s->chi_f[i];
+            if (big < PRED_MAX_STEP) s->chi_f[i] = 2.0 * x - c->f_pred[i];
+            c->f_pred[i] = x;
+        }
+    }
+}
+
+/* The velocity-level feature frames absorb, in chain order, their slide along the tangent
+ * (the arc-length feature coordinate) and the estimated contour error; these restart from
+ * zero and the loop stays closed exactly. The frame's origin is appended to the trail. */
+#define S_RATE_TAU 0.25  /* s, time constant of the slide rate that the feed-forward uses */
+static void absorb_contours(itascc_controller* c, double dt) {
+    if (NCONT == 0) return;
+    itascc_model* s = &c->m;
+    itascc_estimator* e = &c->est;
+    for (int k = 0; k < NCONT; ++k) {
+        double* p = s->p + itascc_task.cont_p[k];
+        double ds = s->chi_f[itascc_task.cont_along[k]];
+        if (dt > 0.0)  /* the slide rate, low-passed: each correction also slides the frame */
+            c->s_rate[k] += dt / (dt + S_RATE_TAU) * (ds / dt - c->s_rate[k]);
+        p[0] += ds * cos(p[2]);
+        p[1] += ds * sin(p[2]);
+        s->chi_f[itascc_task.cont_along[k]] = 0.0;
+        for (int a = 0; a < itascc_task.cont_nabs[k]; ++a) {
+            int u = itascc_task.cont_abs_u[k][a];
+            double v = c->chi_u[u];
+            if (itascc_task.cont_abs_kind[k][a] == 0) { p[0] += v * cos(p[2]); p[1] += v * sin(p[2]); }
+            else if (itascc_task.cont_abs_kind[k][a] == 1) { p[0] -= v * sin(p[2]); p[1] += v * cos(p[2]); }
+            else p[2] += v;
+            c->chi_u[u] = 0.0;
+        }
+        e->s_total[k] += ds;
+        if (k == 0 && (e->trail_n == 0 || fabs(e->s_total[0] - e->trail_last) >= e->trail_ds)
+            && e->trail_n < TRAIL_MAX) {
+            double* row = e->trail + 4 * e->trail_n++;
+            row[0] = e->s_total[0]; row[1] = p[0]; row[2] = p[1]; row[3] = p[2];
+            e->trail_last = e->s_total[0];
+        }
+    }
+    /* the closure holds as before: mark it solved for the new (p, chi_u) */
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    itascc_model_mark_solved(s);
+}
+
+/* The curvature feed-forward: a contour's rotation coordinate turns at kappa * s_dot (the
+ * slide rate of the last cycle), which the prediction integrates and B carries into the
+ * setpoint of the tangent-angle output. */
+static void feedforward_rates(itascc_controller* c) {
+    for (int i = 0; i < NU; ++i) c->ff_rate[i] = 0.0;
+    for (int k = 0; k < NCONT; ++k) {
+        int u = itascc_task.cont_ff_u[k];
+        if (u < 0) continue;
+        c->ff_rate[u] = isfinite(c->curv[k]) ? c->curv[k] * c->s_rate[k] : 0.0;
+    }
+}
+
+/* Predict, correct, re-close the loops, absorb the contour frames. */
+static int estimate_cycle(itascc_controller* c, const double* z, double t) {
+    itascc_estimator* e = &c->est;
+    itascc_model* s = &c->m;
+    if (!e->enabled) return 0;
+    if (!e->have_t) {
+        for (int g = 0; g < NGROUPS; ++g) e->last_info[g] = t;
+        e->t_prev = t;
+        e->have_t = 1;
+    }
+    double dt = t - e->t_prev;
+    e->t_prev = t;
+    feedforward_rates(c);
+    itascc_est_predict(e, c->chi_u, dt, c->ff_rate);
+    for (int g = 0; g < NGROUPS; ++g)
+        if (e->reset_after[g] > 0.0 && t - e->last_info[g] > e->reset_after[g]) {
+            itascc_est_prior(e, c->chi_u, g);
+            e->last_info[g] = t;
+            e->resets++;
+        }
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    int err = itascc_model_close(s);
+    if (err != 0) return err;
+    s->res[0] = e->zhat;
+    if (itascc_model_call(s, ITASCC_FN_Z) != 0) return ITASCC_E_FUNCTION;
+    s->res[0] = e->H;
+    if (itascc_model_call(s, ITASCC_FN_HU) != 0) return ITASCC_E_FUNCTION;
+    double u_pred[NU + 1], xv_pred[NU + 1], P_pred[NX * NX + 1];
+    memcpy(u_pred, c->chi_u, sizeof(double) * NU);
+    memcpy(xv_pred, e->xv, sizeof(double) * NU);
+    memcpy(P_pred, e->P, sizeof(double) * NX * NX);
+    if (itascc_est_correct(e, c->chi_u, z, t) < 0) e->n_used = -1;  /* S singular: prediction only */
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    if (itascc_model_close(s) < 0) {
+        /* the correction took chi_u where the loops do not close (an outlier taken again after
+         * a run of gated cycles): undo it and keep the prediction, or the controller would
+         * stay on the safe command with every later measurement unused */
+        memcpy(c->chi_u, u_pred, sizeof(double) * NU);
+        memcpy(e->xv, xv_pred, sizeof(double) * NU);
+        memcpy(e->P, P_pred, sizeof(double) * NX * NX);
+        for (int i = 0; i < NZ; ++i)
+            if (e->used[i] == 1) { e->used[i] = 2; e->gated_run[i] = 1; }
+        e->n_used = 0;
+        e->undone++;
+        memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+        err = itascc_model_close(s);
+        if (err != 0) return err;
+    }
+    for (int i = 0; i < NU; ++i)
+        if (itascc_task.vel_index[i] >= 0) c->chi_u_dot[i] = e->xv[i];
+    for (int k = 0; k < NCONT; ++k) {
+        int u = itascc_task.cont_ff_u[k];
+        if (u >= 0) c->chi_u_dot[u] = c->ff_rate[u];
+    }
+    absorb_contours(c, dt);
+    return 0;
+}
+
+static int controller_cycle(itascc_controller* c, double t) {
+    itascc_model* s = &c->m;
+    memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+    int err = itascc_model_close(s);
+    if (err != 0) return err;
+    s->res[0] = c->d.y;
+    s->res[1] = c->d.A;
+    s->res[2] = c->d.B;
+    if (itascc_model_call(s, ITASCC_FN_YAB) != 0) return ITASCC_E_FUNCTION;
+    c->d.t = t;
+    itascc_setpoints(c, t);
+    c->d.status = ITASCC_CYCLE_OK;
+    if (c->solver == ITASCC_SOLVER_PINV) {
+        itascc_level_work ws = {c->wZ, c->wZn, c->wG, c->wV, c->wbt, c->wxs, c->wv, c->was};
+        itascc_solve_levels(c->d.A, NY, NY, NQ, c->d.b, c->lev_eff, c->d.weight_used, NLEV,
+                            c->wq, c->lam_max, c->eps_sigma, c->d.qdot, c->v1, &c->have_v1,
+                            c->diag, &ws);
+    } else if (itascc_solve_qp(c) < 0) {
+        c->d.status = ITASCC_CYCLE_SOLVER_FAILED;
+    }
+    for (int j = 0; j < NQ; ++j)
+        if (!isfinite(c->d.qdot[j])) { c->d.status = ITASCC_CYCLE_SOLVER_FAILED; break; }
+    if (c->d.status != ITASCC_CYCLE_OK) {
+        for (int j = 0; j < NQ; ++j) c->d.qdot[j] = c->safe_last ? c->qdot_good[j] : 0.0;
+    } else {
+        itascc_limit_velocity(c);
+        memcpy(c->qdot_good, c->d.qdot, sizeof(double) * NQ);
+    }
+    c->d.steps++;
+    return 0;
+}
+
+
+/* ------------------------------------------------------------------ memory and set-up */
+
+#define QP_WORK_D() itascc_qp_work_doubles(NQ, QP_MAXM)
+#define QP_WORK_I() itascc_qp_work_ints(NQ, QP_MAXM)
+
+size_t ITASCC_API(memory_size)(void) {
+    return sizeof(itascc_controller) + sizeof(double) * QP_WORK_D() + sizeof(int) * QP_WORK_I();
+}
+
+static int valid(const itascc_controller* c) { return c != NULL && c->magic == ITASCC_MAGIC; }
+
+static void set_scalars(itascc_controller* c, const double* v) {
+    c->lam_max = v[ITASCC_SCALAR_LAM_MAX];
+    c->eps_sigma = v[ITASCC_SCALAR_EPS_SIGMA];
+    c->limit_gain = v[ITASCC_SCALAR_LIMIT_GAIN];
+    c->qp_reg = v[ITASCC_SCALAR_QP_REG];
+    c->safe_last = v[ITASCC_SCALAR_SAFE_LAST] != 0.0;
+    int on = v[ITASCC_SCALAR_ESTIMATION] != 0.0;
+    if (on && !c->est.enabled) c->est.have_t = 0;  /* no prediction across the time off */
+    c->est.enabled = on;
+    c->est.trail_ds = v[ITASCC_SCALAR_TRAIL_DS];
+    double r = v[ITASCC_SCALAR_REGAIN_AFTER];
+    c->est.regain = r < 0.0 ? 0 : r > 1e9 ? 1000000000 : (int)r;
+}
+
+double itascc_scalar(const itascc_controller* c, int k) {
+    switch (k) {
+    case ITASCC_SCALAR_LAM_MAX: return c->lam_max;
+    case ITASCC_SCALAR_EPS_SIGMA: return c->eps_sigma;
+    case ITASCC_SCALAR_LIMIT_GAIN: return c->limit_gain;
+    case ITASCC_SCALAR_QP_REG: return c->qp_reg;
+    case ITASCC_SCALAR_SAFE_LAST: return c->safe_last;
+    case ITASCC_SCALAR_ESTIMATION: return c->est.enabled;
+    case ITASCC_SCALAR_TRAIL_DS: return c->est.trail_ds;
+    case ITASCC_SCALAR_REGAIN_AFTER: return c->est.regain;
+    default: return NAN;
+    }
+}
+
+ITASCC_CONTROLLER_T* ITASCC_API(init)(void* mem, size_t size, int solver) {
+    if (mem == NULL || size < ITASCC_API(memory_size)() || ((size_t)mem) % sizeof(double) != 0)
+        return NULL;
+    if (solver != ITASCC_SOLVER_PINV && solver != ITASCC_SOLVER_QP) return NULL;
+    itascc_controller* c = (itascc_controller*)mem;
+    const itascc_task_desc* T = &itascc_task;
+    memset(c, 0, sizeof *c);
+    c->magic = ITASCC_MAGIC;
+    c->solver = solver;
+    itascc_model_reset(&c->m);
+    memcpy(c->kind, T->kind, sizeof c->kind);
+    memcpy(c->level, T->level, sizeof c->level);
+    memcpy(c->prof, T->prof, sizeof c->prof);
+    memcpy(c->tab_off, T->tab_off, sizeof c->tab_off);
+    memcpy(c->tab_len, T->tab_len, sizeof c->tab_len);
+    memcpy(c->gain, T->gain, sizeof c->gain);
+    memcpy(c->weight, T->weight, sizeof c->weight);
+    memcpy(c->lower, T->lower, sizeof c->lower);
+    memcpy(c->upper, T->upper, sizeof c->upper);
+    memcpy(c->band, T->band, sizeof c->band);
+    memcpy(c->max_rate, T->max_rate, sizeof c->max_rate);
+    memcpy(c->prof_par, T->prof_par, sizeof c->prof_par);
+    memcpy(c->tab, T->tab, sizeof c->tab);
+    memcpy(c->wq, T->wq, sizeof c->wq);
+    memcpy(c->q_lo, T->q_lo, sizeof c->q_lo);
+    memcpy(c->q_hi, T->q_hi, sizeof c->q_hi);
+    memcpy(c->v_max, T->v_max, sizeof c->v_max);
+    itascc_estimator* e = &c->est;
+    memcpy(e->mean0, T->u_mean0, sizeof e->mean0);
+    memcpy(e->sigma0, T->u_sigma0, sizeof e->sigma0);
+    memcpy(e->qn, T->u_qn, sizeof e->qn);
+    memcpy(e->reset_after, T->reset_after, sizeof e->reset_after);
+    memcpy(e->z_sigma, T->z_sigma, sizeof e->z_sigma);
+    memcpy(e->z_gate, T->z_gate, sizeof e->z_gate);
+    e->enabled = 1;
+    set_scalars(c, T->scalars);
+    c->d.qp_failed_level = -1;
+    c->d.velocity_scale = 1.0;
+    for (int k = 0; k < NCONT + 1; ++k) c->curv[k] = NAN;
+    itascc_est_prior(e, c->chi_u, -1);
+    if (ITASCC_API(reset)(c, T->q_nominal) != 0) {
+        c->magic = 0;
+        return NULL;
+    }
+    return c;
+}
+
+int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
+    if (!valid(c) || q0 == NULL || itascc_check_vec(q0, NQ, 0) >= 0) return ITASCC_E_ARGUMENT;
+    itascc_model_reset(&c->m);
+    memcpy(c->m.q, q0, sizeof(double) * NQ);
+    for (int i = 0; i < NY; ++i) c->d.active[i] = 0;
+    for (int j = 0; j < NQ; ++j) { c->d.qdot[j] = 0.0; c->qdot_good[j] = 0.0; }
+    c->have_v1 = 0;
+    c->have_pred = 0;
+    c->d.steps = 0;
+    c->d.status = ITASCC_CYCLE_OK;
+    itascc_estimator* e = &c->est;
+    itascc_est_prior(e, c->chi_u, -1);
+    for (int i = 0; i < NU; ++i) { c->chi_u_dot[i] = 0.0; c->ff_rate[i] = 0.0; }
+    for (int k = 0; k < NCONT + 1; ++k) { c->curv[k] = NAN; c->s_rate[k] = 0.0; }
+    e->have_t = 0;
+    e->n_used = 0;
+    e->resets = 0;
+    e->undone = 0;
+    e->nis = 0.0;
+    e->trail_n = 0;
+    for (int k = 0; k < NCONT + 1; ++k) e->s_total[k] = 0.0;
+    for (int i = 0; i < NZ; ++i) { e->used[i] = 0; e->innov[i] = NAN; e->gated_run[i] = 0; }
+    memcpy(c->m.chi_u, c->chi_u, sizeof(double) * NU);
+    return itascc_model_close(&c->m);
+}
+
+/* ------------------------------------------------------------------ the cycle */
+
+static void publish(itascc_controller* c) {
+    ITASCC_DIAGNOSTICS_T* d = &c->d;
+    for (int l = 0; l < NLEV; ++l) {
+        d->level_residual[l] = c->diag[l].residual;
+        d->level_sigma_min[l] = c->diag[l].sigma_min;
+        d->level_damping[l] = c->diag[l].damping;
+        d->level_rank[l] = c->diag[l].rank;
+        d->level_rows[l] = c->diag[l].rows;
+        d->svd_sweeps[l] = c->diag[l].sweeps;
+    }
+    d->gn_iterations = c->m.gn_iterations;
+    d->gn_residual = c->m.gn_residual;
+}
+
+int ITASCC_API(step)(ITASCC_CONTROLLER_T* c, const double* q, const double* z, double t,
+                     double* qdot) {
+    if (!valid(c) || q == NULL || qdot == NULL || (NZ > 0 && z == NULL)) return ITASCC_E_ARGUMENT;
+    /* z: NaN marks a measurement absent this cycle */
+    if (itascc_check_vec(q, NQ, 0) >= 0 || (NZ > 0 && itascc_check_vec(z, NZ, 1) >= 0)
+        || !(fabs(t) <= ITASCC_MAX_INPUT))
+        return ITASCC_E_ARGUMENT;
+    memcpy(c->m.q, q, sizeof(double) * NQ);
+    predict_features(c);
+    int err = estimate_cycle(c, z, t);
+    if (err == 0) err = controller_cycle(c, t);
+    if (err != 0) {
+        if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);  /* last solution */
+        c->m.solved = 0;
+        c->have_pred = 0;
+        if (err != ITASCC_E_CLOSURE) { publish(c); return err; }
+        /* a cycle that cannot close the loops commands the safe velocity */
+        c->d.status = ITASCC_CYCLE_CLOSURE_FAILED;
+        for (int j = 0; j < NQ; ++j) c->d.qdot[j] = c->safe_last ? c->qdot_good[j] : 0.0;
+    }
+    publish(c);
+    memcpy(qdot, c->d.qdot, sizeof(double) * NQ);
+    return c->d.status;
+}
+
+/* ------------------------------------------------------------------ settings */
+
+/* The array behind a setting (doubles or ints) and its length; NULL for the special ones. */
+static double* setting_dbl(itascc_controller* c, int k, int* n) {
+    itascc_estimator* e = &c->est;
+    switch (k) {
+    case ITASCC_SET_GAIN: *n = NY; return c->gain;
+    case ITASCC_SET_WEIGHT: *n = NY; return c->weight;
+    case ITASCC_SET_LOWER: *n = NY; return c->lower;
+    case ITASCC_SET_UPPER: *n = NY; return c->upper;
+    case ITASCC_SET_BAND: *n = NY; return c->band;
+    case ITASCC_SET_MAX_RATE: *n = NY; return c->max_rate;
+    case ITASCC_SET_PROF_PAR: *n = 4 * NY; return c->prof_par;
+    case ITASCC_SET_TAB: *n = 2 * TAB_MAX; return c->tab;
+    case ITASCC_SET_WQ: *n = NQ; return c->wq;
+    case ITASCC_SET_Q_LO: *n = NQ; return c->q_lo;
+    case ITASCC_SET_Q_HI: *n = NQ; return c->q_hi;
+    case ITASCC_SET_V_MAX: *n = NQ; return c->v_max;
+    case ITASCC_SET_CHI_U: *n = NU; return c->chi_u;
+    case ITASCC_SET_CHI_U_DOT: *n = NU; return c->chi_u_dot;
+    case ITASCC_SET_P: *n = NP; return c->m.p;
+    case ITASCC_SET_U_MEAN0: *n = NU; return e->mean0;
+    case ITASCC_SET_U_SIGMA0: *n = NU; return e->sigma0;
+    case ITASCC_SET_U_QN: *n = NU; return e->qn;
+    case ITASCC_SET_RESET_AFTER: *n = NGROUPS; return e->reset_after;
+    case ITASCC_SET_Z_SIGMA: *n = NZ; return e->z_sigma;
+    case ITASCC_SET_Z_GATE: *n = NZ; return e->z_gate;
+    case ITASCC_SET_P_COV: *n = NX * NX; return e->P;
+    default: *n = -1; return NULL;
+    }
+}
+
+static int* setting_int(itascc_controller* c, int k, int* n) {
+    *n = NY;
+    switch (k) {
+    case ITASCC_SET_KIND: return c->kind;
+    case ITASCC_SET_LEVEL: return c->level;
+    case ITASCC_SET_PROF: return c->prof;
+    case ITASCC_SET_TAB_OFF: return c->tab_off;
+    case ITASCC_SET_TAB_LEN: return c->tab_len;
+    default: *n = -1; return NULL;
+    }
+}
+
+static const int SETTING_LENGTH[ITASCC_N_SETTINGS] = ITASCC_SETTING_LENGTHS;
+static const int SETTING_BOUND[ITASCC_N_SETTINGS] = ITASCC_SETTING_BOUNDS;
+
+int ITASCC_API(setting_length)(int setting) {
+    return setting >= 0 && setting < ITASCC_N_SETTINGS ? SETTING_LENGTH[setting] : -1;
+}
+
+/* bounds may be infinite (no bound) */
+static int is_bound(int k) { return k >= 0 && k < ITASCC_N_SETTINGS && SETTING_BOUND[k]; }
+
+int ITASCC_API(set)(ITASCC_CONTROLLER_T* c, int setting, const double* v, int n, int* bad) {
+    if (bad) *bad = -1;
+    if (!valid(c) || (n > 0 && v == NULL)) return ITASCC_E_ARGUMENT;
+    int len = ITASCC_API(setting_length)(setting);
+    int up_to = setting == ITASCC_SET_TAB;
+    int ilen;
+    if (len < 0 || setting_int(c, setting, &ilen) != NULL) return ITASCC_E_ARGUMENT;
+    if (n < 0 || n > len || (!up_to && n != len)) return ITASCC_E_ARGUMENT;
+    /* bounds may be infinite (no bound); everything else finite and in range */
+    for (int i = 0; i < n; ++i)
+        if (isnan(v[i]) || (!is_bound(setting) && !(fabs(v[i]) <= ITASCC_MAX_INPUT))) {
+            if (bad) *bad = i;
+            return ITASCC_E_ARGUMENT;
+        }
+    itascc_estimator* e = &c->est;
+    switch (setting) {
+    case ITASCC_SET_SCALARS:
+        set_scalars(c, v);
+        return 0;
+    case ITASCC_SET_RESTART: {  /* (group): its rates zero, its covariance sigma0 */
+        if (!(v[0] >= 0 && v[0] < NGROUPS)) { if (bad) *bad = 0; return ITASCC_E_ARGUMENT; }
+        itascc_est_inflate(e, (int)v[0]);
+        for (int i = 0; i < NZ; ++i) e->gated_run[i] = 0;
+        return 0;
+    }
+    case ITASCC_SET_CURVATURE:  /* (kappa..., on...) a contour; off: no feed-forward */
+        for (int k = 0; k < NCONT; ++k) c->curv[k] = v[NCONT + k] != 0.0 ? v[k] : NAN;
+        return 0;
+    default: break;
+    }
+    double* dst = setting_dbl(c, setting, &len);
+    if (n > 0) memcpy(dst, v, sizeof(double) * (size_t)n);
+    if (setting == ITASCC_SET_P) c->m.solved = 0;
+    if (setting == ITASCC_SET_CHI_U_DOT)  /* the estimator's rates too */
+        for (int i = 0; i < NU; ++i) if (itascc_task.vel_index[i] >= 0) e->xv[i] = c->chi_u_dot[i];
+    if (setting == ITASCC_SET_U_MEAN0 || setting == ITASCC_SET_U_SIGMA0)
+        itascc_est_prior(e, c->chi_u, -1);  /* a new prior restarts the estimate */
+    return 0;
+}
+
+int ITASCC_API(set_int)(ITASCC_CONTROLLER_T* c, int setting, const int* v, int n, int* bad) {
+    if (bad) *bad = -1;
+    int len;
+    int* dst = valid(c) ? setting_int(c, setting, &len) : NULL;
+    if (dst == NULL || v == NULL || n != len) return ITASCC_E_ARGUMENT;
+    for (int i = 0; i < n; ++i) {
+        int x = v[i], ok = 1;
+        switch (setting) {
+        case ITASCC_SET_KIND: ok = x >= ITASCC_ROW_NONE && x <= ITASCC_ROW_INEQUALITY; break;
+        case ITASCC_SET_LEVEL: ok = x >= 0 && x < NLEV; break;
+        case ITASCC_SET_PROF: ok = x >= ITASCC_PROFILE_CONSTANT && x <= ITASCC_PROFILE_TABLE; break;
+        default: ok = x >= 0 && x <= 2 * TAB_MAX; break;  /* table offsets and lengths */
+        }
+        if (!ok) { if (bad) *bad = i; return ITASCC_E_ARGUMENT; }
+    }
+    memcpy(dst, v, sizeof(int) * (size_t)n);
+    return 0;
+}
+
+int ITASCC_API(get)(const ITASCC_CONTROLLER_T* c, int setting, double* out, int n) {
+    if (!valid(c)) return ITASCC_E_ARGUMENT;
+    itascc_controller* cc = (itascc_controller*)c;  /* read only: the look-up is shared */
+    int len;
+    const double* src = setting_dbl(cc, setting, &len);
+    const int* isrc = src ? NULL : setting_int(cc, setting, &len);
+    if (setting == ITASCC_SET_SCALARS) len = ITASCC_N_SCALARS;
+    if (setting == ITASCC_SET_CURVATURE) len = NCONT;
+    if (len < 0 || out == NULL || n < len) return ITASCC_E_ARGUMENT;
+    for (int i = 0; i < len; ++i)
+        out[i] = src ? src[i] : isrc ? (double)isrc[i]
+                 : setting == ITASCC_SET_SCALARS ? itascc_scalar(c, i) : c->curv[i];
+    return len;
+}
+
+/* ------------------------------------------------------------------ named settings by index */
+
+static int row_ok(const itascc_controller* c, int row) { return valid(c) && row >= 0 && row < NY; }
+static int num_ok(double v, double lo) { return v >= lo && v <= ITASCC_MAX_INPUT; }
+
+int ITASCC_API(set_weight)(ITASCC_CONTROLLER_T* c, int row, double w) {
+    if (!row_ok(c, row) || !num_ok(w, 0.0)) return ITASCC_E_ARGUMENT;
+    c->weight[row] = w;
+    return 0;
+}
+
+int ITASCC_API(set_gain)(ITASCC_CONTROLLER_T* c, int row, double k) {
+    if (!row_ok(c, row) || !num_ok(k, 0.0)) return ITASCC_E_ARGUMENT;
+    c->gain[row] = k;
+    return 0;
+}
+
+int ITASCC_API(set_max_rate)(ITASCC_CONTROLLER_T* c, int row, double rate) {
+    if (!row_ok(c, row) || !num_ok(rate, 0.0)) return ITASCC_E_ARGUMENT;
+    c->max_rate[row] = rate;
+    return 0;
+}
+
+int ITASCC_API(set_bounds)(ITASCC_CONTROLLER_T* c, int row, double lower, double upper) {
+    if (!row_ok(c, row) || c->kind[row] != ITASCC_ROW_INEQUALITY || isnan(lower) || isnan(upper)
+        || lower > upper || lower == INFINITY || upper == -INFINITY)
+        return ITASCC_E_ARGUMENT;
+    c->lower[row] = lower;
+    c->upper[row] = upper;
+    return 0;
+}
+
+int ITASCC_API(set_target)(ITASCC_CONTROLLER_T* c, int row, int profile, const double* params) {
+    if (!row_ok(c, row) || c->kind[row] == ITASCC_ROW_INEQUALITY || params == NULL
+        || profile < ITASCC_PROFILE_CONSTANT || profile >= ITASCC_PROFILE_TABLE
+        || itascc_check_vec(params, 4, 0) >= 0)
+        return ITASCC_E_ARGUMENT;
+    c->prof[row] = profile;
+    memcpy(c->prof_par + 4 * row, params, sizeof(double) * 4);
+    return 0;
+}
+
+int ITASCC_API(set_joint_limits)(ITASCC_CONTROLLER_T* c, int joint, double lower, double upper,
+                                 double velocity) {
+    if (!valid(c) || joint < 0 || joint >= NQ || isnan(lower) || isnan(upper) || lower > upper
+        || !(velocity > 0.0))
+        return ITASCC_E_ARGUMENT;
+    c->q_lo[joint] = lower;
+    c->q_hi[joint] = upper;
+    c->v_max[joint] = velocity;
+    return 0;
+}
+
+int ITASCC_API(set_joint_weight)(ITASCC_CONTROLLER_T* c, int joint, double w) {
+    if (!valid(c) || joint < 0 || joint >= NQ || !(w >= 1.0 / ITASCC_MAX_INPUT)
+        || !(w <= ITASCC_MAX_INPUT))
+        return ITASCC_E_ARGUMENT;
+    c->wq[joint] = w;
+    return 0;
+}
+
+int ITASCC_API(set_damping)(ITASCC_CONTROLLER_T* c, double lam_max, double sigma_threshold) {
+    if (!valid(c) || !num_ok(lam_max, 0.0) || !num_ok(sigma_threshold, 0.0))
+        return ITASCC_E_ARGUMENT;
+    c->lam_max = lam_max;
+    c->eps_sigma = sigma_threshold;
+    return 0;
+}
+
+int ITASCC_API(set_measurement_sigma)(ITASCC_CONTROLLER_T* c, int k, double sigma) {
+    if (!valid(c) || k < 0 || k >= NZ || !num_ok(sigma, 0.0) || !(sigma * sigma > 0.0))
+        return ITASCC_E_ARGUMENT;
+    c->est.z_sigma[k] = sigma;
+    return 0;
+}
+
+int ITASCC_API(set_curvature)(ITASCC_CONTROLLER_T* c, int contour, double kappa) {
+    if (!valid(c) || contour < 0 || contour >= NCONT || itascc_task.cont_ff_u[contour] < 0
+        || !(isnan(kappa) || fabs(kappa) <= ITASCC_MAX_INPUT))
+        return ITASCC_E_ARGUMENT;
+    c->curv[contour] = kappa;
+    return 0;
+}
+
+int ITASCC_API(set_uncertainty)(ITASCC_CONTROLLER_T* c, const double* chi_u,
+                                const double* chi_u_dot) {
+    if (!valid(c) || (NU > 0 && chi_u == NULL)) return ITASCC_E_ARGUMENT;
+    if (NU == 0) return 0;
+    if (ITASCC_API(set)(c, ITASCC_SET_CHI_U, chi_u, NU, NULL) != 0
+        || (chi_u_dot != NULL && itascc_check_vec(chi_u_dot, NU, 0) >= 0))
+        return ITASCC_E_ARGUMENT;
+    return chi_u_dot ? ITASCC_API(set)(c, ITASCC_SET_CHI_U_DOT, chi_u_dot, NU, NULL) : 0;
+}
+
+int ITASCC_API(restart_uncertainty)(ITASCC_CONTROLLER_T* c, int group) {
+    double g = group;
+    return ITASCC_API(set)(c, ITASCC_SET_RESTART, &g, 1, NULL);
+}
+
+int ITASCC_API(set_estimation)(ITASCC_CONTROLLER_T* c, int enabled) {
+    if (!valid(c)) return ITASCC_E_ARGUMENT;
+    if (enabled && !c->est.enabled) c->est.have_t = 0;
+    c->est.enabled = enabled != 0;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ names, once at set-up */
+
+int ITASCC_API(find)(int kind, const char* name) {
+    const char* const* names;
+    int n;
+    switch (kind) {
+    case ITASCC_NAME_Q: names = itascc_task.names_q; n = NQ; break;
+    case ITASCC_NAME_Y: names = itascc_task.names_y; n = NY; break;
+    case ITASCC_NAME_Z: names = itascc_task.names_z; n = NZ; break;
+    case ITASCC_NAME_CHI_U: names = itascc_task.names_u; n = NU; break;
+    case ITASCC_NAME_GROUP: names = itascc_task.names_group; n = NGROUPS_NAMED; break;
+    case ITASCC_NAME_LOOP: names = itascc_task.loop_names; n = NLOOPS; break;
+    default: return -1;
+    }
+    if (name == NULL) return -1;
+    for (int i = 0; i < n; ++i)
+        if (strcmp(names[i], name) == 0) return i;
+    return -1;
+}
+
+const char* ITASCC_API(name)(int kind, int index) {
+    int n = kind == ITASCC_NAME_Q ? NQ : kind == ITASCC_NAME_Y ? NY : kind == ITASCC_NAME_Z ? NZ
+            : kind == ITASCC_NAME_CHI_U ? NU : kind == ITASCC_NAME_GROUP ? NGROUPS_NAMED
+            : kind == ITASCC_NAME_LOOP ? NLOOPS : 0;
+    if (index < 0 || index >= n) return NULL;
+    switch (kind) {
+    case ITASCC_NAME_Q: return itascc_task.names_q[index];
+    case ITASCC_NAME_Y: return itascc_task.names_y[index];
+    case ITASCC_NAME_Z: return itascc_task.names_z[index];
+    case ITASCC_NAME_CHI_U: return itascc_task.names_u[index];
+    case ITASCC_NAME_GROUP: return itascc_task.names_group[index];
+    default: return itascc_task.loop_names[index];
+    }
+}
+
+/* ------------------------------------------------------------------ reading the state */
+
+const ITASCC_DIAGNOSTICS_T* ITASCC_API(diagnostics)(const ITASCC_CONTROLLER_T* c) {
+    return valid(c) ? &c->d : NULL;
+}
+
+const double* ITASCC_API(chi_f)(const ITASCC_CONTROLLER_T* c) { return valid(c) ? c->m.chi_f : NULL; }
+
+int ITASCC_API(estimate)(const ITASCC_CONTROLLER_T* c, ITASCC_ESTIMATE_T* out) {
+    if (!valid(c) || out == NULL) return ITASCC_E_ARGUMENT;
+    const itascc_estimator* e = &c->est;
+    memset(out, 0, sizeof *out);
+    memcpy(out->chi_u, c->chi_u, sizeof(double) * NU);
+    /* the rates the control law uses: estimated or set */
+    for (int i = 0; i < NU; ++i)
+        out->chi_u_dot[i] = itascc_task.vel_index[i] >= 0 ? e->xv[i] : c->chi_u_dot[i];
+    memcpy(out->P, e->P, sizeof(double) * NX * NX);
+    memcpy(out->z_hat, e->zhat, sizeof(double) * NZ);
+    memcpy(out->H_u, e->H, sizeof(double) * NZ * NU);
+    memcpy(out->innovation, e->innov, sizeof(double) * NZ);
+    int m = e->n_used > 0 ? e->n_used : 0;
+    memcpy(out->S, e->S, sizeof(double) * (size_t)(m * m));
+    out->nis = e->nis;
+    memcpy(out->used, e->used, sizeof(int) * NZ);
+    out->n_used = e->n_used;
+    out->resets = e->resets;
+    out->undone = e->undone;
+    memcpy(out->s_total, e->s_total, sizeof(double) * NCONT);
+    memcpy(out->curvature, c->curv, sizeof(double) * NCONT);
+    memcpy(out->s_rate, c->s_rate, sizeof(double) * NCONT);
+    memcpy(out->p, c->m.p, sizeof(double) * NP);
+    out->enabled = e->enabled;
+    return 0;
+}
+
+int ITASCC_API(trail)(const ITASCC_CONTROLLER_T* c, const double** rows) {
+    if (!valid(c)) return ITASCC_E_ARGUMENT;
+    if (rows) *rows = c->est.trail;
+    return c->est.trail_n;
+}
+
+/* ------------------------------------------------------------------ the pinv kernel alone */
+
+size_t ITASCC_API(pinv_kernel_work)(int rows, int n, int nlev) {
+    size_t nn = (size_t)n, mr = (size_t)(rows > n ? rows : n);
+    return 4 * nn * nn + 2 * mr * nn + mr + 5 * nn + 4
+           + ((size_t)nlev + 1) * (sizeof(itascc_level_diag) / sizeof(double) + 1);
+}
+
+int ITASCC_API(pinv_kernel)(const double* A, int rows, int n, const double* b, const int* level,
+                            const double* weight, const double* wq, double lam_max, double eps,
+                            double* qdot, double* work, size_t work_doubles) {
+    if (A == NULL || b == NULL || level == NULL || weight == NULL || wq == NULL || qdot == NULL
+        || work == NULL || rows < 1 || n < 1)
+        return ITASCC_E_ARGUMENT;
+    int nlev = 0;
+    for (int i = 0; i < rows; ++i) {
+        if (level[i] >= rows) return ITASCC_E_ARGUMENT;
+        if (level[i] + 1 > nlev) nlev = level[i] + 1;
+    }
+    for (int j = 0; j < n; ++j) if (!(wq[j] > 0.0)) return ITASCC_E_ARGUMENT;
+    if (work_doubles < ITASCC_API(pinv_kernel_work)(rows, n, nlev)) return ITASCC_E_MEMORY;
+    size_t nn = (size_t)n, mr = (size_t)(rows > n ? rows : n);
+    double* p = work;
+    memset(work, 0, sizeof(double) * work_doubles);
+    itascc_level_work ws;
+    ws.Z = p; p += nn * nn;
+    ws.Znew = p; p += mr * nn;
+    ws.G = p; p += mr * nn;
+    ws.V = p; p += nn * nn;
+    ws.bt = p; p += mr;
+    ws.xs = p; p += nn;
+    ws.v = p; p += 2 * nn + 2;
+    ws.as = p; p += nn + 2;
+    itascc_level_diag* diag = (itascc_level_diag*)(void*)p;
+    itascc_solve_levels(A, rows, rows, n, b, level, weight, nlev, wq, lam_max, eps, qdot, NULL,
+                        NULL, diag, &ws);
+    return 0;
+}
+
+void ITASCC_API(closure)(const ITASCC_CONTROLLER_T* c, int* iterations, double* residual,
+                         int* fail_loop) {
+    if (iterations) *iterations = c->m.gn_iterations;
+    if (residual) *residual = c->m.gn_residual;
+    if (fail_loop) *fail_loop = c->m.fail_loop;
+}

@@ -1,0 +1,195 @@
+/* The itascc runtime: the static C of every compiled task's control and estimation loop.
+ *
+ * This header is internal to the runtime. Each task's build compiles the runtime sources
+ * (model.c, levels.c, setpoints.c, estimator.c, qp_levels.c, controller.c, qp_dense.c) with
+ * -DITASCC_CONFIG="<task>_config.h": that generated header fixes the dimensions (NQ, NY, ...)
+ * as macros, names the task's public API (ITASCC_API(step) -> <task>_step) and its
+ * CasADi functions, and includes the public header <task>.h. The task's particulars
+ * (names, row kinds, default gains and weights, profiles, layouts) are data in the generated
+ * <task>_task.c (the structure itascc_task below).
+ *
+ * Memory: every state lives in the caller's memory (a Controller or a Model); nothing here
+ * allocates, locks or does I/O, and there is no mutable global: re-entrant.
+ */
+#ifndef ITASCC_RT_H
+#define ITASCC_RT_H
+
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#include ITASCC_CONFIG
+
+#include "qp_dense.h"
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+#define MAXR (NY > NQ ? NY : NQ)
+
+/* ------------------------------------------------------------------ the task as data */
+
+typedef struct {
+    const char* loop_names[NLOOPS + 1];
+    int loop_row0[NLOOPS + 1];  /* first feature coordinate of each loop */
+    double chi_f_nominal[NF + 1], p0[NP + 1], q_nominal[NQ + 1];
+    const char* names_q[NQ + 1];
+    const char* names_y[NY + 1];
+    const char* names_z[NZ + 1];
+    const char* names_u[NU + 1];
+    const char* names_group[NGROUPS + 1];
+    /* defaults of the run-time settings */
+    int kind[NY + 1], level[NY + 1], prof[NY + 1], tab_off[NY + 1], tab_len[NY + 1];
+    double gain[NY + 1], weight[NY + 1], lower[NY + 1], upper[NY + 1], band[NY + 1];
+    double max_rate[NY + 1], prof_par[4 * NY + 4];
+    int tab_n;  /* (t, v) points of the spec's tables */
+    double tab[2 * TAB_MAX + 2];
+    double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1];
+    double u_mean0[NU + 1], u_sigma0[NU + 1], u_qn[NU + 1], reset_after[NGROUPS + 1];
+    double z_sigma[NZ + 1], z_gate[NZ + 1];
+    double scalars[ITASCC_N_SCALARS];
+    /* estimator layout: chi_u coordinate -> index of its rate in the state (NU + k) or -1;
+     * its group */
+    int vel_index[NU + 1], group_of[NU + 1];
+    /* contour frames: their p offset, along coordinate, absorbed motions (kind 0 tx, 1 ty,
+     * 2 rz, and the chi_u index), the rotation coordinate that the curvature feed-forward
+     * turns (-1: none) */
+    int cont_p[NCONT + 1], cont_along[NCONT + 1], cont_nabs[NCONT + 1];
+    int cont_abs_kind[NCONT + 1][4], cont_abs_u[NCONT + 1][4], cont_ff_u[NCONT + 1];
+    /* QP levels: held equality rows of the levels above, inequality rows up to the level */
+    int qp_neq[NLEV + 1], qp_nineq[NLEV + 1];
+    int qp_max_iter;
+} itascc_task_desc;
+
+extern const itascc_task_desc itascc_task;
+
+/* ------------------------------------------------------------------ the model */
+
+typedef int (*itascc_casadi_fn)(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+                                casadi_real* w, int mem);
+
+/* The model state and the CasADi work buffers. */
+typedef struct {
+    double q[NQ + 1], chi_f[NF + 1], chi_u[NU + 1], p[NP + 1];
+    double r[NF + 1], chi_f_next[NF + 1], chi_f_prev[NF + 1];
+    double solved_q[NQ + 1], solved_u[NU + 1], solved_p[NP + 1];
+    int solved;        /* chi_f is the closure solution for solved_{q,u,p} */
+    int gn_iterations;
+    double gn_residual;
+    int fail_loop;     /* after a failed closure: the loop with the largest residual */
+    double y_scratch[NY + 1];
+    const casadi_real* arg[SZ_ARG + 1];
+    casadi_real* res[SZ_RES + 1];
+    casadi_int iw[SZ_IW + 1];
+    casadi_real w[SZ_W + 1];
+} itascc_model;
+
+void itascc_model_reset(itascc_model* s);
+void itascc_model_mark_solved(itascc_model* s);
+int itascc_model_close(itascc_model* s);   /* 0, or ITASCC_E_CLOSURE (chi_f restored) */
+int itascc_model_call(itascc_model* s, itascc_casadi_fn f);  /* 0 or ITASCC_E_FUNCTION */
+void itascc_model_args(itascc_model* s);
+int itascc_check_vec(const double* v, int n, int nan_ok);   /* -1 or the first bad index */
+
+/* ------------------------------------------------------------------ the pinv levels */
+
+typedef struct {
+    int rank, rows, sweeps;
+    double sigma_min, damping, residual;
+} itascc_level_diag;
+
+typedef struct {
+    double *Z, *Znew, *G, *V, *bt, *xs, *v, *as;
+} itascc_level_work;
+
+void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,
+                         const int* lev, const double* w, int nlev, const double* wq,
+                         double lam_max, double eps, double* qdot, double* vwarm,
+                         int* have_warm, itascc_level_diag* diag, itascc_level_work* ws);
+
+/* ------------------------------------------------------------------ the estimator */
+
+#define TRAIL_MAX 16384
+
+typedef struct {
+    int enabled;
+    double xv[NU + 1];                 /* rates of the constant-velocity coordinates */
+    double P[NX * NX + 1];             /* covariance of (chi_u, rates), column-major */
+    double mean0[NU + 1], sigma0[NU + 1], qn[NU + 1], reset_after[NGROUPS + 1];
+    double z_sigma[NZ + 1], z_gate[NZ + 1];
+    int gated_run[NZ + 1];  /* consecutive cycles each row was gated */
+    int regain;             /* after this many, a gated row is taken again (the world moved) */
+    double last_info[NGROUPS + 1];
+    double t_prev;
+    int have_t;
+    /* the last correction */
+    double zhat[NZ + 1], H[NZ * NU + 1], innov[NZ + 1], S[NZ * NZ + 1], nis;
+    int used[NZ + 1], n_used, resets;
+    int undone;             /* corrections undone: the loops did not close after them */
+    /* contour trails: (arc length, x, y, angle) in the plane of o1 */
+    double s_total[NCONT + 1];
+    double trail[4 * TRAIL_MAX + 4];
+    int trail_n;
+    double trail_ds, trail_last;
+} itascc_estimator;
+
+void itascc_est_inflate(itascc_estimator* e, int group);
+void itascc_est_prior(itascc_estimator* e, double* chi_u, int only_group);
+void itascc_est_predict(itascc_estimator* e, double* chi_u, double dt, const double* u);
+int itascc_est_correct(itascc_estimator* e, double* chi_u, const double* z, double t);
+
+/* ------------------------------------------------------------------ the controller */
+
+struct ITASCC_CONTROLLER_STRUCT {
+    unsigned magic;
+    itascc_model m;
+    int solver;
+    /* configuration, set at init and at run time */
+    int kind[NY + 1], level[NY + 1], prof[NY + 1], tab_off[NY + 1], tab_len[NY + 1];
+    double gain[NY + 1], weight[NY + 1], lower[NY + 1], upper[NY + 1], band[NY + 1];
+    double max_rate[NY + 1];  /* |K (y_d - y)| at most this (0: unbounded) */
+    double prof_par[4 * NY + 4], tab[2 * TAB_MAX + 2];
+    double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1];
+    double lam_max, eps_sigma, limit_gain, qp_reg;
+    int safe_last;           /* on failure: 1 = last good command, 0 = zero */
+    double chi_u[NU + 1], chi_u_dot[NU + 1];
+    /* curvature feed-forward: kappa of each contour (NaN: none), its slide rate, and the
+     * resulting rates of the rotation coordinates */
+    double curv[NCONT + 1], s_rate[NCONT + 1], ff_rate[NU + 1];
+    /* state */
+    int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
+    int have_v1, have_pred;
+    double v1[NQ * NQ + 1];
+    double f_pred[NF + 1];   /* chi_f of the cycle before the last */
+    double qdot[NQ + 1], qdot_good[NQ + 1];
+    /* the last cycle, for diagnostics */
+    ITASCC_DIAGNOSTICS_T d;
+    int lev_eff[NY + 1];
+    itascc_level_diag diag[NLEV + 1];
+    /* work */
+    double wZ[NQ * NQ + 1], wZn[MAXR * NQ + 1], wG[MAXR * NQ + 1], wV[NQ * NQ + 1];
+    double wbt[MAXR + 1], wxs[NQ + 1], wv[2 * NQ + 2], was[NQ + 1];
+    double qH[NQ * NQ + 1], qg[NQ + 1], qC[(QP_MAXM + 1) * NQ], qlo[QP_MAXM + 1],
+        qhi[QP_MAXM + 1], qxlo[NQ + 1], qxhi[NQ + 1], qx[NQ + 1];
+    int qactive[QP_MAXM + NQ + 1];
+    itascc_estimator est;
+    /* followed in the caller's memory by the QP solver's work space */
+};
+typedef struct ITASCC_CONTROLLER_STRUCT itascc_controller;
+
+/* The QP work space lies right after the structure, so that a controller's memory can be
+ * copied or moved as a whole (no pointer into itself is kept). */
+static inline double* itascc_qp_work(itascc_controller* c) { return (double*)(void*)(c + 1); }
+static inline int* itascc_qp_iwork(itascc_controller* c) {
+    return (int*)(void*)(itascc_qp_work(c) + itascc_qp_work_doubles(NQ, QP_MAXM));
+}
+
+#define ITASCC_MAGIC 0x17a5cc01u
+
+double itascc_scalar(const itascc_controller* c, int k);
+void itascc_profile_eval(const itascc_controller* c, int i, double t, double* v, double* dv);
+void itascc_setpoints(itascc_controller* c, double t);
+void itascc_limit_velocity(itascc_controller* c);
+int itascc_solve_qp(itascc_controller* c);
+
+#endif

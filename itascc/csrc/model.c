@@ -1,0 +1,195 @@
+/* The model: the position loop closure by Gauss-Newton and the evaluation of the task's
+ * CasADi functions at (q, chi_f, chi_u, p). */
+#include "itascc_rt.h"
+
+void itascc_model_args(itascc_model* s) {
+    s->arg[0] = s->q;
+    s->arg[1] = s->chi_f;
+    s->arg[2] = s->chi_u;
+    s->arg[3] = s->p;
+}
+
+void itascc_model_reset(itascc_model* s) {
+    memcpy(s->chi_f, itascc_task.chi_f_nominal, sizeof(double) * NF);
+    memcpy(s->p, itascc_task.p0, sizeof(double) * NP);
+    s->solved = 0;
+    s->gn_iterations = 0;
+    s->gn_residual = 0.0;
+    s->fail_loop = -1;
+}
+
+/* chi_f closes the loops for the current (q, chi_u, p): the next call with the same inputs
+ * needs no Gauss-Newton step. */
+void itascc_model_mark_solved(itascc_model* s) {
+    memcpy(s->solved_q, s->q, sizeof(double) * NQ);
+    memcpy(s->solved_u, s->chi_u, sizeof(double) * NU);
+    memcpy(s->solved_p, s->p, sizeof(double) * NP);
+    s->solved = 1;
+}
+
+/* Gauss-Newton on the position loop closure, warm-started from the last solution:
+ * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
+ * rounding floor), or, below GN_ACCEPT, after one more step (quadratic convergence puts it on
+ * the floor). gn_residual is the last residual evaluated. At most GN_MAX_ITER + 1
+ * evaluations of the gn function. Returns 0 on success; on failure chi_f is restored,
+ * fail_loop names the loop with the largest residual and ITASCC_E_CLOSURE is returned. */
+int itascc_model_close(itascc_model* s) {
+    if (s->solved && memcmp(s->q, s->solved_q, sizeof(double) * NQ) == 0
+        && memcmp(s->chi_u, s->solved_u, sizeof(double) * NU) == 0
+        && memcmp(s->p, s->solved_p, sizeof(double) * NP) == 0)
+        return 0;
+    memcpy(s->chi_f_prev, s->chi_f, sizeof(double) * NF);
+    s->gn_residual = INFINITY;
+    s->gn_iterations = 0;
+    int worst = 0;
+    double prev = INFINITY;
+    for (int it = 0; it <= GN_MAX_ITER; ++it) {
+        itascc_model_args(s);
+        s->res[0] = s->r;
+        s->res[1] = s->chi_f_next;
+        if (ITASCC_FN_GN(s->arg, s->res, s->iw, s->w, 0) != 0) break;
+        double m = 0.0;
+        for (int i = 0; i < NF; ++i) {
+            double a = fabs(s->r[i]);
+            if (!(a <= m)) { m = isfinite(a) ? a : INFINITY; worst = i; }
+        }
+        s->gn_residual = m;
+        s->gn_iterations = it;
+        if (m < GN_TOL || (m < GN_FLOOR && m > 0.5 * prev)) {
+            itascc_model_mark_solved(s);
+            return 0;
+        }
+        if (!isfinite(m) || it == GN_MAX_ITER) break;
+        memcpy(s->chi_f, s->chi_f_next, sizeof(double) * NF);
+        if (m < GN_ACCEPT) {  /* one Newton step from here lands on the rounding floor */
+            int finite = 1;
+            for (int i = 0; i < NF; ++i) finite &= isfinite(s->chi_f[i]);
+            if (finite) {
+                itascc_model_mark_solved(s);
+                s->gn_iterations = it + 1;
+                return 0;
+            }
+        }
+        prev = m;
+    }
+    s->fail_loop = 0;
+    for (int l = 0; l < NLOOPS; ++l)
+        if (worst >= itascc_task.loop_row0[l]) s->fail_loop = l;
+    memcpy(s->chi_f, s->chi_f_prev, sizeof(double) * NF);
+    s->solved = 0;
+    return ITASCC_E_CLOSURE;
+}
+
+int itascc_model_call(itascc_model* s, itascc_casadi_fn f) {
+    itascc_model_args(s);
+    return f(s->arg, s->res, s->iw, s->w, 0) != 0 ? ITASCC_E_FUNCTION : 0;
+}
+
+/* -1 if v[0..n) are all finite (NaN allowed with nan_ok) and at most ITASCC_MAX_INPUT in
+ * magnitude, else the first bad index. */
+int itascc_check_vec(const double* v, int n, int nan_ok) {
+    for (int i = 0; i < n; ++i) {
+        if (isnan(v[i]) && nan_ok) continue;
+        if (!(fabs(v[i]) <= ITASCC_MAX_INPUT)) return i;
+    }
+    return -1;
+}
+
+/* ------------------------------------------------------------------ the model's C API */
+
+struct ITASCC_MODEL_STRUCT {
+    unsigned magic;
+    itascc_model m;
+};
+
+#define MODEL_MAGIC 0x17a5cc02u
+
+size_t ITASCC_API(model_memory_size)(void) { return sizeof(struct ITASCC_MODEL_STRUCT); }
+
+ITASCC_MODEL_T* ITASCC_API(model_init)(void* mem, size_t size) {
+    if (mem == NULL || size < sizeof(struct ITASCC_MODEL_STRUCT)
+        || ((size_t)mem) % sizeof(double) != 0)
+        return NULL;
+    ITASCC_MODEL_T* t = (ITASCC_MODEL_T*)mem;
+    memset(t, 0, sizeof *t);
+    t->magic = MODEL_MAGIC;
+    itascc_model_reset(&t->m);
+    return t;
+}
+
+void ITASCC_API(model_reset)(ITASCC_MODEL_T* t) { itascc_model_reset(&t->m); }
+
+/* Read (q, chi_u), close the loops and evaluate f into out[0..2]. */
+static int model_eval(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
+                      itascc_casadi_fn f, double* o0, double* o1, double* o2) {
+    itascc_model* s = &t->m;
+    if (t->magic != MODEL_MAGIC || q == NULL || (NU > 0 && chi_u == NULL)) return ITASCC_E_ARGUMENT;
+    if (itascc_check_vec(q, NQ, 0) >= 0 || (NU > 0 && itascc_check_vec(chi_u, NU, 0) >= 0))
+        return ITASCC_E_ARGUMENT;
+    memcpy(s->q, q, sizeof(double) * NQ);
+    if (NU > 0) memcpy(s->chi_u, chi_u, sizeof(double) * NU);
+    int e = itascc_model_close(s);
+    if (e != 0 || f == NULL) return e;
+    s->res[0] = o0;
+    s->res[1] = o1;
+    s->res[2] = o2;
+    return itascc_model_call(s, f);
+}
+
+int ITASCC_API(outputs)(ITASCC_MODEL_T* t, const double* q, const double* chi_u, double* y) {
+    return model_eval(t, q, chi_u, ITASCC_FN_Y, y, NULL, NULL);
+}
+
+int ITASCC_API(jacobians)(ITASCC_MODEL_T* t, const double* q, const double* chi_u, double* A,
+                          double* B) {
+    return model_eval(t, q, chi_u, ITASCC_FN_YAB, t->m.y_scratch, A, B);
+}
+
+int ITASCC_API(measurements)(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
+                             double* z) {
+    return model_eval(t, q, chi_u, ITASCC_FN_Z, z, NULL, NULL);
+}
+
+int ITASCC_API(measurement_jacobian)(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
+                                     double* H_u) {
+    return model_eval(t, q, chi_u, ITASCC_FN_HU, H_u, NULL, NULL);
+}
+
+int ITASCC_API(feature_jacobian)(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
+                                 double* J_f) {
+    return model_eval(t, q, chi_u, ITASCC_FN_JF, J_f, NULL, NULL);
+}
+
+int ITASCC_API(solve_features)(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
+                               double* chi_f) {
+    int e = model_eval(t, q, chi_u, NULL, NULL, NULL, NULL);
+    if (e == 0 && chi_f != NULL) memcpy(chi_f, t->m.chi_f, sizeof(double) * NF);
+    return e;
+}
+
+const double* ITASCC_API(q_nominal)(void) { return itascc_task.q_nominal; }
+
+const double* ITASCC_API(model_chi_f)(const ITASCC_MODEL_T* t) { return t->m.chi_f; }
+const double* ITASCC_API(model_p)(const ITASCC_MODEL_T* t) { return t->m.p; }
+
+int ITASCC_API(model_set_chi_f)(ITASCC_MODEL_T* t, const double* chi_f) {
+    if (chi_f == NULL || itascc_check_vec(chi_f, NF, 0) >= 0) return ITASCC_E_ARGUMENT;
+    memcpy(t->m.chi_f, chi_f, sizeof(double) * NF);
+    t->m.solved = 0;
+    return 0;
+}
+
+int ITASCC_API(model_set_p)(ITASCC_MODEL_T* t, const double* p) {
+    if ((NP > 0 && p == NULL) || (NP > 0 && itascc_check_vec(p, NP, 0) >= 0))
+        return ITASCC_E_ARGUMENT;
+    if (NP > 0) memcpy(t->m.p, p, sizeof(double) * NP);
+    t->m.solved = 0;
+    return 0;
+}
+
+void ITASCC_API(model_closure)(const ITASCC_MODEL_T* t, int* iterations, double* residual,
+                               int* fail_loop) {
+    if (iterations) *iterations = t->m.gn_iterations;
+    if (residual) *residual = t->m.gn_residual;
+    if (fail_loop) *fail_loop = t->m.fail_loop;
+}
