@@ -7,7 +7,6 @@
 """
 
 from itascc._version import __version__
-from itascc.compiler import CompileResult, analyse, compile_task
 from itascc.errors import (
     BuildError,
     CodegenError,
@@ -21,9 +20,25 @@ from itascc.errors import (
     SpecError,
 )
 from itascc.runtime import Task, load
-from itascc.spec.parse import parse_spec
 
-compile = compile_task  # noqa: A001  (the public verb; shadows the builtin only as itascc.compile)
+# The compiler's names are imported on first use: loading and running a compiled task needs
+# neither casadi nor jinja2 (PEP 562).
+_LAZY = {"compile": ("itascc.compiler", "compile_task"),
+         "compile_task": ("itascc.compiler", "compile_task"),
+         "analyse": ("itascc.compiler", "analyse"),
+         "CompileResult": ("itascc.compiler", "CompileResult"),
+         "parse_spec": ("itascc.spec.parse", "parse_spec")}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(module), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'itascc' has no attribute {name!r}")
 
 __all__ = [
     "__version__", "compile", "compile_task", "analyse", "load", "parse_spec", "Task",

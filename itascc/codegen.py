@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import hashlib
 import json
 import math
 import os
@@ -29,11 +28,11 @@ from itascc._version import __version__
 from itascc.build import BUILD_DIR
 from itascc.errors import CodegenError
 from itascc.lower import GN_ACCEPT, GN_FLOOR, GN_MAX_ITER, GN_TOL, LoweredTask
+from itascc.manifest import MANIFEST_FORMAT, Manifest, source_hash_of, spec_hash
 from itascc.qpgen import levels
 from itascc.spec.schema import Constraint, Profile, TaskSpec
 from itascc.spec.yamlsrc import MAX_NUMBER
 
-MANIFEST_FORMAT = 1
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _C_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*\Z")
 # gcc's time grows faster than the code: above this many CasADi instructions, -O1
@@ -69,14 +68,6 @@ def _r(x: float) -> float:
     return float(f"{float(x):.12g}")
 
 
-def spec_hash(spec: TaskSpec) -> str:
-    """sha256 over the spec file and the robot files it names (by file name and content)."""
-    h = hashlib.sha256()
-    for src in spec.sources:
-        h.update(os.fsencode(src.name) + b"\0" + src.read_bytes() + b"\0")  # any bytes
-    return h.hexdigest()
-
-
 @dataclass(frozen=True)
 class Emitted:
     task: str
@@ -86,15 +77,6 @@ class Emitted:
     @property
     def source_hash(self) -> str:
         return source_hash_of(self.files)
-
-
-def source_hash_of(files: dict[str, bytes]) -> str:
-    """sha256 over the C sources and headers among ``files`` (name -> content)."""
-    h = hashlib.sha256()
-    for name in sorted(files):
-        if name.endswith((".c", ".h")):
-            h.update(name.encode() + b"\0" + files[name] + b"\0")
-    return h.hexdigest()
 
 
 def level_index(spec: TaskSpec) -> dict[int, int]:
@@ -305,6 +287,7 @@ def emit(lowered: LoweredTask) -> Emitted:
         raise CodegenError(f"template rendering failed: {e}") from e
     emitted = Emitted(task, files, manifest)
     manifest["source_hash"] = emitted.source_hash
+    Manifest.parse(manifest, "the emitted manifest", __version__)  # the loader's own checks
     files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=False) + "\n").encode()
     return emitted
 

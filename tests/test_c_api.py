@@ -214,3 +214,15 @@ def test_the_c_example_commands_what_the_extension_commands(compiled, tasks, tmp
     assert c_qdot.shape == (1000, 12)
     assert np.abs(py_qdot).max() > 1e-3  # the loop moves the robots
     np.testing.assert_allclose(c_qdot, py_qdot, rtol=0, atol=1e-12)
+
+
+def test_loading_and_running_a_task_imports_no_compiler(compiled):
+    """The runtime and the controller read the manifest and the contract only: neither
+    casadi, jinja2 nor osqp is imported to load and step a compiled task."""
+    import sys
+
+    code = ("import sys, numpy as np, itascc\n"
+            f"t = itascc.load({str(compiled['laser_tracing'].path)!r})\n"
+            "t.controller('qp').step(t.q_nominal, np.full(1, np.nan), 0.0)\n"
+            "print([m for m in ('casadi', 'jinja2', 'osqp') if m in sys.modules])\n")
+    assert _run([sys.executable, "-c", code]).strip() == "[]"

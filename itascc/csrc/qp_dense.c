@@ -41,13 +41,14 @@
  * redundant (a duplicated row, a row that is a combination of others): it is skipped, not
  * reported infeasible.
  *
- * When a problem is solved, one refinement step moves x onto the active constraints
- * (x += J1 R^-T (b_A - N'x), the least H-norm correction) and recomputes the multipliers from
- * the final gradient (u = R^-1 J1' (H x + g)), removing the rounding the steps accumulated.
+ * Accuracy. Before the solution is accepted, and before deciding on a dependent constraint's
+ * violation, iterative refinement of the KKT system on the active set (refine_step) removes
+ * the rounding the steps accumulated, notably from early iterates far from the solution:
+ * the steps are exact in theory but each moves x by t z, whose rounding stays behind.
  *
  * Work space (n variables, m rows, q <= n active): J and R (n^2 each), five n-vectors, u
- * (n + 1), and two m-vectors (C x, row norms); ints: the active list (n) and a state per row
- * and bound (m + n). No allocation, no globals: everything lives in the caller's buffers. */
+ * (n + 1) and two m-vectors (C x, row norms): 2 n^2 + 6 n + 2 m + 1 doubles; ints: the
+ * active list (n) and a state per row and bound (m + n). No allocation, no globals: everything lives in the caller's buffers. */
 #include "qp_dense.h"
 
 #include <math.h>
@@ -115,12 +116,20 @@ typedef struct {
 
 /* ---- small dense kernels ---------------------------------------------------------------- */
 
+/* Four partial sums: the additions overlap instead of waiting on one another (a compiler may
+ * not reorder floating-point sums by itself); dot products are most of the work. */
 static double dot(int n, const double* a, const double* b)
 {
-    double s = 0.0;
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int i;
-    for (i = 0; i < n; ++i) s += a[i] * b[i];
-    return s;
+    for (i = 0; i + 3 < n; i += 4) {
+        s0 += a[i] * b[i];
+        s1 += a[i + 1] * b[i + 1];
+        s2 += a[i + 2] * b[i + 2];
+        s3 += a[i + 3] * b[i + 3];
+    }
+    for (; i < n; ++i) s0 += a[i] * b[i];
+    return (s0 + s2) + (s1 + s3);
 }
 
 static void axpy(int n, double alpha, const double* a, double* y)
@@ -198,16 +207,26 @@ static int is_inequality(int state)
     return state == ST_LOWER || state == ST_UPPER;
 }
 
-/* cx = C x, by columns (C is column-major). */
+/* cx = C x, by columns (C is column-major), four at a time (a quarter of the passes over
+ * cx). */
 static void compute_cx(qp_t* P)
 {
+    const int m = P->m, n = P->n;
+    const size_t ldc = (size_t)P->ldc;
+    const double* x = P->x;
+    double* cx = P->cx;
     int i, j;
-    for (i = 0; i < P->m; ++i) P->cx[i] = 0.0;
-    for (j = 0; j < P->n; ++j) {
-        const double* c = P->C + (size_t)j * (size_t)P->ldc;
-        const double xj = P->x[j];
-        if (xj == 0.0) continue;
-        for (i = 0; i < P->m; ++i) P->cx[i] += c[i] * xj;
+    for (i = 0; i < m; ++i) cx[i] = 0.0;
+    for (j = 0; j + 3 < n; j += 4) {
+        const double* c0 = P->C + (size_t)j * ldc;
+        const double *c1 = c0 + ldc, *c2 = c1 + ldc, *c3 = c2 + ldc;
+        const double x0 = x[j], x1 = x[j + 1], x2 = x[j + 2], x3 = x[j + 3];
+        for (i = 0; i < m; ++i) cx[i] += (c0[i] * x0 + c1[i] * x1) + (c2[i] * x2 + c3[i] * x3);
+    }
+    for (; j < n; ++j) {
+        const double* c = P->C + (size_t)j * ldc;
+        const double xj = x[j];
+        for (i = 0; i < m; ++i) cx[i] += c[i] * xj;
     }
 }
 
@@ -276,7 +295,7 @@ static void qr_add(qp_t* P)
         givens(d[k - 1], d[k], &c, &s, &h);
         d[k - 1] = h;
         d[k] = 0.0;
-        rotate(n, P->J + (size_t)(k - 1) * n, P->J + (size_t)k * n, c, s);
+        rotate(n, P->J + (size_t)(k - 1) * (size_t)n, P->J + (size_t)k * (size_t)n, c, s);
     }
     for (k = 0; k <= q; ++k) P->R[k + q * n] = d[k];
 }
@@ -306,7 +325,7 @@ static void qr_drop(qp_t* P, int l)
             R[k + j * n] = c * a + s * b;
             R[k + 1 + j * n] = -s * a + c * b;
         }
-        rotate(n, P->J + (size_t)k * n, P->J + (size_t)(k + 1) * n, c, s);
+        rotate(n, P->J + (size_t)k * (size_t)n, P->J + (size_t)(k + 1) * (size_t)n, c, s);
     }
     P->st[dropped] = ST_INACTIVE;
     P->q = q - 1;
@@ -342,7 +361,7 @@ static double refine_step(qp_t* P)
     /* rho = H x + g, from H's lower triangle */
     for (i = 0; i < n; ++i) rho[i] = P->g ? P->g[i] : 0.0;
     for (j = 0; j < n; ++j) {
-        const double* h = P->H + (size_t)j * n;
+        const double* h = P->H + (size_t)j * (size_t)n;
         const double xj = x[j];
         double s = h[j] * xj;
         for (i = j + 1; i < n; ++i) {
@@ -370,12 +389,12 @@ static double refine_step(qp_t* P)
         for (i = 0; i < k; ++i) s -= R[i + k * n] * a[i];
         a[k] = s / R[k + k * n];
     }
-    for (k = 0; k < n; ++k) v[k] = dot(n, P->J + (size_t)k * n, rho); /* v = J' rho */
+    for (k = 0; k < n; ++k) v[k] = dot(n, P->J + (size_t)k * (size_t)n, rho); /* v = J' rho */
     /* dx = J1 a - J2 v2, into rho (no longer needed) */
     memset(rho, 0, (size_t)n * sizeof(double));
     for (k = 0; k < n; ++k) {
         const double c = k < q ? a[k] : -v[k];
-        if (c != 0.0) axpy(n, c, P->J + (size_t)k * n, rho);
+        if (c != 0.0) axpy(n, c, P->J + (size_t)k * (size_t)n, rho);
     }
     for (i = 0; i < n; ++i) {
         xmax = fmax(xmax, fabs(x[i]));
@@ -430,7 +449,7 @@ static int add_constraint(qp_t* P, int ip, int sgn, int is_eq)
         int dep, l = -1;
         /* d = J' n_p (a bound's normal picks a row of J) */
         if (ip < m) {
-            for (k = 0; k < n; ++k) d[k] = dot(n, J + (size_t)k * n, np);
+            for (k = 0; k < n; ++k) d[k] = dot(n, J + (size_t)k * (size_t)n, np);
         } else {
             const int jb = ip - m;
             for (k = 0; k < n; ++k) d[k] = sgn * J[jb + k * n];
@@ -443,7 +462,7 @@ static int add_constraint(qp_t* P, int ip, int sgn, int is_eq)
         if (!dep) {
             memset(z, 0, (size_t)n * sizeof(double));
             for (k = q; k < n; ++k)
-                if (d[k] != 0.0) axpy(n, d[k], J + (size_t)k * n, z);
+                if (d[k] != 0.0) axpy(n, d[k], J + (size_t)k * (size_t)n, z);
             zn = ip < m ? dot(n, z, np) : sgn * z[ip - m];
             if (!(zn > 0.0)) dep = 1; /* z'n_p = ||d2||^2 > 0 in exact arithmetic */
         }
@@ -510,7 +529,7 @@ static int add_constraint(qp_t* P, int ip, int sgn, int is_eq)
 size_t itascc_qp_work_doubles(int n, int m)
 {
     const size_t N = n > 0 ? (size_t)n : 0, M = m > 0 ? (size_t)m : 0;
-    return 2 * N * N + 7 * N + 2 * M + 1;
+    return 2 * N * N + 6 * N + 2 * M + 1;
 }
 
 size_t itascc_qp_work_ints(int n, int m)
@@ -519,12 +538,13 @@ size_t itascc_qp_work_ints(int n, int m)
     return 2 * N + M + 1;
 }
 
-static int has_nan(const double* v, int len)
+/* NaN among v[0..len) (bounds: infinities allowed), or with finite_only, NaN or infinity. */
+static int bad_values(const double* v, int len, int finite_only)
 {
     int i;
     if (!v) return 0;
     for (i = 0; i < len; ++i)
-        if (v[i] != v[i]) return 1;
+        if (finite_only ? !(v[i] - v[i] == 0.0) : v[i] != v[i]) return 1;
     return 0;
 }
 
@@ -565,13 +585,14 @@ int itascc_qp_solve(int n, int m, const double* H, const double* g,
     if (n < 1 || m < 0 || ldc < (m > 1 ? m : 1) || !H || !x || !work || !iwork ||
         (m > 0 && !C))
         return ITASCC_QP_UNSOLVED;
-    /* NaN anywhere in the data: refuse (no comparison below could be trusted) */
+    /* NaN anywhere in the data, or an infinity in H, g or C: refuse (no comparison below
+     * could be trusted) */
     for (j = 0; j < n; ++j)
-        if (has_nan(H + (size_t)j * n + j, n - j)) return ITASCC_QP_UNSOLVED;
+        if (bad_values(H + (size_t)j * (size_t)n + j, n - j, 1)) return ITASCC_QP_UNSOLVED;
     for (j = 0; j < n && m > 0; ++j)
-        if (has_nan(C + (size_t)j * (size_t)ldc, m)) return ITASCC_QP_UNSOLVED;
-    if (has_nan(g, n) || has_nan(lo, m) || has_nan(hi, m) || has_nan(xlo, n) ||
-        has_nan(xhi, n))
+        if (bad_values(C + (size_t)j * (size_t)ldc, m, 1)) return ITASCC_QP_UNSOLVED;
+    if (bad_values(g, n, 1) || bad_values(lo, m, 0) || bad_values(hi, m, 0) ||
+        bad_values(xlo, n, 0) || bad_values(xhi, n, 0))
         return ITASCC_QP_UNSOLVED;
 
     memset(&P, 0, sizeof P);
@@ -636,10 +657,10 @@ int itascc_qp_solve(int n, int m, const double* H, const double* g,
         return finish(&P, ITASCC_QP_NOT_CONVEX, active, lambda, iterations);
     }
     /* the unconstrained minimum x = -J J' g */
-    for (k = 0; k < n; ++k) P.d[k] = g ? dot(k + 1, P.J + (size_t)k * n, g) : 0.0;
+    for (k = 0; k < n; ++k) P.d[k] = g ? dot(k + 1, P.J + (size_t)k * (size_t)n, g) : 0.0;
     for (j = 0; j < n; ++j) x[j] = 0.0;
     for (k = 0; k < n; ++k)
-        if (P.d[k] != 0.0) axpy(k + 1, -P.d[k], P.J + (size_t)k * n, x);
+        if (P.d[k] != 0.0) axpy(k + 1, -P.d[k], P.J + (size_t)k * (size_t)n, x);
     if (infeasible) return finish(&P, ITASCC_QP_INFEASIBLE, active, lambda, iterations);
 
     /* equalities first, the most violated (relative to its row norm) first */

@@ -31,7 +31,8 @@ size_t itascc_qp_work_ints(int n, int m);
  *   selects a default of 10 (n + m) + 50.
  * - g, C (when m == 0), lo, hi may also be NULL: zero gradient, no rows, no lower/upper side.
  * - ITASCC_QP_UNSOLVED: invalid arguments (n < 1, m < 0, ldc < max(m,1), x/H/work/iwork NULL,
- *   C NULL with m > 0, or a NaN in the data); x is then left untouched.
+ *   C NULL with m > 0, a NaN in the data or an infinity in H, g or C); x is then left
+ *   untouched.
  * - ITASCC_QP_INFEASIBLE / ITASCC_QP_MAX_ITER: x, active and lambda describe the last
  *   iterate (dual feasible, primal infeasible); lambda also holds the partial multiplier of
  *   the constraint being added, so that H x + g = C' lambda_C + lambda_x still holds. */
