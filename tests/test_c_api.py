@@ -5,6 +5,7 @@ same qdot as the Python extension."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 
@@ -16,7 +17,10 @@ from itascc import contract
 
 CC = shutil.which("gcc") or "cc"
 CXX = shutil.which("g++")
-STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+# under `make asan` the libraries are instrumented: programs linking them are too
+SANITIZE = os.environ.get("ITASCC_SANITIZE", "")
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic",
+          *([f"-fsanitize={SANITIZE}"] if SANITIZE else [])]
 
 
 def _lib(compiled, task):
@@ -56,6 +60,8 @@ ALLOWED_UNDEFINED = {
 
 @pytest.mark.parametrize("task", ["contour_following", "laser_tracing"])
 def test_the_library_needs_no_allocator_no_stdio_and_no_python(compiled, task):
+    if SANITIZE:
+        pytest.skip("an instrumented library calls the sanitizer's runtime")
     _, lib = _lib(compiled, task)
     undefined = {line.split()[-1].split("@")[0] for line in
                  _run(["nm", "-u", lib]).splitlines() if line.strip() and ":" not in line}

@@ -48,7 +48,8 @@
  *
  * Work space (n variables, m rows, q <= n active): J and R (n^2 each), five n-vectors, u
  * (n + 1) and two m-vectors (C x, row norms): 2 n^2 + 6 n + 2 m + 1 doubles; ints: the
- * active list (n) and a state per row and bound (m + n). No allocation, no globals: everything lives in the caller's buffers. */
+ * active list (n) and a state per row and bound (m + n): 2 n + m + 1. No allocation, no
+ * globals: everything lives in the caller's buffers. */
 #include "qp_dense.h"
 
 #include <math.h>
@@ -117,7 +118,7 @@ typedef struct {
 /* ---- small dense kernels ---------------------------------------------------------------- */
 
 /* Four partial sums: the additions overlap instead of waiting on one another (a compiler may
- * not reorder floating-point sums by itself); dot products are most of the work. */
+ * not reorder floating-point sums by itself); dot products are a large part of the work. */
 static double dot(int n, const double* a, const double* b)
 {
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
