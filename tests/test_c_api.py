@@ -232,3 +232,60 @@ def test_loading_and_running_a_task_imports_no_compiler(compiled):
             "t.controller('qp').step(t.q_nominal, np.full(1, np.nan), 0.0)\n"
             "print([m for m in ('casadi', 'jinja2', 'osqp') if m in sys.modules])\n")
     assert _run([sys.executable, "-c", code]).strip() == "[]"
+
+
+CARRY = ROOT / "tests" / "specs" / "two_arm_carry.yaml"
+
+CARRY_C = r"""
+#include <stdio.h>
+#include <string.h>
+#include "two_arm_carry.h"
+static double mem[1 << 18];
+int main(void) {
+    two_arm_carry_controller* c = two_arm_carry_init(mem, sizeof mem, ITASCC_SOLVER_QP);
+    if (c == NULL) return 1;
+    double q[TWO_ARM_CARRY_NQ], qd[TWO_ARM_CARRY_NQ];
+    memcpy(q, two_arm_carry_q_nominal(), sizeof q);
+    int height = two_arm_carry_find(ITASCC_NAME_Y, "height");
+    for (int k = 0; k < 750; ++k) {          /* no measurements: z may be NULL */
+        if (two_arm_carry_step(c, q, NULL, 0.002 * k, qd) != ITASCC_CYCLE_OK) return 2;
+        for (int j = 0; j < TWO_ARM_CARRY_NQ; ++j) q[j] += 0.002 * qd[j];
+    }
+    printf("%.6f\n", two_arm_carry_diagnostics(c)->y[height]);
+    return 0;
+}
+"""
+
+
+def test_a_task_of_another_shape_runs_from_python_and_from_c(tmp_path):
+    """A spec written for neither paper task: two arms carrying one object (a loop coupling
+    both robots), three levels with an inequality and a table profile on the second, no
+    uncertainty and no measurements. Both solvers keep the grasp (level 1) exact, lift the
+    object to its bound and follow the table; the C library runs it with z = NULL."""
+    import itascc
+
+    res = itascc.compile(CARRY, tmp_path / "gen")
+    t = itascc.load(res.path)
+    assert t.dims["n_u"] == 0 and t.dims["n_z"] == 0
+    gap = [t.index("y", n) for n in ("gap_x", "gap_y", "gap_z", "twist_a", "twist_b", "twist_c")]
+    ih, iside = t.index("y", "height"), t.index("y", "side")
+    y0 = t.outputs(t.q_nominal, t.chi_u0)
+    final = {}
+    for solver in ("pinv", "qp"):
+        ctrl = t.controller(solver)
+        q = t.q_nominal.copy()
+        for k in range(750):
+            qd = ctrl.step(q, None, 0.002 * k)
+            q = q + 0.002 * qd
+        d = ctrl.diagnostics()
+        assert d["status_text"] == "ok", solver
+        y = t.outputs(q, t.chi_u0)
+        np.testing.assert_allclose(y[gap], y0[gap], atol=2e-4, err_msg=solver)  # the grasp
+        assert y[ih] >= 0.45 - 2e-3, (solver, y[ih])   # lifted to the bound from 0.412
+        assert abs(y[iside] - (-0.05)) < 0.02, (solver, y[iside])  # following the table
+        final[solver] = y
+    exe = tmp_path / "carry"
+    (tmp_path / "carry.c").write_text(CARRY_C)
+    _run([CC, *STRICT, "-O1", f"-I{res.path}", tmp_path / "carry.c",
+          res.path / "build" / "libtwo_arm_carry.a", "-lm", "-o", exe])
+    assert float(_run([exe])) >= 0.45 - 2e-3
