@@ -2,8 +2,9 @@
 them on disk so that a reader never sees a half-written folder.
 
 One CasADi ``CodeGenerator`` translation unit holds every function of the task
-(``<task>_model.c``, symbols prefixed by the task name); a Jinja template renders the thin
-CPython extension (``<task>_module.c``). The same spec gives byte-identical sources.
+(``<task>_model.c``, symbols prefixed by the task name); Jinja templates render the task as
+data for the static runtime (``<task>_task.c``), its C API header and configuration, and the
+thin CPython extension (``<task>_module.c``). The same spec gives byte-identical sources.
 """
 
 from __future__ import annotations
@@ -241,7 +242,7 @@ def emit(lowered: LoweredTask) -> Emitted:
     loop_rows = [min(lp.features) if lp.features else 0 for lp in m.loops]
     lidx = level_index(m.spec)
     rows = [(c.kind, lidx[c.level]) for c in m.spec.constraints]
-    qp = levels(task, rows, len(lidx))
+    qp = levels(rows, len(lidx))
     manifest = manifest_of(lowered, shash, opt)
     manifest["qp"] = {"solver": "dense dual active set (itascc/csrc/qp_dense.c)",
                       "levels": [{"n_eq": lv.n_eq, "n_ineq": lv.n_ineq} for lv in qp]}

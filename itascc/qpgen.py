@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class QPLevel:
-    prefix: str
     n_eq: int
     n_ineq: int
 
@@ -26,11 +25,11 @@ class QPLevel:
         return self.n_eq + self.n_ineq
 
 
-def levels(task: str, rows: list[tuple[str, int]], n_levels: int) -> list[QPLevel]:
+def levels(rows: list[tuple[str, int]], n_levels: int) -> list[QPLevel]:
     """rows: (kind, level index) of each output row with a constraint."""
     out = []
     for lv in range(n_levels):
         n_eq = sum(1 for k, lev in rows if k in ("equal", "rate") and lev < lv)
         n_ineq = sum(1 for k, lev in rows if k == "inequality" and lev <= lv)
-        out.append(QPLevel(f"{task}_l{lv}_", n_eq, n_ineq))
+        out.append(QPLevel(n_eq, n_ineq))
     return out
