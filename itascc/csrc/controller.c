@@ -252,8 +252,6 @@ ITASCC_CONTROLLER_T* ITASCC_API(init)(void* mem, size_t size, int solver) {
     set_scalars(c, T->scalars);
     c->d.qp_failed_level = -1;
     c->d.velocity_scale = 1.0;
-    for (int k = 0; k < NCONT + 1; ++k) c->curv[k] = NAN;
-    itascc_est_prior(e, c->chi_u, -1);
     if (ITASCC_API(reset)(c, T->q_nominal) != 0) {
         c->magic = 0;
         return NULL;
@@ -330,45 +328,45 @@ int ITASCC_API(step)(ITASCC_CONTROLLER_T* c, const double* q, const double* z, d
 
 /* ------------------------------------------------------------------ settings */
 
-/* The array behind a setting (doubles or ints) and its length; NULL for the special ones. */
-static double* setting_dbl(itascc_controller* c, int k, int* n) {
+/* The array behind a setting (doubles or ints); NULL for the special ones. Its length is
+ * SETTING_LENGTH's (one table, from itascc/contract.py). */
+static double* setting_dbl(itascc_controller* c, int k) {
     itascc_estimator* e = &c->est;
     switch (k) {
-    case ITASCC_SET_GAIN: *n = NY; return c->gain;
-    case ITASCC_SET_WEIGHT: *n = NY; return c->weight;
-    case ITASCC_SET_LOWER: *n = NY; return c->lower;
-    case ITASCC_SET_UPPER: *n = NY; return c->upper;
-    case ITASCC_SET_BAND: *n = NY; return c->band;
-    case ITASCC_SET_MAX_RATE: *n = NY; return c->max_rate;
-    case ITASCC_SET_PROF_PAR: *n = 4 * NY; return c->prof_par;
-    case ITASCC_SET_TAB: *n = 2 * TAB_MAX; return c->tab;
-    case ITASCC_SET_WQ: *n = NQ; return c->wq;
-    case ITASCC_SET_Q_LO: *n = NQ; return c->q_lo;
-    case ITASCC_SET_Q_HI: *n = NQ; return c->q_hi;
-    case ITASCC_SET_V_MAX: *n = NQ; return c->v_max;
-    case ITASCC_SET_CHI_U: *n = NU; return c->chi_u;
-    case ITASCC_SET_CHI_U_DOT: *n = NU; return c->chi_u_dot;
-    case ITASCC_SET_P: *n = NP; return c->m.p;
-    case ITASCC_SET_U_MEAN0: *n = NU; return e->mean0;
-    case ITASCC_SET_U_SIGMA0: *n = NU; return e->sigma0;
-    case ITASCC_SET_U_QN: *n = NU; return e->qn;
-    case ITASCC_SET_RESET_AFTER: *n = NGROUPS; return e->reset_after;
-    case ITASCC_SET_Z_SIGMA: *n = NZ; return e->z_sigma;
-    case ITASCC_SET_Z_GATE: *n = NZ; return e->z_gate;
-    case ITASCC_SET_P_COV: *n = NX * NX; return e->P;
-    default: *n = -1; return NULL;
+    case ITASCC_SET_GAIN: return c->gain;
+    case ITASCC_SET_WEIGHT: return c->weight;
+    case ITASCC_SET_LOWER: return c->lower;
+    case ITASCC_SET_UPPER: return c->upper;
+    case ITASCC_SET_BAND: return c->band;
+    case ITASCC_SET_MAX_RATE: return c->max_rate;
+    case ITASCC_SET_PROF_PAR: return c->prof_par;
+    case ITASCC_SET_TAB: return c->tab;
+    case ITASCC_SET_WQ: return c->wq;
+    case ITASCC_SET_Q_LO: return c->q_lo;
+    case ITASCC_SET_Q_HI: return c->q_hi;
+    case ITASCC_SET_V_MAX: return c->v_max;
+    case ITASCC_SET_CHI_U: return c->chi_u;
+    case ITASCC_SET_CHI_U_DOT: return c->chi_u_dot;
+    case ITASCC_SET_P: return c->m.p;
+    case ITASCC_SET_U_MEAN0: return e->mean0;
+    case ITASCC_SET_U_SIGMA0: return e->sigma0;
+    case ITASCC_SET_U_QN: return e->qn;
+    case ITASCC_SET_RESET_AFTER: return e->reset_after;
+    case ITASCC_SET_Z_SIGMA: return e->z_sigma;
+    case ITASCC_SET_Z_GATE: return e->z_gate;
+    case ITASCC_SET_P_COV: return e->P;
+    default: return NULL;
     }
 }
 
-static int* setting_int(itascc_controller* c, int k, int* n) {
-    *n = NY;
+static int* setting_int(itascc_controller* c, int k) {
     switch (k) {
     case ITASCC_SET_KIND: return c->kind;
     case ITASCC_SET_LEVEL: return c->level;
     case ITASCC_SET_PROF: return c->prof;
     case ITASCC_SET_TAB_OFF: return c->tab_off;
     case ITASCC_SET_TAB_LEN: return c->tab_len;
-    default: *n = -1; return NULL;
+    default: return NULL;
     }
 }
 
@@ -387,8 +385,7 @@ int ITASCC_API(set)(ITASCC_CONTROLLER_T* c, int setting, const double* v, int n,
     if (!valid(c) || (n > 0 && v == NULL)) return ITASCC_E_ARGUMENT;
     int len = ITASCC_API(setting_length)(setting);
     int up_to = setting == ITASCC_SET_TAB;
-    int ilen;
-    if (len < 0 || setting_int(c, setting, &ilen) != NULL) return ITASCC_E_ARGUMENT;
+    if (len < 0 || setting_int(c, setting) != NULL) return ITASCC_E_ARGUMENT;
     if (n < 0 || n > len || (!up_to && n != len)) return ITASCC_E_ARGUMENT;
     /* bounds may be infinite (no bound); everything else finite and in range */
     for (int i = 0; i < n; ++i)
@@ -412,7 +409,7 @@ int ITASCC_API(set)(ITASCC_CONTROLLER_T* c, int setting, const double* v, int n,
         return 0;
     default: break;
     }
-    double* dst = setting_dbl(c, setting, &len);
+    double* dst = setting_dbl(c, setting);
     if (n > 0) memcpy(dst, v, sizeof(double) * (size_t)n);
     if (setting == ITASCC_SET_P) c->m.solved = 0;
     if (setting == ITASCC_SET_CHI_U_DOT)  /* the estimator's rates too */
@@ -424,8 +421,8 @@ int ITASCC_API(set)(ITASCC_CONTROLLER_T* c, int setting, const double* v, int n,
 
 int ITASCC_API(set_int)(ITASCC_CONTROLLER_T* c, int setting, const int* v, int n, int* bad) {
     if (bad) *bad = -1;
-    int len;
-    int* dst = valid(c) ? setting_int(c, setting, &len) : NULL;
+    int len = ITASCC_API(setting_length)(setting);
+    int* dst = valid(c) ? setting_int(c, setting) : NULL;
     if (dst == NULL || v == NULL || n != len) return ITASCC_E_ARGUMENT;
     for (int i = 0; i < n; ++i) {
         int x = v[i], ok = 1;
@@ -444,11 +441,10 @@ int ITASCC_API(set_int)(ITASCC_CONTROLLER_T* c, int setting, const int* v, int n
 int ITASCC_API(get)(const ITASCC_CONTROLLER_T* c, int setting, double* out, int n) {
     if (!valid(c)) return ITASCC_E_ARGUMENT;
     itascc_controller* cc = (itascc_controller*)c;  /* read only: the look-up is shared */
-    int len;
-    const double* src = setting_dbl(cc, setting, &len);
-    const int* isrc = src ? NULL : setting_int(cc, setting, &len);
-    if (setting == ITASCC_SET_SCALARS) len = ITASCC_N_SCALARS;
-    if (setting == ITASCC_SET_CURVATURE) len = NCONT;
+    const double* src = setting_dbl(cc, setting);
+    const int* isrc = src ? NULL : setting_int(cc, setting);
+    int len = setting == ITASCC_SET_CURVATURE ? NCONT  /* (kappa, on) is set, kappa is read */
+              : setting == ITASCC_SET_RESTART ? -1 : ITASCC_API(setting_length)(setting);
     if (len < 0 || out == NULL || n < len) return ITASCC_E_ARGUMENT;
     for (int i = 0; i < len; ++i)
         out[i] = src ? src[i] : isrc ? (double)isrc[i]
