@@ -33,6 +33,7 @@ from itascc.manifest import MANIFEST_FORMAT, Manifest, source_hash_of, spec_hash
 from itascc.qpgen import levels
 from itascc.spec.schema import Constraint, Profile, TaskSpec
 from itascc.spec.yamlsrc import MAX_NUMBER
+from itascc.structure import blocks
 
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _C_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*\Z")
@@ -211,6 +212,13 @@ def _c_double(x: float) -> str:
     return repr(x)
 
 
+def _offsets(sizes: list[int]) -> list[int]:
+    out = [0]
+    for n in sizes:
+        out.append(out[-1] + n)
+    return out
+
+
 def _dvec(values) -> str:
     return ", ".join(_c_double(v) for v in values) or "0"
 
@@ -243,7 +251,11 @@ def emit(lowered: LoweredTask) -> Emitted:
     lidx = level_index(m.spec)
     rows = [(c.kind, lidx[c.level]) for c in m.spec.constraints]
     qp = levels(rows, len(lidx))
+    st = blocks(lowered.a_pattern, m.dims["n_y"], m.dims["n_q"])
     manifest = manifest_of(lowered, shash, opt)
+    manifest["structure"] = {"blocks": [{"joints": list(b.joints), "rows": list(b.rows)}
+                                        for b in st.blocks],
+                             "free_rows": list(st.free_rows), "a_nonzeros": len(lowered.a_pattern)}
     manifest["qp"] = {"solver": "dense dual active set (itascc/csrc/qp_dense.c)",
                       "levels": [{"n_eq": lv.n_eq, "n_ineq": lv.n_ineq} for lv in qp]}
     manifest["c_api"] = {"abi": contract.ABI_VERSION, "header": f"{task}.h",
@@ -256,7 +268,12 @@ def emit(lowered: LoweredTask) -> Emitted:
         gn_accept=repr(GN_ACCEPT), gn_max_iter=GN_MAX_ITER, spec_hash=shash,
         max_input=repr(MAX_NUMBER), n_levels=max(len(lidx), 1), tab_max=table_capacity(m.spec),
         n_x=est["n_x"], n_groups=est["n_groups"], n_groups_named=len(m.spec.uncertainty),
-        n_cont=len(est["contours"]), qp_max_m=max([lv.n_dense for lv in qp] + [1]),
+        n_cont=len(est["contours"]), qp_max_m=max(st.max_rows, 1),
+        blk_n=len(st.blocks), blk_maxq=st.max_joints, blk_maxy=st.max_rows,
+        blk_q0=_offsets([len(b.joints) for b in st.blocks]),
+        blk_q=[j for b in st.blocks for j in b.joints],
+        blk_y0=_offsets([len(b.rows) for b in st.blocks]),
+        blk_y=[i for b in st.blocks for i in b.rows], free_y=list(st.free_rows),
         abi=contract.ABI_VERSION, n_scalars=len(contract.SCALARS),
         n_settings=len(contract.SETTINGS), enums=contract.c_tables(),
         settings=[{"name": s.name, "id": i, "integer": s.integer, "length": s.length,

@@ -61,6 +61,7 @@ class LoweredTask:
     chi_f_nominal: np.ndarray
     checks: list[LoopCheck]
     y_nominal: np.ndarray  # outputs at the nominal configuration (targets "nominal")
+    a_pattern: tuple[tuple[int, int], ...] = ()  # structural nonzeros (row, joint) of A
 
     @property
     def name(self) -> str:
@@ -79,8 +80,9 @@ def _block_solve(model: TaskModel, J_f: ca.SX, rhs: ca.SX) -> ca.SX:
     return out
 
 
-def derive(model: TaskModel) -> dict[str, ca.Function]:
-    """The task's CasADi Functions, all over the inputs (q, chi_f, chi_u, p)."""
+def derive(model: TaskModel) -> tuple[dict[str, ca.Function], tuple[tuple[int, int], ...]]:
+    """The task's CasADi Functions, all over the inputs (q, chi_f, chi_u, p), and the
+    structural nonzeros of A."""
     q, f, u, p = model.q, model.chi_f, model.chi_u, model.p
     r, y, z = model.residual, model.y, model.z
     J_q, J_f, J_u = ca.jacobian(r, q), ca.jacobian(r, f), ca.jacobian(r, u)
@@ -103,6 +105,8 @@ def derive(model: TaskModel) -> dict[str, ca.Function]:
         return ca.Function(f"{task}_{short}", ins, [dense(o) for o in outs], names_in, names_out,
                            opts)
 
+    rows, cols = A.sparsity().get_triplet()
+    pattern = tuple(sorted(zip(rows, cols)))
     return {
         "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
         "y": fn("y", [y], ["y"]),
@@ -110,7 +114,7 @@ def derive(model: TaskModel) -> dict[str, ca.Function]:
         "z": fn("z", [z], ["z"]),
         "Hu": fn("Hu", [H_u], ["H_u"]),
         "Jf": fn("Jf", [J_f], ["J_f"]),
-    }
+    }, pattern
 
 
 def solve_features(gn: ca.Function, q: np.ndarray, chi_f0: np.ndarray, chi_u: np.ndarray,
@@ -164,14 +168,14 @@ def check_loops(model: TaskModel, functions: dict[str, ca.Function]) -> tuple[np
 
 
 def lower(model: TaskModel, *, strict: bool = True) -> LoweredTask:
-    functions = derive(model)
+    functions, pattern = derive(model)
     chi_f0, checks = check_loops(model, functions)
     if strict:
         require_valid(model, checks)
     y0 = np.asarray(functions["y"](model.q_nominal, chi_f0, model.chi_u0, model.p0)).ravel()
     if strict:
         require_finite(model, functions, chi_f0)
-    return LoweredTask(model, functions, chi_f0, checks, y0)
+    return LoweredTask(model, functions, chi_f0, checks, y0, pattern)
 
 
 def require_finite(model: TaskModel, functions: dict[str, ca.Function],

@@ -151,7 +151,7 @@ typedef struct {
     double qdot[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NQ)];
     int active[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY)];   /* inequality rows: -1 at the lower bound, +1 upper */
     double level_residual[CONTOUR_FOLLOWING_NLEV], level_sigma_min[CONTOUR_FOLLOWING_NLEV], level_damping[CONTOUR_FOLLOWING_NLEV];
-    int level_rank[CONTOUR_FOLLOWING_NLEV], level_rows[CONTOUR_FOLLOWING_NLEV], svd_sweeps[CONTOUR_FOLLOWING_NLEV];
+    int level_rank[CONTOUR_FOLLOWING_NLEV], level_rows[CONTOUR_FOLLOWING_NLEV], level_iterations[CONTOUR_FOLLOWING_NLEV];
     int qp_status[CONTOUR_FOLLOWING_NLEV], qp_iterations[CONTOUR_FOLLOWING_NLEV], qp_failed_level;
     int status;                  /* enum itascc_cycle_status */
     int velocity_scaled;

@@ -493,7 +493,7 @@ static PyObject* Controller_raw_diagnostics(ControllerObject* self, PyObject* Py
         {"level_sigma_min", get_vec(g->level_sigma_min, NLEV)},
         {"level_damping", get_vec(g->level_damping, NLEV)},
         {"level_rank", ivec(g->level_rank, NLEV)}, {"level_rows", ivec(g->level_rows, NLEV)},
-        {"svd_sweeps", ivec(g->svd_sweeps, NLEV)}, {"qp_status", ivec(g->qp_status, NLEV)},
+        {"level_iterations", ivec(g->level_iterations, NLEV)}, {"qp_status", ivec(g->qp_status, NLEV)},
         {"qp_iterations", ivec(g->qp_iterations, NLEV)},
         {"qp_failed_level", PyLong_FromLong(g->qp_failed_level)},
         {"status", PyLong_FromLong(g->status)},

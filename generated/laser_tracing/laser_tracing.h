@@ -151,7 +151,7 @@ typedef struct {
     double qdot[LASER_TRACING_DIM(LASER_TRACING_NQ)];
     int active[LASER_TRACING_DIM(LASER_TRACING_NY)];   /* inequality rows: -1 at the lower bound, +1 upper */
     double level_residual[LASER_TRACING_NLEV], level_sigma_min[LASER_TRACING_NLEV], level_damping[LASER_TRACING_NLEV];
-    int level_rank[LASER_TRACING_NLEV], level_rows[LASER_TRACING_NLEV], svd_sweeps[LASER_TRACING_NLEV];
+    int level_rank[LASER_TRACING_NLEV], level_rows[LASER_TRACING_NLEV], level_iterations[LASER_TRACING_NLEV];
     int qp_status[LASER_TRACING_NLEV], qp_iterations[LASER_TRACING_NLEV], qp_failed_level;
     int status;                  /* enum itascc_cycle_status */
     int velocity_scaled;

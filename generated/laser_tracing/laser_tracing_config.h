@@ -23,7 +23,12 @@
 #define NGROUPS_NAMED 1
 #define NCONT 0
 #define TAB_MAX 64
-#define QP_MAXM 5       /* dense rows of the largest QP level (at least 1) */
+#define QP_MAXM 11       /* rows of the largest block: the most a block's QP level holds */
+/* independent blocks of the control problem (itascc/structure.py): joints and rows */
+#define NBLK 1
+#define BLK_MAXQ 6
+#define BLK_MAXY 11
+#define NFREE_Y 0
 #define SZ_ARG 4
 #define SZ_RES 3
 #define SZ_IW 0

@@ -17,6 +17,9 @@
  * control loop moves smoothly: Gauss-Newton then starts within O(dt^2) of the solution), close
  * the loops, evaluate y, A, B, form the setpoints, solve. */
 #define PRED_MAX_STEP 0.05  /* no extrapolation past jumps larger than this (rad or m) */
+/* chi_f from the last three cycles' solutions, extrapolated quadratically (linearly while only
+ * two are known): the residual that Gauss-Newton starts from is O(dt^3), below GN_ACCEPT at
+ * control rates, so one evaluation of gn closes the loops. */
 static void predict_features(itascc_controller* c) {
     itascc_model* s = &c->m;
     int moved = memcmp(s->q, s->solved_q, sizeof(double) * NQ) != 0
@@ -26,12 +29,19 @@ static void predict_features(itascc_controller* c) {
         c->have_pred = 1;
     } else if (moved) {
         double big = 0.0;
-        for (int i = 0; i < NF; ++i) big = fmax(big, fabs(s->chi_f[i] - c->f_pred[i]));
+        for (int i = 0; i < NF; ++i) {
+            big = fmax(big, fabs(s->chi_f[i] - c->f_pred[i]));
+            if (c->have_pred > 1) big = fmax(big, fabs(c->f_pred[i] - c->f_pred2[i]));
+        }
+        int quad = c->have_pred > 1;
         for (int i = 0; i < NF; ++i) {
             double x = s->chi_f[i];
-            if (big < PRED_MAX_STEP) s->chi_f[i] = 2.0 * x - c->f_pred[i];
+            if (big < PRED_MAX_STEP)
+                s->chi_f[i] = quad ? 3.0 * (x - c->f_pred[i]) + c->f_pred2[i] : 2.0 * x - c->f_pred[i];
+            c->f_pred2[i] = c->f_pred[i];
             c->f_pred[i] = x;
         }
+        c->have_pred = big < PRED_MAX_STEP ? 2 : 1;
     }
 }
 
@@ -142,6 +152,66 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     return 0;
 }
 
+/* The pinv levels, block by block (the blocks are independent at every level): each block's
+ * rows and joints gathered, solved, its joint rates scattered back; the diagnostics of a
+ * level sum its rows and ranks over the blocks, its sigma_min is the smallest of any block
+ * and its damping the largest. A block near a singularity is damped alone. */
+static void pinv_blocks(itascc_controller* c) {
+    const itascc_task_desc* T = &itascc_task;
+    double res2[NLEV + 1];
+    for (int l = 0; l < NLEV; ++l) {
+        itascc_level_diag* g = &c->diag[l];
+        g->rank = 0; g->rows = 0; g->iterations = 0;
+        g->sigma_min = INFINITY; g->damping = 0.0; g->residual = 0.0;
+        res2[l] = 0.0;
+    }
+    for (int j = 0; j < NQ; ++j) c->d.qdot[j] = 0.0;  /* joints that no row moves */
+    itascc_level_work ws;
+    itascc_level_work_carve(&ws, c->lw, BLK_MAXY, BLK_MAXQ);
+    for (int k = 0; k < NBLK; ++k) {
+        const int* qj = T->blk_q + T->blk_q0[k];
+        const int* yi = T->blk_y + T->blk_y0[k];
+        int nq = T->blk_q0[k + 1] - T->blk_q0[k], ny = T->blk_y0[k + 1] - T->blk_y0[k];
+        for (int i = 0; i < ny; ++i) {
+            int r = yi[i];
+            c->bb[i] = c->d.b[r];
+            c->blev[i] = c->lev_eff[r];
+            c->bw[i] = c->d.weight_used[r];
+        }
+        for (int j = 0; j < nq; ++j) {
+            const double* col = c->d.A + (size_t)qj[j] * NY;
+            double* dst = c->bA + (size_t)j * ny;
+            for (int i = 0; i < ny; ++i) dst[i] = col[yi[i]];
+            c->bwq[j] = c->wq[qj[j]];
+        }
+        itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq, c->lam_max,
+                            c->eps_sigma, c->bx, c->warm + (size_t)k * NLEV * BLK_MAXQ, c->bdiag,
+                            &ws);
+        for (int j = 0; j < nq; ++j) c->d.qdot[qj[j]] = c->bx[j];
+        for (int l = 0; l < NLEV; ++l) {
+            const itascc_level_diag* b = &c->bdiag[l];
+            itascc_level_diag* g = &c->diag[l];
+            g->rows += b->rows;
+            g->rank += b->rank;
+            g->iterations += b->iterations;
+            if (b->rank > 0) g->sigma_min = fmin(g->sigma_min, b->sigma_min);
+            g->damping = fmax(g->damping, b->damping);
+            res2[l] += b->residual * b->residual;
+        }
+    }
+    for (int f = 0; f < NFREE_Y; ++f) {  /* rows on no joint: nothing can reduce them */
+        int r = T->free_y[f], l = c->lev_eff[r];
+        if (l < 0 || l >= NLEV || !(c->d.weight_used[r] > 0.0)) continue;
+        c->diag[l].rows++;
+        res2[l] += c->d.weight_used[r] * c->d.b[r] * c->d.b[r];
+    }
+    for (int l = 0; l < NLEV; ++l) {
+        itascc_level_diag* g = &c->diag[l];
+        if (g->rank == 0) g->sigma_min = 0.0;
+        g->residual = sqrt(res2[l]);
+    }
+}
+
 static int controller_cycle(itascc_controller* c, double t) {
     itascc_model* s = &c->m;
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
@@ -155,10 +225,7 @@ static int controller_cycle(itascc_controller* c, double t) {
     itascc_setpoints(c, t);
     c->d.status = ITASCC_CYCLE_OK;
     if (c->solver == ITASCC_SOLVER_PINV) {
-        itascc_level_work ws = {c->wZ, c->wZn, c->wG, c->wV, c->wbt, c->wxs, c->wv, c->was};
-        itascc_solve_levels(c->d.A, NY, NY, NQ, c->d.b, c->lev_eff, c->d.weight_used, NLEV,
-                            c->wq, c->lam_max, c->eps_sigma, c->d.qdot, c->v1, &c->have_v1,
-                            c->diag, &ws);
+        pinv_blocks(c);
     } else if (itascc_solve_qp(c) < 0) {
         c->d.status = ITASCC_CYCLE_SOLVER_FAILED;
     }
@@ -177,8 +244,8 @@ static int controller_cycle(itascc_controller* c, double t) {
 
 /* ------------------------------------------------------------------ memory and set-up */
 
-#define QP_WORK_D() itascc_qp_work_doubles(NQ, QP_MAXM)
-#define QP_WORK_I() itascc_qp_work_ints(NQ, QP_MAXM)
+#define QP_WORK_D() itascc_qp_work_doubles(BLK_MAXQ, QP_MAXM)
+#define QP_WORK_I() itascc_qp_work_ints(BLK_MAXQ, QP_MAXM)
 
 size_t ITASCC_API(memory_size)(void) {
     return sizeof(itascc_controller) + sizeof(double) * QP_WORK_D() + sizeof(int) * QP_WORK_I();
@@ -265,8 +332,8 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     memcpy(c->m.q, q0, sizeof(double) * NQ);
     for (int i = 0; i < NY; ++i) c->d.active[i] = 0;
     for (int j = 0; j < NQ; ++j) { c->d.qdot[j] = 0.0; c->qdot_good[j] = 0.0; }
-    c->have_v1 = 0;
     c->have_pred = 0;
+    for (size_t i = 0; i < sizeof c->warm / sizeof c->warm[0]; ++i) c->warm[i] = 0.0;
     c->d.steps = 0;
     c->d.status = ITASCC_CYCLE_OK;
     itascc_estimator* e = &c->est;
@@ -295,7 +362,7 @@ static void publish(itascc_controller* c) {
         d->level_damping[l] = c->diag[l].damping;
         d->level_rank[l] = c->diag[l].rank;
         d->level_rows[l] = c->diag[l].rows;
-        d->svd_sweeps[l] = c->diag[l].sweeps;
+        d->level_iterations[l] = c->diag[l].iterations;
     }
     d->gn_iterations = c->m.gn_iterations;
     d->gn_residual = c->m.gn_residual;
@@ -637,8 +704,7 @@ int ITASCC_API(trail)(const ITASCC_CONTROLLER_T* c, const double** rows) {
 /* ------------------------------------------------------------------ the pinv kernel alone */
 
 size_t ITASCC_API(pinv_kernel_work)(int rows, int n, int nlev) {
-    size_t nn = (size_t)n, mr = (size_t)(rows > n ? rows : n);
-    return 4 * nn * nn + 2 * mr * nn + mr + 5 * nn + 4
+    return itascc_level_work_doubles(rows, n)
            + ((size_t)nlev + 1) * (sizeof(itascc_level_diag) / sizeof(double) + 1);
 }
 
@@ -655,21 +721,12 @@ int ITASCC_API(pinv_kernel)(const double* A, int rows, int n, const double* b, c
     }
     for (int j = 0; j < n; ++j) if (!(wq[j] > 0.0)) return ITASCC_E_ARGUMENT;
     if (work_doubles < ITASCC_API(pinv_kernel_work)(rows, n, nlev)) return ITASCC_E_MEMORY;
-    size_t nn = (size_t)n, mr = (size_t)(rows > n ? rows : n);
-    double* p = work;
     memset(work, 0, sizeof(double) * work_doubles);
     itascc_level_work ws;
-    ws.Z = p; p += nn * nn;
-    ws.Znew = p; p += mr * nn;
-    ws.G = p; p += mr * nn;
-    ws.V = p; p += nn * nn;
-    ws.bt = p; p += mr;
-    ws.xs = p; p += nn;
-    ws.v = p; p += 2 * nn + 2;
-    ws.as = p; p += nn + 2;
-    itascc_level_diag* diag = (itascc_level_diag*)(void*)p;
+    itascc_level_work_carve(&ws, work, rows, n);
+    itascc_level_diag* diag = (itascc_level_diag*)(void*)(work + itascc_level_work_doubles(rows, n));
     itascc_solve_levels(A, rows, rows, n, b, level, weight, nlev, wq, lam_max, eps, qdot, NULL,
-                        NULL, diag, &ws);
+                        diag, &ws);
     return 0;
 }
 

@@ -25,7 +25,6 @@
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
 #endif
-#define MAXR (NY > NQ ? NY : NQ)
 
 /* ------------------------------------------------------------------ the task as data */
 
@@ -56,6 +55,9 @@ typedef struct {
      * turns (-1: none) */
     int cont_p[NCONT + 1], cont_along[NCONT + 1], cont_nabs[NCONT + 1];
     int cont_abs_kind[NCONT + 1][4], cont_abs_u[NCONT + 1][4], cont_ff_u[NCONT + 1];
+    /* the independent blocks: block k has joints blk_q[blk_q0[k] .. blk_q0[k+1]) and rows
+     * blk_y[blk_y0[k] .. blk_y0[k+1]); free_y: the rows that act on no joint */
+    int blk_q0[NBLK + 1], blk_q[NQ + 1], blk_y0[NBLK + 1], blk_y[NY + 1], free_y[NFREE_Y + 1];
     /* QP levels: held equality rows of the levels above, inequality rows up to the level */
     int qp_neq[NLEV + 1], qp_nineq[NLEV + 1];
     int qp_max_iter;
@@ -94,18 +96,25 @@ int itascc_check_vec(const double* v, int n, int nan_ok);   /* -1 or the first b
 /* ------------------------------------------------------------------ the pinv levels */
 
 typedef struct {
-    int rank, rows, sweeps;
+    int rank, rows, iterations;  /* iterations: of the sigma_min estimate */
     double sigma_min, damping, residual;
 } itascc_level_diag;
 
+/* Work of itascc_solve_levels for n joints and at most m rows: itascc_level_work_doubles(m, n)
+ * doubles, laid out by itascc_level_work_carve. */
 typedef struct {
-    double *Z, *Znew, *G, *V, *bt, *xs, *v, *as;
+    double *Z, *Zn, *GT, *T, *S, *Sc, *bt, *tau, *v, *xs, *as, *t;
+    int* perm;
 } itascc_level_work;
 
+#define ITASCC_LEVEL_WORK(m, n) \
+    (4 * (n) * (n) + 2 * ((m) > (n) ? (m) : (n)) * (n) + 5 * ((m) > (n) ? (m) : (n)) + 10 * (n) + 8)
+size_t itascc_level_work_doubles(int m, int n);
+void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n);
 void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,
                          const int* lev, const double* w, int nlev, const double* wq,
-                         double lam_max, double eps, double* qdot, double* vwarm,
-                         int* have_warm, itascc_level_diag* diag, itascc_level_work* ws);
+                         double lam_max, double eps, double* qdot, double* warm,
+                         itascc_level_diag* diag, itascc_level_work* ws);
 
 /* ------------------------------------------------------------------ the estimator */
 
@@ -158,20 +167,24 @@ struct ITASCC_CONTROLLER_STRUCT {
     double curv[NCONT + 1], s_rate[NCONT + 1], ff_rate[NU + 1];
     /* state */
     int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
-    int have_v1, have_pred;
-    double v1[NQ * NQ + 1];
-    double f_pred[NF + 1];   /* chi_f of the cycle before the last */
+    int have_pred;           /* solutions in f_pred, f_pred2: 0, 1 or 2 */
+    double f_pred[NF + 1], f_pred2[NF + 1];  /* chi_f of the two cycles before this one */
     double qdot[NQ + 1], qdot_good[NQ + 1];
     /* the last cycle, for diagnostics */
     ITASCC_DIAGNOSTICS_T d;
     int lev_eff[NY + 1];
     itascc_level_diag diag[NLEV + 1];
     /* work */
-    double wZ[NQ * NQ + 1], wZn[MAXR * NQ + 1], wG[MAXR * NQ + 1], wV[NQ * NQ + 1];
-    double wbt[MAXR + 1], wxs[NQ + 1], wv[2 * NQ + 2], was[NQ + 1];
-    double qH[NQ * NQ + 1], qg[NQ + 1], qC[(QP_MAXM + 1) * NQ], qlo[QP_MAXM + 1],
-        qhi[QP_MAXM + 1], qxlo[NQ + 1], qxhi[NQ + 1], qx[NQ + 1];
-    int qactive[QP_MAXM + NQ + 1];
+    /* one block's problem: A (BLK_MAXY x BLK_MAXQ, ld = its rows), b, levels, weights, wq */
+    double bA[BLK_MAXY * BLK_MAXQ + 1], bb[BLK_MAXY + 1], bw[BLK_MAXY + 1], bwq[BLK_MAXQ + 1];
+    double bx[BLK_MAXQ + 1], bxprev[BLK_MAXQ + 1];
+    int blev[BLK_MAXY + 1];
+    itascc_level_diag bdiag[NLEV + 1];
+    double warm[NBLK * NLEV * BLK_MAXQ + 1];  /* per block and level: sigma_min's vector */
+    double lw[ITASCC_LEVEL_WORK(BLK_MAXY, BLK_MAXQ)];
+    double qH[BLK_MAXQ * BLK_MAXQ + 1], qg[BLK_MAXQ + 1], qC[(QP_MAXM + 1) * BLK_MAXQ],
+        qlo[QP_MAXM + 1], qhi[QP_MAXM + 1], qxlo[BLK_MAXQ + 1], qxhi[BLK_MAXQ + 1];
+    int qactive[QP_MAXM + BLK_MAXQ + 1];
     itascc_estimator est;
     /* followed in the caller's memory by the QP solver's work space */
 };
@@ -181,7 +194,7 @@ typedef struct ITASCC_CONTROLLER_STRUCT itascc_controller;
  * copied or moved as a whole (no pointer into itself is kept). */
 static inline double* itascc_qp_work(itascc_controller* c) { return (double*)(void*)(c + 1); }
 static inline int* itascc_qp_iwork(itascc_controller* c) {
-    return (int*)(void*)(itascc_qp_work(c) + itascc_qp_work_doubles(NQ, QP_MAXM));
+    return (int*)(void*)(itascc_qp_work(c) + itascc_qp_work_doubles(BLK_MAXQ, QP_MAXM));
 }
 
 #define ITASCC_MAGIC 0x17a5cc01u

@@ -1,166 +1,406 @@
-/* The prioritised weighted damped least-squares solver of the pinv controller. */
+/* The prioritised weighted damped least-squares solver of the pinv controller.
+ *
+ * Level l's rows, scaled (sqrt(w_i) a_i W_q^(-1/2)) and restricted to the null space Z of the
+ * levels above (n x r, orthonormal columns), give G = A_l Z (m x r). A Householder QR with
+ * column pivoting of G' reveals the rank k:  G' P = Q [R1; 0],  R1 (k x m) upper trapezoidal.
+ * The level's solution lies in the row space Z Q[:, :k]; the rest, Z Q[:, k:], is the null
+ * space handed to the next level. On the row space the problem is a k x k triangular system
+ * S w = c with the singular values of G (S = R1' when m == k, else the triangle of a second QR,
+ * of R1'); near a singularity (sigma_min < eps) it is damped as before:
+ *     (S'S + lambda^2 I) w = S'c,   lambda^2 = lam_max^2 (1 - (sigma_min / eps)^2),
+ * the same filter sigma / (sigma^2 + lambda^2) on every singular value as the SVD gives.
+ * sigma_min comes from inverse iteration on S'S through the two triangles (the condition of
+ * S, not of S'S), with a one-sided Jacobi SVD of S as the fallback when it converges slowly.
+ * Cost per level: O(m^2 r) for the QR, O(k n r) for the next null space, O(k^2) per inverse
+ * iteration; nothing iterates over all n x n. */
 #include "itascc_rt.h"
 
-#define SVD_SWEEPS 40
+#define RANK_RTOL 1e-10   /* |R_kk| below this times max(|R_00|, 1): numerically zero */
+#define INV_ITER_MAX 24
+#define JACOBI_SWEEPS 40
 
-/* One-sided (Hestenes) Jacobi SVD: orthogonalise the r columns of G (m x r, column-major)
- * by plane rotations, accumulated into V (r x r): afterwards G_in V = G, the columns of G are
- * U Sigma. Returns the number of sweeps. */
-static int jacobi_svd(double* G, int m, int r, double* V) {
-    double scale = 0.0;
-    for (int k = 0; k < m * r; ++k) scale = fmax(scale, fabs(G[k]));
-    /* columns below this norm are numerically zero (null-space directions): rotating them
-     * gains nothing, and their random directions would keep the sweeps from converging */
-    double tiny = (1e-13 * scale) * (1e-13 * scale) * (double)m;
-    int sweep;
-    for (sweep = 0; sweep < SVD_SWEEPS; ++sweep) {
+/* Householder reflector H = I - beta v v' with v[0] = 1 (v[1..len) overwrites x[1..len)) such
+ * that H x = alpha e_0; returns alpha and sets beta (0: no reflection). */
+static double house(double* x, int len, double* beta) {
+    double s = 0.0;
+    for (int i = 1; i < len; ++i) s += x[i] * x[i];
+    double x0 = x[0];
+    if (s == 0.0) { *beta = 0.0; return x0; }
+    double mu = sqrt(x0 * x0 + s);
+    double alpha = x0 <= 0.0 ? mu : -mu;
+    double v0 = x0 - alpha;
+    for (int i = 1; i < len; ++i) x[i] /= v0;
+    *beta = 2.0 * v0 * v0 / (v0 * v0 + s);
+    return alpha;
+}
+
+/* y[0..len) <- H y for the reflector (v, beta) stored as above (v[0] = 1 implicit) */
+static void apply_house(const double* v, double beta, int len, double* y, int stride) {
+    if (beta == 0.0) return;
+    double d = y[0];
+    for (int i = 1; i < len; ++i) d += v[i] * y[(size_t)i * stride];
+    d *= beta;
+    y[0] -= d;
+    for (int i = 1; i < len; ++i) y[(size_t)i * stride] -= d * v[i];
+}
+
+/* Triangular solves with the k x k matrix S (column-major, ld k; d: the reciprocals of its
+ * diagonal, so that no division sits on the dependency chain): lower or upper triangle;
+ * trans: solve S' x = b instead of S x = b. x overwrites b. Each variant runs down columns. */
+static void trsv(const double* S, const double* d, int k, int lower, int trans, double* x) {
+    if (!trans) {
+        if (lower) {
+            for (int j = 0; j < k; ++j) {
+                const double* sj = S + (size_t)j * k;
+                double xj = x[j] *= d[j];
+                for (int i = j + 1; i < k; ++i) x[i] -= sj[i] * xj;
+            }
+        } else {
+            for (int j = k - 1; j >= 0; --j) {
+                const double* sj = S + (size_t)j * k;
+                double xj = x[j] *= d[j];
+                for (int i = 0; i < j; ++i) x[i] -= sj[i] * xj;
+            }
+        }
+    } else if (lower) {  /* S' upper: back substitution with the columns of S */
+        for (int i = k - 1; i >= 0; --i) {
+            const double* si = S + (size_t)i * k;
+            double s = x[i];
+            for (int j = i + 1; j < k; ++j) s -= si[j] * x[j];
+            x[i] = s * d[i];
+        }
+    } else {  /* S' lower */
+        for (int i = 0; i < k; ++i) {
+            const double* si = S + (size_t)i * k;
+            double s = x[i];
+            for (int j = 0; j < i; ++j) s -= si[j] * x[j];
+            x[i] = s * d[i];
+        }
+    }
+}
+
+/* The singular values of S (k x k, destroyed) by one-sided Jacobi; returns the smallest. */
+static double jacobi_sigma_min(double* S, int k, int* sweeps) {
+    int sw;
+    for (sw = 0; sw < JACOBI_SWEEPS; ++sw) {
         int rotated = 0;
-        for (int p = 0; p < r - 1; ++p) {
-            for (int q = p + 1; q < r; ++q) {
-                double* gp = G + (size_t)p * m;
-                double* gq = G + (size_t)q * m;
+        for (int p = 0; p < k - 1; ++p)
+            for (int q = p + 1; q < k; ++q) {
+                double* sp = S + (size_t)p * k;
+                double* sq = S + (size_t)q * k;
                 double a = 0.0, b = 0.0, g = 0.0;
-                for (int k = 0; k < m; ++k) { a += gp[k] * gp[k]; b += gq[k] * gq[k]; g += gp[k] * gq[k]; }
-                if (a <= tiny || b <= tiny || fabs(g) <= 1e-14 * sqrt(a * b)) continue;
+                for (int i = 0; i < k; ++i) { a += sp[i] * sp[i]; b += sq[i] * sq[i]; g += sp[i] * sq[i]; }
+                if (fabs(g) <= 1e-15 * sqrt(a * b)) continue;
                 rotated = 1;
                 double zeta = (b - a) / (2.0 * g);
                 double t = (zeta >= 0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
                 double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
-                for (int k = 0; k < m; ++k) {
-                    double x = gp[k], y = gq[k];
-                    gp[k] = c * x - s * y;
-                    gq[k] = s * x + c * y;
-                }
-                double* vp = V + (size_t)p * r;
-                double* vq = V + (size_t)q * r;
-                for (int k = 0; k < r; ++k) {
-                    double x = vp[k], y = vq[k];
-                    vp[k] = c * x - s * y;
-                    vq[k] = s * x + c * y;
+                for (int i = 0; i < k; ++i) {
+                    double x = sp[i], y = sq[i];
+                    sp[i] = c * x - s * y;
+                    sq[i] = s * x + c * y;
                 }
             }
-        }
         if (!rotated) break;
     }
-    return sweep;
+    *sweeps += sw;
+    double smin = INFINITY;
+    for (int p = 0; p < k; ++p) {
+        double a = 0.0;
+        for (int i = 0; i < k; ++i) a += S[i + (size_t)p * k] * S[i + (size_t)p * k];
+        smin = fmin(smin, sqrt(a));
+    }
+    return smin;
+}
+
+/* ||S^-1||_F^-1 <= sigma_min(S) (the Frobenius norm bounds the largest singular value of
+ * S^-1): a lower bound within sqrt(k) of it, by the k columns of the inverse. */
+static double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
+    double f = 0.0;
+    for (int j = 0; j < k; ++j) {
+        for (int i = 0; i < k; ++i) col[i] = i == j ? 1.0 : 0.0;
+        trsv(S, d, k, lower, 0, col);
+        for (int i = 0; i < k; ++i) f += col[i] * col[i];
+    }
+    return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
+}
+
+/* The smallest singular value of the triangular S (k x k) and its right singular vector x:
+ * inverse iteration on S'S, x <- S^-1 S^-T x, whose Rayleigh quotient ||S^-T x||^2 rises to
+ * 1 / sigma_min^2 (so the estimate is an upper bound), from x as given (warm: the last cycle's
+ * vector) or a generic start. It stops when the quotient settles to rtol; rtol is tightened
+ * to rounding when sigma_min may be below eps (the damping needs it), and a one-sided Jacobi
+ * SVD of S takes over when the iteration is slow there (close singular values).
+ * u, col: k doubles of work; Sc: k x k work. */
+static double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double* x,
+                           double* u, double* col, double* Sc, int* iters) {
+    if (k == 1) { x[0] = 1.0; return fabs(S[0]); }
+    double nx0 = 0.0;
+    if (warm) for (int i = 0; i < k; ++i) nx0 += x[i] * x[i];
+    if (!(nx0 > 1e-6)) {  /* a start with a component along every direction */
+        nx0 = 0.0;
+        for (int i = 0; i < k; ++i) { x[i] = 1.0 + 0.5 * (double)((i * 5 + 3) % 7) / 7.0; nx0 += x[i] * x[i]; }
+    }
+    for (int i = 0; i < k; ++i) x[i] /= sqrt(nx0);
+    double lb = sigma_lower_bound(S, d, k, lower, col);
+    int exact = !(lb >= eps);  /* the damping may depend on it */
+    double rtol = exact ? 1e-14 : 1e-8;
+    double mu_prev = 0.0;
+    for (int it = 1; it <= INV_ITER_MAX; ++it) {
+        memcpy(u, x, sizeof(double) * k);
+        trsv(S, d, k, lower, 1, u);   /* u = S^-T x */
+        double mu = 0.0;
+        for (int i = 0; i < k; ++i) mu += u[i] * u[i];
+        *iters = it;
+        if (!(mu < INFINITY)) return 0.0;  /* S singular to rounding */
+        if (fabs(mu - mu_prev) <= rtol * mu) return 1.0 / sqrt(mu);
+        mu_prev = mu;
+        memcpy(x, u, sizeof(double) * k);
+        trsv(S, d, k, lower, 0, x);   /* x = S^-1 u */
+        double nx = 0.0;
+        for (int i = 0; i < k; ++i) nx += x[i] * x[i];
+        nx = sqrt(nx);
+        if (!(nx > 0.0 && nx < INFINITY)) return 0.0;
+        for (int i = 0; i < k; ++i) x[i] /= nx;
+    }
+    if (!exact) return 1.0 / sqrt(mu_prev);  /* settled to 1e-5 or better at this point */
+    memcpy(Sc, S, sizeof(double) * k * k);
+    return jacobi_sigma_min(Sc, k, iters);
+}
+
+/* out (r) = Z' x (x: n), Z n x r with orthonormal columns (identity: out = x) */
+static void z_project(const double* Z, int n, int r, int identity, const double* x, double* out) {
+    if (identity) { memcpy(out, x, sizeof(double) * n); return; }
+    for (int k = 0; k < r; ++k) {
+        const double* zk = Z + (size_t)k * n;
+        double g = 0.0;
+        for (int j = 0; j < n; ++j) g += zk[j] * x[j];
+        out[k] = g;
+    }
+}
+
+/* out (n) = Z t (t: r), or out += Z t with add (identity: Z = I) */
+static void z_expand(const double* Z, int n, int r, int identity, const double* t, double* out,
+                     int add) {
+    if (!add) for (int j = 0; j < n; ++j) out[j] = 0.0;
+    if (identity) { for (int j = 0; j < n; ++j) out[j] += t[j]; return; }
+    for (int k = 0; k < r; ++k) {
+        const double* zk = Z + (size_t)k * n;
+        double tk = t[k];
+        if (tk != 0.0) for (int j = 0; j < n; ++j) out[j] += zk[j] * tk;
+    }
+}
+
+size_t itascc_level_work_doubles(int m, int n) {
+    return (size_t)ITASCC_LEVEL_WORK((size_t)m, (size_t)n);
+}
+
+/* Lay the work out in p (itascc_level_work_doubles(m, n) doubles; ints in the last mr). */
+void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n) {
+    size_t nn = (size_t)n, mr = (size_t)(m > n ? m : n);
+    ws->Z = p; p += nn * nn;
+    ws->S = p; p += nn * nn;
+    ws->Sc = p; p += nn * nn;
+    ws->GT = p; p += mr * nn;
+    ws->T = p; p += mr * nn;
+    ws->bt = p; p += mr + nn;
+    ws->tau = p; p += mr + nn;
+    ws->v = p; p += 2 * mr + nn;
+    ws->xs = p; p += 4 * nn;
+    ws->as = p; p += 2 * nn;
+    ws->t = p; p += nn;
+    ws->Zn = p; p += nn * nn;
+    ws->perm = (int*)(void*)p;
 }
 
 /* The prioritised weighted damped least-squares solution (eq. 22 generalised to any number
  * of levels). A: rows x n, column-major with leading dimension lda; lev[i] in [0, nlev) or
  * < 0 (row unused); w[i] >= 0 row weights; wq[j] > 0 joint weights. Level l's rows are solved
  * in the null space of the levels before it; singular values below eps are damped with
- * lambda^2 = lam_max^2 (1 - (sigma/eps)^2). vwarm (n x n), if not NULL, warm-starts and
- * receives the level-0 right singular vectors. */
+ * lambda^2 = lam_max^2 (1 - (sigma/eps)^2). warm (nlev x n, or NULL): per level the right
+ * singular vector of its sigma_min in joint coordinates, read as the start of the next cycle's
+ * estimate and written back (zeros: none yet). */
 void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,
                          const int* lev, const double* w, int nlev, const double* wq,
-                         double lam_max, double eps, double* qdot, double* vwarm,
-                         int* have_warm, itascc_level_diag* diag, itascc_level_work* ws) {
+                         double lam_max, double eps, double* qdot, double* warm,
+                         itascc_level_diag* diag, itascc_level_work* ws) {
     double* Z = ws->Z;
-    int r = n;
-    for (int i = 0; i < n * n; ++i) Z[i] = 0.0;
-    for (int j = 0; j < n; ++j) Z[j * n + j] = 1.0;
-    double* xs = ws->xs;  /* scaled solution x' = W_q^(1/2) qdot */
-    for (int j = 0; j < n; ++j) xs[j] = 0.0;
+    int r = n, z_identity = 1;  /* Z = I until a level has reduced it */
+    double* xs = ws->xs;        /* scaled solution x' = W_q^(1/2) qdot */
+    double* isq = ws->as + n;   /* W_q^(-1/2) */
+    for (int j = 0; j < n; ++j) { xs[j] = 0.0; isq[j] = 1.0 / sqrt(wq[j]); }
+    int last = -1;  /* the last level with rows: no null space is needed after it */
+    for (int i = 0; i < rows; ++i)
+        if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0 && lev[i] > last) last = lev[i];
     for (int l = 0; l < nlev; ++l) {
         itascc_level_diag* d = &diag[l];
-        d->rank = 0; d->rows = 0; d->sweeps = 0; d->sigma_min = 0.0; d->damping = 0.0;
+        d->rank = 0; d->rows = 0; d->iterations = 0; d->sigma_min = 0.0; d->damping = 0.0;
+        d->residual = 0.0;
+        /* G' (r x m): column i = Z' (scaled row i); bt = sqrt(w) b - (scaled row) x' */
+        double* GT = ws->GT;
         int m = 0;
         for (int i = 0; i < rows; ++i) {
             if (lev[i] != l || !(w[i] > 0.0)) continue;
             double sw = sqrt(w[i]);
-            double* as = ws->as;  /* scaled row: sqrt(w) A_i W_q^(-1/2) */
+            double* as = ws->as;
             double ax = 0.0;
-            for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] / sqrt(wq[j]); ax += as[j] * xs[j]; }
+            for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] * isq[j]; ax += as[j] * xs[j]; }
             ws->bt[m] = sw * b[i] - ax;
-            for (int k = 0; k < r; ++k) {
-                double g = 0.0;
-                for (int j = 0; j < n; ++j) g += as[j] * Z[(size_t)k * n + j];
-                ws->G[m + (size_t)k * rows] = g;
-            }
+            z_project(Z, n, r, z_identity, as, GT + (size_t)m * r);
             ++m;
         }
         d->rows = m;
         if (m == 0 || r == 0) continue;
-        /* compact G to leading dimension m */
-        double* G = ws->G;
-        for (int k = 1; k < r; ++k) memmove(G + (size_t)k * m, G + (size_t)k * rows, sizeof(double) * m);
-        double* V = ws->V;
-        int warm = (l == 0 && r == n && vwarm != NULL && have_warm != NULL && *have_warm);
-        if (warm) {  /* G <- G Vwarm, V <- Vwarm */
-            double* tmp = ws->Znew;
-            for (int k = 0; k < r; ++k)
-                for (int i = 0; i < m; ++i) {
-                    double g = 0.0;
-                    for (int j = 0; j < r; ++j) g += G[i + (size_t)j * m] * vwarm[j + (size_t)k * r];
-                    tmp[i + (size_t)k * m] = g;
-                }
-            memcpy(G, tmp, sizeof(double) * m * r);
-            memcpy(V, vwarm, sizeof(double) * r * r);
-        } else {
-            for (int i = 0; i < r * r; ++i) V[i] = 0.0;
-            for (int k = 0; k < r; ++k) V[k * r + k] = 1.0;
-        }
-        d->sweeps = jacobi_svd(G, m, r, V);
-        if (l == 0 && r == n && vwarm != NULL && have_warm != NULL) {
-            memcpy(vwarm, V, sizeof(double) * n * n);
-            *have_warm = 1;
-        }
-        double smax = 0.0;
-        double* sig = ws->v + n;  /* r singular values */
-        for (int k = 0; k < r; ++k) {
-            double s2 = 0.0;
-            for (int i = 0; i < m; ++i) s2 += G[i + (size_t)k * m] * G[i + (size_t)k * m];
-            sig[k] = sqrt(s2);
-            smax = fmax(smax, sig[k]);
-        }
-        double tol = 1e-10 * fmax(smax, 1.0);
-        double smin = INFINITY;
-        int rank = 0;
-        for (int k = 0; k < r; ++k) if (sig[k] > tol) { ++rank; smin = fmin(smin, sig[k]); }
-        double lam2 = 0.0;
-        if (rank > 0 && smin < eps) lam2 = lam_max * lam_max * (1.0 - (smin / eps) * (smin / eps));
-        d->rank = rank;
-        d->sigma_min = rank > 0 ? smin : 0.0;
-        d->damping = sqrt(lam2);
-        /* v = sum_k V_k (G_k . bt) / (sigma_k^2 + lambda^2); x' += Z v */
-        double* v = ws->v;
-        for (int j = 0; j < r; ++j) v[j] = 0.0;
-        for (int k = 0; k < r; ++k) {
-            if (!(sig[k] > tol)) continue;
-            double gb = 0.0;
-            for (int i = 0; i < m; ++i) gb += G[i + (size_t)k * m] * ws->bt[i];
-            double coef = gb / (sig[k] * sig[k] + lam2);
-            for (int j = 0; j < r; ++j) v[j] += coef * V[j + (size_t)k * r];
-        }
-        for (int jn = 0; jn < n; ++jn) {
-            double dx = 0.0;
-            for (int k = 0; k < r; ++k) dx += Z[jn + (size_t)k * n] * v[k];
-            xs[jn] += dx;
-        }
-        /* the null space left to the next levels: Z V_k for the zero singular values */
-        int rn = 0;
-        double* Zn = ws->Znew;
-        for (int k = 0; k < r; ++k) {
-            if (sig[k] > tol) continue;
-            for (int jn = 0; jn < n; ++jn) {
-                double z = 0.0;
-                for (int j = 0; j < r; ++j) z += Z[jn + (size_t)j * n] * V[j + (size_t)k * r];
-                Zn[jn + (size_t)rn * n] = z;
+        /* Householder QR of G' with column (row-of-G) pivoting */
+        int* perm = ws->perm;
+        double* cn = ws->v;  /* column norms^2 of the trailing part */
+        for (int j = 0; j < m; ++j) perm[j] = j;
+        int kmax = m < r ? m : r, k = 0;
+        double tol = 0.0;
+        for (k = 0; k < kmax; ++k) {
+            int p = k;
+            double best = -1.0;
+            for (int j = k; j < m; ++j) {
+                const double* cj = GT + (size_t)j * r;
+                double s = 0.0;
+                for (int i = k; i < r; ++i) s += cj[i] * cj[i];
+                cn[j] = s;
+                if (s > best) { best = s; p = j; }
             }
-            ++rn;
+            if (k == 0) tol = RANK_RTOL * fmax(sqrt(best), 1.0);
+            if (!(sqrt(best) > tol)) break;
+            if (p != k) {
+                double* a = GT + (size_t)k * r;
+                double* c2 = GT + (size_t)p * r;
+                for (int i = 0; i < r; ++i) { double t = a[i]; a[i] = c2[i]; c2[i] = t; }
+                int t = perm[k]; perm[k] = perm[p]; perm[p] = t;
+            }
+            double* ck = GT + (size_t)k * r + k;
+            double beta;
+            double alpha = house(ck, r - k, &beta);
+            for (int j = k + 1; j < m; ++j) apply_house(ck, beta, r - k, GT + (size_t)j * r + k, 1);
+            ck[0] = alpha;
+            ws->tau[k] = beta;
         }
-        memcpy(Z, Zn, sizeof(double) * n * rn);
-        r = rn;
-    }
-    for (int j = 0; j < n; ++j) qdot[j] = xs[j] / sqrt(wq[j]);
-    for (int l = 0; l < nlev; ++l) {
-        double res = 0.0;
-        for (int i = 0; i < rows; ++i) {
-            if (lev[i] != l || !(w[i] > 0.0)) continue;
-            double e = -b[i];
-            for (int j = 0; j < n; ++j) e += A[i + (size_t)j * lda] * qdot[j];
-            res += w[i] * e * e;
+        const int rank = k;
+        d->rank = rank;
+        if (rank == 0) continue;
+        /* bp = P' bt; S w = c on the row space */
+        double* c = ws->v + m;
+        double* S = ws->S;
+        int lower;
+        for (int j = 0; j < m; ++j) c[j] = ws->bt[perm[j]];
+        if (rank == m) {  /* G' P = Q [R11; 0]: S = R11' (lower), c = bp */
+            lower = 1;
+            for (int j = 0; j < rank; ++j)
+                for (int i = 0; i < rank; ++i)
+                    S[i + (size_t)j * rank] = i >= j ? GT[j + (size_t)i * r] : 0.0;
+        } else {  /* QR of R1' (m x rank): S = its triangle (upper), c = its Q' bp */
+            lower = 0;
+            double* T = ws->T;
+            for (int j = 0; j < rank; ++j)
+                for (int i = 0; i < m; ++i)
+                    T[i + (size_t)j * m] = i >= j ? GT[j + (size_t)i * r] : 0.0;
+            for (int j = 0; j < rank; ++j) {
+                double* tj = T + (size_t)j * m + j;
+                double beta;
+                double alpha = house(tj, m - j, &beta);
+                for (int jj = j + 1; jj < rank; ++jj) apply_house(tj, beta, m - j, T + (size_t)jj * m + j, 1);
+                apply_house(tj, beta, m - j, c + j, 1);
+                tj[0] = alpha;
+            }
+            for (int j = 0; j < rank; ++j)
+                for (int i = 0; i < rank; ++i)
+                    S[i + (size_t)j * rank] = i <= j ? T[i + (size_t)j * m] : 0.0;
         }
-        diag[l].residual = sqrt(res);
+        double* wv = ws->xs + n;        /* w (rank) */
+        double* x1 = wv + n;            /* work (rank) */
+        double* u1 = x1 + n;            /* work (rank) */
+        double* wl = warm != NULL ? warm + (size_t)l * n : NULL;
+        int have = 0;
+        if (wl != NULL) {  /* x1 = (Q' Z' warm)[:rank] */
+            double* t = ws->t;
+            double nw = 0.0;
+            for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
+            have = nw > 0.5;
+            if (have) {
+                z_project(Z, n, r, z_identity, wl, t);
+                for (int j = 0; j < rank; ++j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, t + j, 1);
+                memcpy(x1, t, sizeof(double) * rank);
+            }
+        }
+        double* dinv = ws->tau + rank;  /* reciprocals of S's diagonal */
+        for (int i = 0; i < rank; ++i) dinv[i] = 1.0 / S[i + (size_t)i * rank];
+        double smin = sigma_min_of(S, dinv, rank, lower, have, eps, x1, u1, ws->bt, ws->Sc,
+                                   &d->iterations);
+        if (wl != NULL) {  /* warm <- Z Q [x1; 0] */
+            double* t = ws->t;
+            for (int i = 0; i < r; ++i) t[i] = i < rank ? x1[i] : 0.0;
+            for (int j = rank - 1; j >= 0; --j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, t + j, 1);
+            z_expand(Z, n, r, z_identity, t, wl, 0);
+        }
+        double lam2 = 0.0;
+        if (smin < eps) lam2 = lam_max * lam_max * (1.0 - (smin / eps) * (smin / eps));
+        d->sigma_min = smin;
+        d->damping = sqrt(lam2);
+        if (lam2 == 0.0) {
+            memcpy(wv, c, sizeof(double) * rank);
+            trsv(S, dinv, rank, lower, 0, wv);
+        } else {  /* (S'S + lambda^2 I) w = S'c by Cholesky */
+            double* M = ws->Sc;
+            for (int j = 0; j < rank; ++j)
+                for (int i = 0; i <= j; ++i) {
+                    double s = 0.0;
+                    for (int t = 0; t < rank; ++t) s += S[t + (size_t)i * rank] * S[t + (size_t)j * rank];
+                    M[i + (size_t)j * rank] = s + (i == j ? lam2 : 0.0);
+                }
+            for (int i = 0; i < rank; ++i) {
+                double s = 0.0;
+                for (int t = 0; t < rank; ++t) s += S[t + (size_t)i * rank] * c[t];
+                wv[i] = s;
+            }
+            for (int j = 0; j < rank; ++j) {  /* M = U'U, U upper, in place */
+                double s = M[j + (size_t)j * rank];
+                for (int t = 0; t < j; ++t) s -= M[t + (size_t)j * rank] * M[t + (size_t)j * rank];
+                double ujj = sqrt(fmax(s, 0.0));
+                M[j + (size_t)j * rank] = ujj;
+                for (int i = j + 1; i < rank; ++i) {
+                    double s2 = M[j + (size_t)i * rank];
+                    for (int t = 0; t < j; ++t) s2 -= M[t + (size_t)j * rank] * M[t + (size_t)i * rank];
+                    M[j + (size_t)i * rank] = s2 / ujj;
+                }
+            }
+            for (int i = 0; i < rank; ++i) dinv[i] = 1.0 / M[i + (size_t)i * rank];
+            trsv(M, dinv, rank, 0, 1, wv);
+            trsv(M, dinv, rank, 0, 0, wv);
+        }
+        /* v = Q [w; 0] (r), x' += Z v; the next null space Z Q[:, rank:] */
+        int need_null = rank < r && l < last;
+        double* v = ws->v;
+        for (int i = 0; i < r; ++i) v[i] = i < rank ? wv[i] : 0.0;
+        for (int j = rank - 1; j >= 0; --j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, v + j, 1);
+        z_expand(Z, n, r, z_identity, v, xs, 1);
+        if (need_null) {  /* Z <- Z Q[:, rank:r], the columns Q e_i by the reflectors */
+            double* Zn = ws->Zn;
+            double* t = ws->t;
+            for (int cidx = 0; cidx < r - rank; ++cidx) {
+                for (int i = 0; i < r; ++i) t[i] = 0.0;
+                t[rank + cidx] = 1.0;
+                for (int j = rank - 1; j >= 0; --j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, t + j, 1);
+                z_expand(Z, n, r, z_identity, t, Zn + (size_t)cidx * n, 0);
+            }
+            memcpy(Z, Zn, sizeof(double) * n * (size_t)(r - rank));
+            z_identity = 0;
+        }
+        r -= rank;
+        if (!need_null) r = 0;
     }
+    for (int j = 0; j < n; ++j) qdot[j] = xs[j] * isq[j];
+    for (int i = 0; i < rows; ++i) {
+        if (lev[i] < 0 || lev[i] >= nlev || !(w[i] > 0.0)) continue;
+        double e = -b[i];
+        for (int j = 0; j < n; ++j) e += A[i + (size_t)j * lda] * qdot[j];
+        diag[lev[i]].residual += w[i] * e * e;
+    }
+    for (int l = 0; l < nlev; ++l) diag[l].residual = sqrt(diag[l].residual);
 }

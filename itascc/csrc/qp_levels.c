@@ -1,7 +1,7 @@
-/* The qp controller: one strictly convex QP a priority level, solved exactly by the dense
- * dual active-set solver of qp_dense.c, on the controller's own memory.
+/* The qp controller: one strictly convex QP a priority level and independent block, solved
+ * exactly by the dense dual active-set solver of qp_dense.c, on the controller's own memory.
  *
- * Level l over x = qdot:
+ * Level l of a block over its joint rates x:
  *   min 1/2 x'(sum w_i a_i a_i' + reg W_q) x - (sum w_i b_i a_i)' x
  *   s.t. a_j x = a_j x_prev for the (weighted) equality rows of the levels above,
  *        K (lower - y) + ff <= a_i x <= K (upper - y) + ff for inequality rows up to l,
@@ -11,21 +11,25 @@
  */
 #include "itascc_rt.h"
 
-static int qp_level(itascc_controller* c, int l, const double* xprev, double* x) {
-    const int n = NQ;
+/* Level l of block k (joints qj[0..nq), rows yi[0..ny)) over its joint rates x. */
+static int qp_level(itascc_controller* c, const int* qj, int nq, const int* yi, int ny, int l,
+                    const double* xprev, double* x, int* iterations) {
+    const int n = nq;
+    const double* A = c->d.A;
     double* H = c->qH;
     double* g = c->qg;
     for (int k = 0; k < n * n; ++k) H[k] = 0.0;
-    for (int j = 0; j < n; ++j) { H[j + j * n] = c->qp_reg * c->wq[j]; g[j] = 0.0; }
-    for (int r = 0; r < NY; ++r) {
+    for (int j = 0; j < n; ++j) { H[j + j * n] = c->qp_reg * c->wq[qj[j]]; g[j] = 0.0; }
+    for (int t = 0; t < ny; ++t) {
+        int r = yi[t];
         if (c->lev_eff[r] != l || c->kind[r] == ITASCC_ROW_INEQUALITY
             || !(c->d.weight_used[r] > 0.0))
             continue;
         double w = c->d.weight_used[r];
         for (int j = 0; j < n; ++j) {
-            double aj = w * c->d.A[r + (size_t)j * NY];
+            double aj = w * A[r + (size_t)qj[j] * NY];
             g[j] -= aj * c->d.b[r];
-            for (int i = 0; i <= j; ++i) H[i + j * n] += aj * c->d.A[r + (size_t)i * NY];
+            for (int i = 0; i <= j; ++i) H[i + j * n] += aj * A[r + (size_t)qj[i] * NY];
         }
     }
     for (int j = 0; j < n; ++j)
@@ -34,7 +38,8 @@ static int qp_level(itascc_controller* c, int l, const double* xprev, double* x)
     int rowsel[QP_MAXM + 1];
     int nd = 0;
     for (int pass = 0; pass < 2; ++pass)
-        for (int r = 0; r < NY; ++r) {
+        for (int t = 0; t < ny; ++t) {
+            int r = yi[t];
             int take = pass == 0 ? (c->kind[r] != ITASCC_ROW_INEQUALITY
                                     && c->kind[r] != ITASCC_ROW_NONE && c->level[r] < l)
                                  : (c->kind[r] == ITASCC_ROW_INEQUALITY && c->level[r] <= l);
@@ -46,7 +51,7 @@ static int qp_level(itascc_controller* c, int l, const double* xprev, double* x)
         int r = rowsel[i];
         double ax = 0.0;
         for (int j = 0; j < n; ++j) {
-            double a = c->d.A[r + (size_t)j * NY];
+            double a = A[r + (size_t)qj[j] * NY];
             c->qC[i + (size_t)j * QP_MAXM] = a;
             ax += a * xprev[j];
         }
@@ -64,44 +69,27 @@ static int qp_level(itascc_controller* c, int l, const double* xprev, double* x)
                             ? c->gain[r] * (c->upper[r] - c->d.y[r]) + fmin(ff, 0.0) : INFINITY;
         }
     }
-    for (int j = 0; j < n; ++j) {
+    for (int t = 0; t < n; ++t) {
+        int j = qj[t];
         double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
         double hi = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
         if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
         if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
         if (lo > hi) lo = hi = 0.5 * (lo + hi);
-        c->qxlo[j] = lo;
-        c->qxhi[j] = hi;
+        c->qxlo[t] = lo;
+        c->qxhi[t] = hi;
     }
-    int iter = 0;
     int st = itascc_qp_solve(n, nd, H, g, c->qC, QP_MAXM, c->qlo, c->qhi, c->qxlo, c->qxhi,
-                             itascc_task.qp_max_iter, x, c->qactive, NULL, &iter, itascc_qp_work(c),
-                             itascc_qp_iwork(c));
-    c->d.qp_status[l] = st;
-    c->d.qp_iterations[l] = iter;
-    return st == ITASCC_QP_SOLVED ? 0 : -1;
+                             itascc_task.qp_max_iter, x, c->qactive, NULL, iterations,
+                             itascc_qp_work(c), itascc_qp_iwork(c));
+    return st;
 }
 
-/* The levels in order. A failed first level fails the cycle (safe command); a failed lower
- * level keeps the solution of the levels above it, which meets every hard constraint. */
-int itascc_solve_qp(itascc_controller* c) {
-    double xprev[NQ + 1];
-    for (int j = 0; j < NQ; ++j) xprev[j] = 0.0;
-    for (int l = 0; l < NLEV; ++l) { c->d.qp_status[l] = 0; c->d.qp_iterations[l] = 0; }
-    c->d.qp_failed_level = -1;
-    for (int l = 0; l < NLEV; ++l) {
-        if (qp_level(c, l, xprev, c->qx) < 0) {
-            c->d.qp_failed_level = l;
-            if (l == 0) return -1;
-            break;
-        }
-        memcpy(xprev, c->qx, sizeof(double) * NQ);
-    }
-    memcpy(c->d.qdot, xprev, sizeof(double) * NQ);
-    for (int i = 0; i < NY; ++i) {  /* the binding inequality rows */
-        if (c->kind[i] != ITASCC_ROW_INEQUALITY) continue;
-        double ax = 0.0, ff = 0.0;
-        for (int j = 0; j < NQ; ++j) ax += c->d.A[i + (size_t)j * NY] * c->d.qdot[j];
+/* After the solve: row i (with a x = ax) sets its binding flag (inequality rows) or adds to
+ * its level's residual. */
+static void finish_row(itascc_controller* c, int i, double ax) {
+    if (c->kind[i] == ITASCC_ROW_INEQUALITY) {
+        double ff = 0.0;
         for (int j = 0; j < NU; ++j) ff += c->d.B[i + (size_t)j * NY] * c->chi_u_dot[j];
         double lo = c->gain[i] * (c->lower[i] - c->d.y[i]) + fmax(ff, 0.0);
         double hi = c->gain[i] * (c->upper[i] - c->d.y[i]) + fmin(ff, 0.0);
@@ -109,21 +97,66 @@ int itascc_solve_qp(itascc_controller* c) {
         c->d.active[i] = !(c->weight[i] > 0.0) ? 0
                          : (isfinite(c->lower[i]) && ax <= lo + tol) ? -1
                          : (isfinite(c->upper[i]) && ax >= hi - tol) ? 1 : 0;
+        return;
+    }
+    int l = c->lev_eff[i];
+    if (l < 0 || l >= NLEV || !(c->d.weight_used[i] > 0.0)) return;
+    double e = ax - c->d.b[i];
+    c->diag[l].residual += c->d.weight_used[i] * e * e;
+    c->diag[l].rows++;
+}
+
+/* The levels in order, block by block (independent at every level). In a block, a failed
+ * first level fails the cycle (safe command); a failed lower level keeps the solution of the
+ * levels above it, which meets every hard constraint. Per level, qp_status is solved when
+ * every block solved it, else the first failure's status (unsolved: not reached);
+ * qp_iterations sums the blocks'. */
+int itascc_solve_qp(itascc_controller* c) {
+    const itascc_task_desc* T = &itascc_task;
+    int nsolved[NLEV + 1];
+    for (int l = 0; l < NLEV; ++l) {
+        c->d.qp_status[l] = ITASCC_QP_UNSOLVED;
+        c->d.qp_iterations[l] = 0;
+        nsolved[l] = 0;
+    }
+    c->d.qp_failed_level = -1;
+    for (int j = 0; j < NQ; ++j) c->d.qdot[j] = 0.0;  /* joints that no row moves */
+    for (int k = 0; k < NBLK; ++k) {
+        const int* qj = T->blk_q + T->blk_q0[k];
+        const int* yi = T->blk_y + T->blk_y0[k];
+        int nq = T->blk_q0[k + 1] - T->blk_q0[k], ny = T->blk_y0[k + 1] - T->blk_y0[k];
+        for (int j = 0; j < nq; ++j) c->bxprev[j] = 0.0;
+        for (int l = 0; l < NLEV; ++l) {
+            int iter = 0;
+            int st = qp_level(c, qj, nq, yi, ny, l, c->bxprev, c->bx, &iter);
+            c->d.qp_iterations[l] += iter;
+            if (st != ITASCC_QP_SOLVED) {
+                if (c->d.qp_status[l] == ITASCC_QP_UNSOLVED) c->d.qp_status[l] = st < 0 ? 0 : st;
+                if (c->d.qp_failed_level < 0 || l < c->d.qp_failed_level) c->d.qp_failed_level = l;
+                if (l == 0) return -1;
+                break;
+            }
+            nsolved[l]++;
+            memcpy(c->bxprev, c->bx, sizeof(double) * nq);
+        }
+        for (int j = 0; j < nq; ++j) c->d.qdot[qj[j]] = c->bxprev[j];
     }
     for (int l = 0; l < NLEV; ++l) {
-        double res = 0.0;
-        int rows = 0;
-        for (int i = 0; i < NY; ++i) {
-            if (c->lev_eff[i] != l || c->kind[i] == ITASCC_ROW_INEQUALITY
-                || !(c->d.weight_used[i] > 0.0))
-                continue;
-            double e = -c->d.b[i];
-            for (int j = 0; j < NQ; ++j) e += c->d.A[i + (size_t)j * NY] * c->d.qdot[j];
-            res += c->d.weight_used[i] * e * e;
-            ++rows;
-        }
-        c->diag[l].residual = sqrt(res);
-        c->diag[l].rows = rows;
+        if (nsolved[l] == NBLK) c->d.qp_status[l] = ITASCC_QP_SOLVED;
+        c->diag[l].residual = 0.0;
+        c->diag[l].rows = 0;
     }
+    for (int k = 0; k < NBLK; ++k) {
+        const int* qj = T->blk_q + T->blk_q0[k];
+        const int* yi = T->blk_y + T->blk_y0[k];
+        int nq = T->blk_q0[k + 1] - T->blk_q0[k], ny = T->blk_y0[k + 1] - T->blk_y0[k];
+        for (int t = 0; t < ny; ++t) {
+            double ax = 0.0;
+            for (int j = 0; j < nq; ++j) ax += c->d.A[yi[t] + (size_t)qj[j] * NY] * c->d.qdot[qj[j]];
+            finish_row(c, yi[t], ax);
+        }
+    }
+    for (int f = 0; f < NFREE_Y; ++f) finish_row(c, T->free_y[f], 0.0);  /* rows on no joint */
+    for (int l = 0; l < NLEV; ++l) c->diag[l].residual = sqrt(c->diag[l].residual);
     return 0;
 }

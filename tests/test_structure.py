@@ -1,0 +1,187 @@
+"""The compile-time structure of the control problem (itascc/structure.py): independent blocks
+of joints and rows found from the sparsity of A, and the generated solvers that use them. Each
+is checked against the whole problem solved at once: the pinv levels against the dense kernel
+on all rows and joints, the QP hierarchy against a level-by-level reference in Python (OSQP,
+polished, on all joints at once), on N arms (N blocks) and on two arms holding one object (one
+block coupling both robots, an inequality at level 2)."""
+
+from __future__ import annotations
+
+import numpy as np
+import osqp
+import pytest
+import scipy.sparse as sp
+
+import itascc
+from itascc.bench_tasks import write_n_arm
+from itascc.structure import blocks
+
+ROOT = itascc.__file__.rsplit("/", 2)[0]
+
+
+def test_blocks_of_patterns():
+    # rows 0-1 on joints 0-2, row 2 on joints 3-4, row 3 on nothing, joint 5 unmoved
+    st = blocks(((0, 0), (0, 1), (1, 2), (1, 1), (2, 3), (2, 4)), 4, 6)
+    assert [(b.joints, b.rows) for b in st.blocks] == [((0, 1, 2), (0, 1)), ((3, 4), (2,))]
+    assert st.free_rows == (3,)
+    assert (st.max_joints, st.max_rows) == (3, 2)
+    # one row coupling two groups makes them one block
+    st = blocks(((0, 0), (1, 3), (2, 0), (2, 3)), 3, 4)
+    assert [(b.joints, b.rows) for b in st.blocks] == [((0, 3), (0, 1, 2))]
+    assert blocks((), 2, 3).blocks == () and blocks((), 2, 3).free_rows == (0, 1)
+
+
+@pytest.fixture(scope="module")
+def n_arm(tmp_path_factory):
+    spec = write_n_arm(3, tmp_path_factory.mktemp("n_arm") / "spec")
+    res = itascc.compile(spec, tmp_path_factory.mktemp("n_arm_out"))
+    return itascc.load(res.path)
+
+
+@pytest.fixture(scope="module")
+def carry(tmp_path_factory):
+    res = itascc.compile(f"{ROOT}/tests/specs/two_arm_carry.yaml",
+                         tmp_path_factory.mktemp("carry_out"))
+    return itascc.load(res.path)
+
+
+def test_n_arm_task_has_one_block_per_arm(n_arm):
+    st = n_arm.manifest["structure"]
+    assert [b["joints"] for b in st["blocks"]] == [list(range(6 * i, 6 * i + 6)) for i in range(3)]
+    for i, b in enumerate(st["blocks"]):  # its 6 pose rows and its 6 posture rows
+        assert b["rows"] == list(range(6 * i, 6 * i + 6)) + list(range(18 + 6 * i, 24 + 6 * i))
+    assert st["free_rows"] == []
+
+
+def test_coupled_task_is_one_block(carry):
+    st = carry.manifest["structure"]
+    assert len(st["blocks"]) == 1 and st["blocks"][0]["joints"] == list(range(12))
+
+
+def _moved(task, k=7):
+    q = task.q_nominal + 0.1 * np.sin(np.arange(task.dims["n_q"]) + k)
+    return q
+
+
+@pytest.mark.parametrize("which", ["n_arm", "carry"])
+def test_pinv_blocks_equal_the_whole_problem(which, request):
+    """The blocks solved one by one give the dense kernel's answer on all rows and joints,
+    and the level diagnostics sum over the blocks."""
+    task = request.getfixturevalue(which)
+    ctrl = task.controller("pinv")
+    wq = np.linspace(0.5, 2.0, task.dims["n_q"])
+    ctrl.set_joint_weights(wq)
+    ctrl.set_joint_limits(velocity=1e9)  # no scaling
+    q = _moved(task)
+    ctrl.reset(q)
+    qd = ctrl.step(q, None if task.dims["n_z"] == 0 else np.full(task.dims["n_z"], np.nan), 0.3)
+    d = ctrl.diagnostics()
+    lev = np.array([c["level_index"] for c in sorted(task.manifest["constraints"],
+                                                     key=lambda c: c["row"])], np.int32)
+    # rows switched off this cycle (inactive inequalities) carry weight 0
+    lam, eps = task.manifest["control"]["damping"], task.manifest["control"]["sigma_threshold"]
+    assert np.all(d["level_damping"] == 0.0)  # undamped: the blocks' damping cannot differ
+    x = task.module.solve_levels(d["A"], d["b"], lev, d["weight_used"], wq, lam, eps)
+    np.testing.assert_allclose(qd, x, atol=1e-11)
+    A, b, w = d["A"], d["b"], d["weight_used"]
+    for lv in range(task.manifest["levels"]):
+        rows = (lev == lv) & (w > 0)
+        assert d["level_rows"][lv] == rows.sum()
+        e = A[rows] @ qd - b[rows]
+        assert d["level_residual"][lv] == pytest.approx(np.sqrt(np.sum(w[rows] * e * e)),
+                                                        rel=1e-9, abs=1e-12)
+    assert d["level_rank"][0] == np.linalg.matrix_rank(A[(lev == 0) & (w > 0)])
+
+
+def _osqp(P, qv, C, lo, hi):
+    s = osqp.OSQP()
+    s.setup(P=sp.csc_matrix(np.triu(P)), q=qv, A=sp.csc_matrix(C), l=lo, u=hi, verbose=False,
+            eps_abs=1e-11, eps_rel=1e-11, polishing=True, max_iter=200000)
+    r = s.solve(raise_error=False)
+    assert r.info.status == "solved"
+    return r.x
+
+
+def qp_reference(task, ctrl, d, q):
+    """The strict hierarchy of qp_levels.c level by level over all joints at once: level l
+    minimises its weighted rows (plus the regularisation) holding the equality rows of the
+    levels above at the values they reached, within the inequalities up to l and the joint
+    velocity and position limits."""
+    cons = sorted(task.manifest["constraints"], key=lambda c: c["row"])
+    ctl = task.manifest["control"]
+    A, b, w, y = d["A"], d["b"], d["weight_used"], d["y"]
+    n = A.shape[1]
+    kg = ctl["limit_gain"]
+    vlo = np.maximum(-ctrl.v_max, kg * (ctrl.q_lower - q))
+    vhi = np.minimum(ctrl.v_max, kg * (ctrl.q_upper - q))
+    x = np.zeros(n)
+    for lv in range(task.manifest["levels"]):
+        obj = [c["row"] for c in cons if c["level_index"] == lv and c["kind"] != "inequality"
+               and w[c["row"]] > 0]
+        P = A[obj].T @ np.diag(w[obj]) @ A[obj] + ctl["qp_regularization"] * np.diag(
+            ctrl.joint_weights)
+        qv = -A[obj].T @ (w[obj] * b[obj])
+        rows, lo, hi = [np.eye(n)], [vlo], [vhi]
+        for c in cons:
+            i = c["row"]
+            if c["kind"] != "inequality" and c["level_index"] < lv and w[i] > 0:
+                rows.append(A[[i]])
+                lo.append([A[i] @ x])
+                hi.append([A[i] @ x])
+            elif c["kind"] == "inequality" and c["level_index"] <= lv:
+                rows.append(A[[i]])
+                lo.append([c["gain"] * (c["lower"] - y[i]) if c["lower"] is not None
+                           else -np.inf])
+                hi.append([c["gain"] * (c["upper"] - y[i]) if c["upper"] is not None
+                           else np.inf])
+        x = _osqp(P, qv, np.vstack(rows), np.concatenate(lo), np.concatenate(hi))
+    return x
+
+
+@pytest.mark.parametrize("which", ["n_arm", "carry"])
+def test_qp_hierarchy_against_a_level_by_level_reference(which, request):
+    """Velocity limits small enough to bind at level 1, so that each level is a QP with
+    active inequalities; the blocks' solutions are the whole problem's."""
+    task = request.getfixturevalue(which)
+    ctrl = task.controller("qp")
+    ctrl.set_joint_limits(velocity=0.08)
+    nz = task.dims["n_z"]
+    q = _moved(task, 3)
+    ctrl.reset(q)
+    for k in range(3):  # a few cycles: the inequality rows settle
+        qd = ctrl.step(q, np.full(nz, np.nan) if nz else None, 0.002 * k)
+    d = ctrl.diagnostics()
+    assert all(s == "solved" for s in d["qp_status_text"])
+    assert np.sum(np.isclose(np.abs(qd), 0.08, atol=1e-9)) >= 1  # a bound is active
+    ref = qp_reference(task, ctrl, d, q)
+    np.testing.assert_allclose(qd, ref, atol=1e-6)
+
+
+def test_a_singular_arm_is_damped_alone(n_arm):
+    """Arm 0 next to its wrist singularity (wrist_2 = 0), arms 1 and 2 well away from theirs: arm 0
+    is damped, the others get exactly the undamped answer of their own block; the level
+    reports the smallest sigma_min and the largest damping of its blocks."""
+    ctrl = n_arm.controller("pinv")
+    ctrl.set_joint_limits(velocity=1e9)
+    q = _moved(n_arm)
+    q[4] = 2e-3  # near (not at: there the rank drops) the singularity
+    ctrl.reset(q)
+    qd = ctrl.step(q, None, 0.0)
+    d = ctrl.diagnostics()
+    lam, eps = n_arm.manifest["control"]["damping"], n_arm.manifest["control"]["sigma_threshold"]
+    assert d["level_damping"][0] > 0.9 * lam and d["level_sigma_min"][0] < 0.1 * eps
+    A, b, w = d["A"], d["b"], d["weight_used"]
+    lev = np.array([c["level_index"] for c in sorted(n_arm.manifest["constraints"],
+                                                     key=lambda c: c["row"])], np.int32)
+    sigmas = []
+    for blk in n_arm.manifest["structure"]["blocks"]:
+        r, j = blk["rows"], blk["joints"]
+        x = n_arm.module.solve_levels(A[np.ix_(r, j)], b[r], lev[r], w[r], np.ones(len(j)), lam,
+                                      eps)
+        np.testing.assert_allclose(qd[j], x, atol=1e-11)
+        rows0 = [i for i in r if lev[i] == 0]
+        sigmas.append(np.linalg.svd(A[np.ix_(rows0, j)], compute_uv=False).min())
+    assert sigmas[0] < eps < min(sigmas[1:])
+    assert d["level_sigma_min"][0] == pytest.approx(sigmas[0], rel=1e-6, abs=1e-12)
+    whole = n_arm.module.solve_levels(A, b, lev, w, np.ones(A.shape[1]), lam, eps)
+    assert not np.allclose(whole[6:], qd[6:], atol=1e-6)  # damping the whole level differs
