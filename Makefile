@@ -52,8 +52,19 @@ c-example: setup
 	  $(CF)/build/libcontour_following.a -lm -o out/c_loop
 	./out/c_loop 1000000
 
-bench: setup
-	$(PY) -m itascc.bench
+# The benchmark's peers (placo, mink + daqp: pyproject's "bench" extra) in a venv of their own,
+# since placo pins an older Pinocchio than itascc's.
+BENCH_VENV := .venv-bench
+BENCH_STAMP := $(BENCH_VENV)/.installed
+$(BENCH_STAMP): pyproject.toml
+	python3 -m venv $(BENCH_VENV)
+	$(BENCH_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(BENCH_VENV)/bin/python -m pip install --quiet $$($(PY) -c "import tomllib; \
+	  print(' '.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']['bench']))")
+	@touch $(BENCH_STAMP)
+
+bench: setup $(BENCH_STAMP)
+	OPENBLAS_NUM_THREADS=1 ITASCC_BENCH_PEERS=$(BENCH_VENV)/bin/python $(PY) -m itascc.bench
 
 # the paper's experiments and their variants, full laps side by side (about 10 minutes)
 experiments: setup
@@ -67,4 +78,4 @@ lint: setup
 	$(VENV)/bin/ruff check itascc tests
 
 clean:
-	rm -rf $(VENV) generated/*/build .pytest_cache
+	rm -rf $(VENV) $(BENCH_VENV) generated/*/build .pytest_cache

@@ -2,7 +2,12 @@
 
 - ``jacobians(q, chi_u)`` of the paper task through the generated extension, against the same
   CasADi Functions (Gauss-Newton closure, then A and B) called from Python;
-- the compile time of each task spec, stage by stage.
+- the compile time of each task spec, stage by stage;
+- the scaling table: N UR5 arms with a 6-D pose loop each and a posture level
+  (itascc/bench_tasks.py), 6 to 48 DOF: compile time, CasADi instructions, the closed-loop step
+  of both solvers from Python, side by side with placo and mink on the same URDF and targets
+  (itascc/bench_peers.py, run by the peers' own venv in its own process when it exists:
+  ``make bench`` makes it).
 
 Timings are the best of several repeats of many calls; nothing here is asserted by tests.
 """
@@ -10,6 +15,9 @@ Timings are the best of several repeats of many calls; nothing here is asserted 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import tempfile
 import time
 from collections.abc import Callable
@@ -18,10 +26,13 @@ from pathlib import Path
 import numpy as np
 
 import itascc
+from itascc.bench_tasks import write_n_arm
 from itascc.lower import solve_features
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ("contour_following", "laser_tracing")
+ARMS = (1, 2, 4, 8)  # 6, 12, 24, 48 DOF
+PEERS_PYTHON = Path(os.environ.get("ITASCC_BENCH_PEERS", ROOT / ".venv-bench" / "bin" / "python"))
 
 
 def best_per_call(fn: Callable[[int], None], n: int, repeats: int = 5) -> float:
@@ -169,14 +180,80 @@ def bench_step(res: itascc.CompileResult, n: int) -> list[tuple[str, float, floa
     return out
 
 
+def closed_loop_step(task: itascc.Task, solver: str, n: int) -> float:
+    """Best mean seconds of ``ctrl.step`` from Python in a closed kinematic loop (q integrates
+    the command at 500 Hz, as the peers' own loops do)."""
+    ctrl = task.controller(solver)
+    z = np.full(task.dims["n_z"], np.nan)
+    state = {"q": task.q_nominal.copy()}
+    step = ctrl.step
+
+    def cycle(k: int) -> None:
+        state["q"] = state["q"] + 0.002 * step(state["q"], z, 0.002 * k)
+
+    for k in range(100):
+        cycle(k)
+    return best_per_call(cycle, n)
+
+
+def run_peers(job: Path, n: int) -> dict:
+    if not PEERS_PYTHON.exists():
+        return {"error": f"no peer venv at {PEERS_PYTHON} (make bench creates it)"}
+    proc = subprocess.run([str(PEERS_PYTHON), str(ROOT / "itascc" / "bench_peers.py"), str(job),
+                           "-n", str(n)], capture_output=True, text=True, timeout=1800)
+    if proc.returncode != 0:
+        return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"}
+    return json.loads(proc.stdout)
+
+
+def bench_scaling(tmp: Path, n: int, peers: bool) -> None:
+    print("\nscaling: N UR5 arms, a 6-D pose loop each (level 1) and the posture (level 2), "
+          "velocity limits;\nclosed-loop cycle from Python, best of 5; peers on the same URDF, "
+          "targets and posture weight:")
+    head = (f"  {'DOF':>4} {'compile':>8} {'instr':>7} {'blocks':>6} {'pinv':>9} {'per 6':>7} "
+            f"{'qp':>9} {'qp/pinv':>7} {'placo':>9} {'mink':>9}")
+    print(head)
+    rows = []
+    for arms in ARMS:
+        spec = write_n_arm(arms, tmp / f"n_arm_{arms}")
+        t0 = time.perf_counter()
+        res = itascc.compile(spec, tmp / "out")
+        tc = time.perf_counter() - t0
+        task = itascc.load(res.path)
+        tp = closed_loop_step(task, "pinv", n)
+        tq = closed_loop_step(task, "qp", n)
+        peer = run_peers(spec.with_suffix(".json"), max(n // 10, 200)) if peers else {}
+        cells = []
+        for name in ("placo", "mink"):
+            r = peer.get(name, {})
+            cells.append(f"{r['cycle_s'] * 1e6:7.1f} us" if "cycle_s" in r else f"{'-':>9}")
+        nb = len(task.manifest["structure"]["blocks"])
+        print(f"  {6 * arms:>4} {tc:6.2f} s {res.lowered.n_instructions():>7} {nb:>6} "
+              f"{tp * 1e6:6.2f} us {tp * 1e6 / arms:5.2f}us {tq * 1e6:6.2f} us {tq / tp:6.2f}x "
+              f"{cells[0]} {cells[1]}", flush=True)
+        rows.append((arms, peer))
+    for arms, peer in rows:
+        for name, r in peer.items():
+            if "error" in r:
+                print(f"  ({6 * arms} DOF, {name}: {r['error']})")
+            elif arms == ARMS[-1]:
+                print(f"  ({6 * arms} DOF, {name}: largest tool position error left "
+                      f"{r['final_position_error_m'] * 1e3:.2f} mm after its timed cycles)")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m itascc.bench")
     ap.add_argument("-n", type=int, default=20000, help="calls per timing run")
+    ap.add_argument("--no-peers", action="store_true", help="skip placo and mink")
+    ap.add_argument("--only-scaling", action="store_true", help="the scaling table alone")
     args = ap.parse_args(argv)
     print(f"itascc {itascc.__version__} benchmark (best of 5 runs, one process, ratios within "
           "this run)\n")
     results = {}
     with tempfile.TemporaryDirectory(prefix="itascc-bench-") as tmp:
+        if args.only_scaling:
+            bench_scaling(Path(tmp), args.n // 4, not args.no_peers)
+            return 0
         print("compile time per task spec (parse, model, lower, emit, build with gcc):")
         for name in SPECS:
             t0 = time.perf_counter()
@@ -203,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 print(f"  {label:<56} {ext * 1e6:8.2f} us {ref * 1e6:10.1f} us "
                       f"{ref / ext:6.1f}x")
+        bench_scaling(Path(tmp), args.n // 4, not args.no_peers)
     return 0
 
 

@@ -133,8 +133,29 @@ def test_step_refuses_bad_t(tasks, ctrl, t, message):
 
 
 def test_step_argument_count(tasks, ctrl):
-    with pytest.raises(TypeError, match=r"step\(q, z, t\) takes 3 arguments, got 2"):
+    with pytest.raises(TypeError, match=r"step\(q, z, t\[, out\]\) takes 3 or 4 arguments, got 2"):
         ctrl.step(tasks[CF].q_nominal, Z_ABSENT)
+
+
+def test_step_into_out(tasks, ctrl):
+    """step(q, z, t, out) writes qdot into out and returns out itself; a wrong out is refused
+    before the cycle runs."""
+    t = tasks[CF]
+    ref = t.controller(ctrl.diagnostics()["solver"])
+    q = t.q_nominal + 0.01
+    out = np.full(t.dims["n_q"], np.nan)
+    assert ctrl.step(q, Z_ABSENT, 0.0, out) is out
+    np.testing.assert_array_equal(out, ref.step(q, Z_ABSENT, 0.0))
+    steps = ctrl.diagnostics()["steps"]
+    for bad in (np.zeros(t.dims["n_q"], np.float32), np.zeros(t.dims["n_q"] + 1),
+                np.zeros((2, t.dims["n_q"]))[:, 0], [0.0] * t.dims["n_q"]):
+        with pytest.raises(InputError, match="out: expected a writeable contiguous float64"):
+            ctrl.step(q, Z_ABSENT, 0.0, bad)
+    ro = np.zeros(t.dims["n_q"])
+    ro.flags.writeable = False
+    with pytest.raises(InputError, match="out"):
+        ctrl.step(q, Z_ABSENT, 0.0, ro)
+    assert ctrl.diagnostics()["steps"] == steps
 
 
 @pytest.mark.parametrize("value, message", [

@@ -95,8 +95,31 @@ static int bad_vec(PyObject* obj, PyArrayObject* converted, npy_intp n, const ch
  * float64 (any strides, byte order, alignment); raises InputError naming the argument, the
  * expected shape and what it got for anything else, for an infinite value, a NaN (unless
  * nan == NAN_ABSENT: z marks an absent measurement by NaN) or a magnitude above MAX_INPUT.
- * dst is written only when every entry is valid. */
+ * dst may be written when an entry is bad (the callers pass scratch). */
+static int read_vec_slow(PyObject* obj, double* dst, npy_intp n, const char* name, int nan);
+
+/* The common case without a conversion: an exact float64 ndarray of shape (n,), contiguous
+ * and aligned in native byte order, checked and copied in one pass (dst is scratch until the
+ * whole vector passed). Anything else, or a bad value, goes the general way (its messages). */
 static int read_vec(PyObject* obj, double* dst, npy_intp n, const char* name, int nan) {
+    if (PyArray_CheckExact(obj)) {
+        PyArrayObject* a = (PyArrayObject*)obj;
+        if (PyArray_NDIM(a) == 1 && PyArray_DIM(a, 0) == n && PyArray_TYPE(a) == NPY_DOUBLE
+            && PyArray_ISCARRAY_RO(a) && PyArray_ISNOTSWAPPED(a)) {
+            const double* v = (const double*)PyArray_DATA(a);
+            int ok = 1;
+            for (npy_intp i = 0; i < n; ++i) {
+                double x = v[i];
+                ok &= (fabs(x) <= MAX_INPUT) | (nan == NAN_ABSENT && isnan(x));
+                dst[i] = x;
+            }
+            if (ok) return 0;
+        }
+    }
+    return read_vec_slow(obj, dst, n, name, nan);
+}
+
+static int read_vec_slow(PyObject* obj, double* dst, npy_intp n, const char* name, int nan) {
     PyArrayObject* arr = (PyArrayObject*)PyArray_FROMANY(obj, NPY_DOUBLE, 0, 0, NPY_ARRAY_ALIGNED);
     if (arr == NULL) {
         PyErr_Clear();
@@ -366,13 +389,19 @@ static PyObject* ctl_raise(ControllerObject* self, int e) {
     return raise_status(e, it, res, loop);
 }
 
+/* step(q, z, t[, out]) -> qdot. out (optional): a float64 array of shape (n_q,), contiguous
+ * and writeable, that receives qdot and is returned (no allocation per call). */
 static PyObject* Controller_step(ControllerObject* self, PyObject* const* args, Py_ssize_t nargs) {
-    if (check_nargs(nargs, 3, "step", "(q, z, t)") < 0) return NULL;
+    if (nargs != 3 && nargs != 4) {
+        PyErr_Format(PyExc_TypeError, "step(q, z, t[, out]) takes 3 or 4 arguments, got %zd",
+                     nargs);
+        return NULL;
+    }
     double q[NQ + 1], z[NZ + 1];  /* z: NaN marks a measurement absent this cycle */
     if (read_vec(args[0], q, NQ, "q", FINITE) < 0) return NULL;
     if ((NZ > 0 || args[1] != Py_None) && read_vec(args[1], z, NZ, "z", NAN_ABSENT) < 0)
         return NULL;
-    double t = PyFloat_AsDouble(args[2]);
+    double t = PyFloat_CheckExact(args[2]) ? PyFloat_AS_DOUBLE(args[2]) : PyFloat_AsDouble(args[2]);
     if (t == -1.0 && PyErr_Occurred()) {
         PyErr_Clear();
         PyErr_SetString(InputError, "t: expected a number (seconds)");
@@ -383,8 +412,21 @@ static PyObject* Controller_step(ControllerObject* self, PyObject* const* args, 
         PyErr_SetString(InputError, "t is out of range (at most " MAX_INPUT_TEXT " s in magnitude)");
         return NULL;
     }
-    PyObject* out = new_vec(NQ);
-    if (out == NULL) return NULL;
+    PyObject* out;
+    if (nargs == 4 && args[3] != Py_None) {
+        PyArrayObject* o = (PyArrayObject*)args[3];
+        if (!PyArray_Check(args[3]) || PyArray_NDIM(o) != 1 || PyArray_DIM(o, 0) != NQ
+            || PyArray_TYPE(o) != NPY_DOUBLE || !PyArray_ISCARRAY(o) || !PyArray_ISNOTSWAPPED(o)) {
+            PyErr_Format(InputError, "out: expected a writeable contiguous float64 array of "
+                         "shape (%d,)", NQ);
+            return NULL;
+        }
+        out = args[3];
+        Py_INCREF(out);
+    } else {
+        out = new_vec(NQ);
+        if (out == NULL) return NULL;
+    }
     int e = contour_following_step(self->c, q, z, t, (double*)PyArray_DATA((PyArrayObject*)out));
     if (e < 0) { Py_DECREF(out); return ctl_raise(self, e); }
     return out;
@@ -541,7 +583,8 @@ static PyObject* Controller_trail(ControllerObject* self, PyObject* Py_UNUSED(ig
 
 static PyMethodDef Controller_methods[] = {
     {"step", (PyCFunction)(void (*)(void))Controller_step, METH_FASTCALL,
-     "step(q, z, t) -> qdot (n_q,): one control cycle"},
+     "step(q, z, t[, out]) -> qdot (n_q,): one control cycle (out: a float64 array of shape "
+     "(n_q,) that receives qdot, returned)"},
     {"reset", (PyCFunction)(void (*)(void))Controller_reset, METH_FASTCALL,
      "reset(q0): clear the state and close the loops at q0"},
     {"_set", (PyCFunction)(void (*)(void))Controller_set, METH_FASTCALL,

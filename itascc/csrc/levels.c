@@ -117,10 +117,26 @@ static double jacobi_sigma_min(double* S, int k, int* sweeps) {
  * S^-1): a lower bound within sqrt(k) of it, by the k columns of the inverse. */
 static double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
     double f = 0.0;
-    for (int j = 0; j < k; ++j) {
-        for (int i = 0; i < k; ++i) col[i] = i == j ? 1.0 : 0.0;
-        trsv(S, d, k, lower, 0, col);
-        for (int i = 0; i < k; ++i) f += col[i] * col[i];
+    for (int j = 0; j < k; ++j) {  /* column j of S^-1: zero above (lower) or below (upper) j */
+        if (lower) {
+            for (int i = j; i < k; ++i) col[i] = 0.0;
+            col[j] = 1.0;
+            for (int c = j; c < k; ++c) {
+                const double* sc = S + (size_t)c * k;
+                double xc = col[c] *= d[c];
+                for (int i = c + 1; i < k; ++i) col[i] -= sc[i] * xc;
+                f += xc * xc;
+            }
+        } else {
+            for (int i = 0; i <= j; ++i) col[i] = 0.0;
+            col[j] = 1.0;
+            for (int c = j; c >= 0; --c) {
+                const double* sc = S + (size_t)c * k;
+                double xc = col[c] *= d[c];
+                for (int i = 0; i < c; ++i) col[i] -= sc[i] * xc;
+                f += xc * xc;
+            }
+        }
     }
     return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
 }
@@ -254,18 +270,31 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         /* Householder QR of G' with column (row-of-G) pivoting */
         int* perm = ws->perm;
         double* cn = ws->v;  /* column norms^2 of the trailing part */
-        for (int j = 0; j < m; ++j) perm[j] = j;
+        double* cn0 = cn + m;  /* the norms^2 when last computed exactly */
+        for (int j = 0; j < m; ++j) {
+            perm[j] = j;
+            const double* cj = GT + (size_t)j * r;
+            double s2 = 0.0;
+            for (int i = 0; i < r; ++i) s2 += cj[i] * cj[i];
+            cn[j] = cn0[j] = s2;
+        }
         int kmax = m < r ? m : r, k = 0;
         double tol = 0.0;
         for (k = 0; k < kmax; ++k) {
             int p = k;
             double best = -1.0;
             for (int j = k; j < m; ++j) {
-                const double* cj = GT + (size_t)j * r;
-                double s = 0.0;
-                for (int i = k; i < r; ++i) s += cj[i] * cj[i];
-                cn[j] = s;
-                if (s > best) { best = s; p = j; }
+                if (k > 0) {  /* downdate by the row just eliminated; recompute on cancellation */
+                    double g = GT[(k - 1) + (size_t)j * r];
+                    cn[j] -= g * g;
+                    if (!(cn[j] > 1e-6 * cn0[j])) {
+                        const double* cj = GT + (size_t)j * r;
+                        double s2 = 0.0;
+                        for (int i = k; i < r; ++i) s2 += cj[i] * cj[i];
+                        cn[j] = cn0[j] = s2;
+                    }
+                }
+                if (cn[j] > best) { best = cn[j]; p = j; }
             }
             if (k == 0) tol = RANK_RTOL * fmax(sqrt(best), 1.0);
             if (!(sqrt(best) > tol)) break;
@@ -274,6 +303,8 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
                 double* c2 = GT + (size_t)p * r;
                 for (int i = 0; i < r; ++i) { double t = a[i]; a[i] = c2[i]; c2[i] = t; }
                 int t = perm[k]; perm[k] = perm[p]; perm[p] = t;
+                double cs = cn[k]; cn[k] = cn[p]; cn[p] = cs;
+                cs = cn0[k]; cn0[k] = cn0[p]; cn0[p] = cs;
             }
             double* ck = GT + (size_t)k * r + k;
             double beta;
@@ -396,11 +427,14 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         if (!need_null) r = 0;
     }
     for (int j = 0; j < n; ++j) qdot[j] = xs[j] * isq[j];
-    for (int i = 0; i < rows; ++i) {
-        if (lev[i] < 0 || lev[i] >= nlev || !(w[i] > 0.0)) continue;
-        double e = -b[i];
-        for (int j = 0; j < n; ++j) e += A[i + (size_t)j * lda] * qdot[j];
-        diag[lev[i]].residual += w[i] * e * e;
+    double* e = ws->bt;  /* A qdot - b, column by column */
+    for (int i = 0; i < rows; ++i) e[i] = -b[i];
+    for (int j = 0; j < n; ++j) {
+        const double* aj = A + (size_t)j * lda;
+        double qj = qdot[j];
+        for (int i = 0; i < rows; ++i) e[i] += aj[i] * qj;
     }
+    for (int i = 0; i < rows; ++i)
+        if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0) diag[lev[i]].residual += w[i] * e[i] * e[i];
     for (int l = 0; l < nlev; ++l) diag[l].residual = sqrt(diag[l].residual);
 }
