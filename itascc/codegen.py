@@ -158,7 +158,7 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
         "measurements": [{"name": z.name, "sigma": z.sigma, "gate": z.gate}
                          for z in spec.measurements],
         "functions": {k: {"c_name": f.name(), "n_instructions": f.n_instructions()}
-                      for k, f in lowered.functions.items()},
+                      for k, f in lowered.c_functions.items()},
         "gauss_newton": {"tol": GN_TOL, "floor": GN_FLOOR, "accept": GN_ACCEPT,
                          "max_iter": GN_MAX_ITER},
         "build": {"opt": opt},
@@ -240,11 +240,11 @@ def emit(lowered: LoweredTask) -> Emitted:
     opt = "-O2" if lowered.n_instructions() <= O2_MAX_INSTRUCTIONS else "-O1"
     with tempfile.TemporaryDirectory(prefix="itascc-cg-") as tmp:
         cg = ca.CodeGenerator(f"{task}_model", {"with_header": True})
-        for f in lowered.functions.values():
+        for f in lowered.c_functions.values():
             cg.add(f)
         cg.generate(tmp + os.sep)
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir())}
-    fs = list(lowered.functions.values())
+    fs = list(lowered.c_functions.values())
     work = {"arg": max(f.sz_arg() for f in fs), "res": max(f.sz_res() for f in fs),
             "iw": max(f.sz_iw() for f in fs), "w": max(f.sz_w() for f in fs)}
     loop_rows = [min(lp.features) if lp.features else 0 for lp in m.loops]
@@ -269,6 +269,7 @@ def emit(lowered: LoweredTask) -> Emitted:
         max_input=repr(MAX_NUMBER), n_levels=max(len(lidx), 1), tab_max=table_capacity(m.spec),
         n_x=est["n_x"], n_groups=est["n_groups"], n_groups_named=len(m.spec.uncertainty),
         n_cont=len(est["contours"]), qp_max_m=max(st.max_rows, 1),
+        n_kin_l=int(m.L.numel()), n_kin_j=int(lowered.c_functions["kin"].nnz_out(1)),
         blk_n=len(st.blocks), blk_maxq=st.max_joints, blk_maxy=st.max_rows,
         blk_q0=_offsets([len(b.joints) for b in st.blocks]),
         blk_q=[j for b in st.blocks for j in b.joints],

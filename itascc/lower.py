@@ -17,13 +17,14 @@ where C_* and D_* are the partial derivatives of y and z.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 from itascc.errors import ModelError
 from itascc.model import TaskModel
+from itascc.se3 import body_jacobian
 
 log = logging.getLogger(__name__)
 
@@ -57,18 +58,22 @@ class LoopCheck:
 @dataclass
 class LoweredTask:
     model: TaskModel
-    functions: dict[str, ca.Function]  # short name -> Function (C name: <task>_<short>)
+    functions: dict[str, ca.Function]  # short name -> Function over (q, chi_f, chi_u, p)
     chi_f_nominal: np.ndarray
     checks: list[LoopCheck]
     y_nominal: np.ndarray  # outputs at the nominal configuration (targets "nominal")
     a_pattern: tuple[tuple[int, int], ...] = ()  # structural nonzeros (row, joint) of A
+    # the generated functions (C name <task>_<short>): kin(q) -> (L, J_b); the others over
+    # (q, L, J_b, chi_f, chi_u, p)
+    c_functions: dict[str, ca.Function] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
         return self.model.spec.name
 
     def n_instructions(self) -> int:
-        return sum(f.n_instructions() for f in self.functions.values())
+        """Of the generated functions."""
+        return sum(f.n_instructions() for f in self.c_functions.values())
 
 
 def _block_solve(model: TaskModel, J_f: ca.SX, rhs: ca.SX) -> ca.SX:
@@ -80,12 +85,28 @@ def _block_solve(model: TaskModel, J_f: ca.SX, rhs: ca.SX) -> ca.SX:
     return out
 
 
-def derive(model: TaskModel) -> tuple[dict[str, ca.Function], tuple[tuple[int, int], ...]]:
-    """The task's CasADi Functions, all over the inputs (q, chi_f, chi_u, p), and the
-    structural nonzeros of A."""
+C_INPUTS = ["q", "L", "J_b", "chi_f", "chi_u", "p"]  # every generated function but kin
+
+
+def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Function],
+                                      tuple[tuple[int, int], ...]]:
+    """The task's CasADi Functions: those the C evaluates (``kin`` over q; the others over
+    (q, L, J_b, chi_f, chi_u, p), with L and J_b the links' poses and body Jacobians that
+    ``kin`` gives once per cycle), the same composed over (q, chi_f, chi_u, p) for Python, and
+    the structural nonzeros of A."""
     q, f, u, p = model.q, model.chi_f, model.chi_u, model.p
-    r, y, z = model.residual, model.y, model.z
-    J_q, J_f, J_u = ca.jacobian(r, q), ca.jacobian(r, f), ca.jacobian(r, u)
+    L, eps = model.L, model.eps
+    r_eps, y, z = model.residual_L, model.y, model.z
+    at0 = {"eps": ca.SX.zeros(eps.numel())}
+    r = ca.substitute(r_eps, eps, at0["eps"])
+    # the kinematics, once per cycle: link poses and their body Jacobians (sparse: a link
+    # moves with its own robot's joints up its chain)
+    J_b_q = ca.vertcat(*[body_jacobian(T, q) for T in model.link_q]) if model.link_q \
+        else ca.SX(0, q.numel())
+    J_b = ca.SX.sym("J_b", J_b_q.sparsity())
+    J_eps = ca.substitute(ca.jacobian(r_eps, eps), eps, at0["eps"])
+    J_q = J_eps @ J_b if eps.numel() else ca.SX(r.numel(), q.numel())
+    J_f, J_u = ca.jacobian(r, f), ca.jacobian(r, u)
     X = _block_solve(model, J_f, ca.horzcat(J_q, J_u, r))
     nq, nu = q.numel(), u.numel()
     X_q, X_u, dx = X[:, :nq], X[:, nq:nq + nu], X[:, nq + nu]
@@ -95,26 +116,37 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], tuple[tuple[int, i
     D_f, D_u = ca.jacobian(z, f), ca.jacobian(z, u)
     H_u = D_u - D_f @ X_u
 
-    ins = [q, f, u, p]
-    names_in = ["q", "chi_f", "chi_u", "p"]
     opts = {"cse": True}
     dense = ca.densify
     task = model.spec.name
+    ins = [q, L, J_b, f, u, p]
 
     def fn(short: str, outs: list[ca.SX], names_out: list[str]) -> ca.Function:
-        return ca.Function(f"{task}_{short}", ins, [dense(o) for o in outs], names_in, names_out,
-                           opts)
+        return ca.Function(f"{task}_{short}", ins, [dense(o) for o in outs], C_INPUTS,
+                           names_out, opts)
 
-    rows, cols = A.sparsity().get_triplet()
-    pattern = tuple(sorted(zip(rows, cols)))
-    return {
+    c_fns = {
+        "kin": ca.Function(f"{task}_kin", [q], [model.link_fk, J_b_q], ["q"], ["L", "J_b"],
+                           opts),
         "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
         "y": fn("y", [y], ["y"]),
         "yAB": fn("yAB", [y, A, B], ["y", "A", "B"]),
         "z": fn("z", [z], ["z"]),
         "Hu": fn("Hu", [H_u], ["H_u"]),
         "Jf": fn("Jf", [J_f], ["J_f"]),
-    }, pattern
+    }
+    # the same over (q, chi_f, chi_u, p): L and J_b from kin
+    Lq, Jq = c_fns["kin"](q)
+    py_fns = {}
+    for short, c in c_fns.items():
+        if short == "kin":
+            continue
+        outs = c(q, Lq, Jq, f, u, p)
+        outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]
+        py_fns[short] = ca.Function(f"{task}_{short}_q", [q, f, u, p], outs,
+                                    ["q", "chi_f", "chi_u", "p"], c.name_out(), opts)
+    rows, cols = A.sparsity().get_triplet()
+    return c_fns, py_fns, tuple(sorted(zip(rows, cols)))
 
 
 def solve_features(gn: ca.Function, q: np.ndarray, chi_f0: np.ndarray, chi_u: np.ndarray,
@@ -168,14 +200,14 @@ def check_loops(model: TaskModel, functions: dict[str, ca.Function]) -> tuple[np
 
 
 def lower(model: TaskModel, *, strict: bool = True) -> LoweredTask:
-    functions, pattern = derive(model)
+    c_functions, functions, pattern = derive(model)
     chi_f0, checks = check_loops(model, functions)
     if strict:
         require_valid(model, checks)
     y0 = np.asarray(functions["y"](model.q_nominal, chi_f0, model.chi_u0, model.p0)).ravel()
     if strict:
         require_finite(model, functions, chi_f0)
-    return LoweredTask(model, functions, chi_f0, checks, y0, pattern)
+    return LoweredTask(model, functions, chi_f0, checks, y0, pattern, c_functions)
 
 
 def require_finite(model: TaskModel, functions: dict[str, ca.Function],

@@ -9,6 +9,14 @@ o1 and o2 in the frame tree:
 
 ``p`` holds the controller-state parameters of velocity-level feature frames (the unknown
 contour): for each, the planar pose (x, y, angle) of the frame reached so far on the object.
+
+The robots' kinematics are shared: every robot link that a frame is attached to is a symbol
+``L`` (its pose in its robot's base, the 12 entries of [R | p]) perturbed by a body twist
+``eps`` (6: v, w), T = [L; 0 0 0 1] (I + hat(eps)). ``residual_L`` is the closure over
+(L, eps, chi_f, chi_u, p): the loops never see q. ``link_fk`` is the forward kinematics L(q)
+and ``residual`` the closure over q (L = L(q), eps = 0), for checks and Python. The
+controller evaluates L(q) and the links' body Jacobians once per cycle (lower.py), and
+dr/dq = dr/deps (at eps = 0) times the body Jacobians.
 """
 
 from __future__ import annotations
@@ -66,6 +74,12 @@ class TaskModel:
     z_names: list[str]
     loops: list[LoopInfo]
     contours: list[ContourInfo]
+    link_names: list[str]  # robot/link, in the order of L and eps
+    L: ca.SX  # (12 n_links,) symbols: each link's [R | p], column-major
+    eps: ca.SX  # (6 n_links,) symbols: each link's body twist perturbation
+    link_fk: ca.SX  # (12 n_links,) L(q)
+    link_q: list[ca.SX]  # per link, its pose T_base_link(q) (4 x 4)
+    residual_L: ca.SX  # the closure over (L, eps, chi_f, chi_u, p)
     q_nominal: np.ndarray
     chi_f_guess: np.ndarray
     chi_u0: np.ndarray
@@ -92,6 +106,7 @@ class _FrameTree:
         self.frames = {f.name: f for f in spec.frames}
         self.robot_spec = {r.name: r for r in spec.robots}
         self._edges: dict[str, tuple[str, ca.SX]] = {}
+        self.links: dict[str, tuple[ca.SX, ca.SX, ca.SX]] = {}  # node -> (L, eps, T(q))
 
     def edge(self, node: str, loc: Location | None = None) -> tuple[str, ca.SX]:
         if node in self._edges:
@@ -103,7 +118,11 @@ class _FrameTree:
             e = (WORLD, se3.const(se3.pose_matrix(r.base.xyz, r.base.rpy)))
         elif "/" in node:
             rname, link = node.split("/", 1)
-            e = (rname, self.robots[rname].link_pose(link, self.q_of[rname], loc))
+            T_q = self.robots[rname].link_pose(link, self.q_of[rname], loc)
+            safe = f"{len(self.links)}"
+            L, eps = ca.SX.sym(f"L{safe}", 12), ca.SX.sym(f"eps{safe}", 6)
+            self.links[node] = (L, eps, T_q)
+            e = (rname, se3.perturbed(L, eps))
         else:
             f = self.frames[node]
             T = se3.const(se3.pose_matrix(f.offset.xyz, f.offset.rpy)) @ chain(f.motions,
@@ -226,13 +245,24 @@ def build_model(spec: TaskSpec) -> TaskModel:
         residuals.append(r)
         fidx = tuple(f_names.index(n) for n, _ in lp.features)
         dep_u = tuple(i for i in range(len(u_names)) if ca.depends_on(r, chi_u[i]))
-        dep_q = tuple(i for i in range(len(q_names)) if ca.depends_on(r, q[i]))
+        r_q = r
+        for L_l, eps_l, T_q in tree.links.values():
+            r_q = ca.substitute(r_q, ca.vertcat(L_l, eps_l),
+                                ca.vertcat(ca.vec(T_q[:3, :4]), ca.SX.zeros(6)))
+        dep_q = tuple(i for i in range(len(q_names)) if ca.depends_on(r_q, q[i]))
         loops.append(LoopInfo(lp.name, fidx, dep_u, dep_q, lp.loc))
 
     y = ca.vertcat(*[ex.evaluate(o.expr.ast, env) for o in spec.outputs])
     z = ca.vertcat(*[ex.evaluate(m.expr.ast, env) for m in spec.measurements]) \
         if spec.measurements else ca.SX(0, 1)
-    residual = ca.vertcat(*residuals)
+    residual_L = ca.vertcat(*residuals)
+    nodes = list(tree.links)
+    L = ca.vertcat(*[tree.links[n][0] for n in nodes]) if nodes else ca.SX(0, 1)
+    eps = ca.vertcat(*[tree.links[n][1] for n in nodes]) if nodes else ca.SX(0, 1)
+    link_q = [tree.links[n][2] for n in nodes]
+    link_fk = ca.vertcat(*[ca.vec(T[:3, :4]) for T in link_q]) if nodes else ca.SX(0, 1)
+    residual = ca.substitute(residual_L, ca.vertcat(L, eps),
+                             ca.vertcat(link_fk, ca.SX.zeros(eps.numel())))
 
     qn = []
     for r in spec.robots:
@@ -246,6 +276,7 @@ def build_model(spec: TaskSpec) -> TaskModel:
         y=ca.SX(y), z=ca.SX(z), q_names=q_names, f_names=f_names, u_names=list(u_names),
         p_names=p_names, y_names=[o.name for o in spec.outputs],
         z_names=[m.name for m in spec.measurements], loops=loops, contours=contours,
+        link_names=nodes, L=L, eps=eps, link_fk=link_fk, link_q=link_q, residual_L=residual_L,
         q_nominal=np.array(qn, dtype=float),
         chi_f_guess=np.array([g for lp in spec.loops for _, g in lp.features], dtype=float),
         chi_u0=np.array(groups_mean, dtype=float), p0=np.array(p0, dtype=float), limits=limits)

@@ -94,6 +94,33 @@ def inv(T: ca.SX) -> ca.SX:
     return out
 
 
+def perturbed(L: ca.SX, eps: ca.SX) -> ca.SX:
+    """[L; 0 0 0 1] (I + hat(eps)): the pose whose [R | p] entries (column-major) are the 12
+    symbols L, moved by the body twist eps = (v, w) to first order (its derivative at eps = 0
+    is the body Jacobian's)."""
+    T = ca.SX.eye(4)
+    T[:3, :4] = ca.reshape(L, 3, 4)
+    H = ca.SX.zeros(4, 4)
+    H[:3, :3] = ca.skew(eps[3:6])
+    H[:3, 3] = eps[:3]
+    return T @ (ca.SX.eye(4) + H)
+
+
+def body_jacobian(T: ca.SX, q: ca.SX) -> ca.SX:
+    """The body Jacobian (6 x n, rows v then w) of the pose T(q): T(q + dq) = T (I + hat(J dq))
+    to first order."""
+    Ti = inv(T)
+    cols = []
+    for i in range(q.numel()):
+        dT = ca.reshape(ca.jacobian(ca.vec(T), q[i]), 4, 4)
+        if dT.nnz() == 0:
+            cols.append(ca.SX(6, 1))
+            continue
+        B = Ti @ dT
+        cols.append(ca.vertcat(B[:3, 3], B[2, 1], B[0, 2], B[1, 0]))
+    return ca.horzcat(*cols) if cols else ca.SX(6, 0)
+
+
 def rotation_error(R: ca.SX) -> ca.SX:
     """2 sin(theta/2) * axis of the rotation R: vee(R - R^T) / sqrt(1 + tr R).
 

@@ -185,3 +185,38 @@ def test_a_singular_arm_is_damped_alone(n_arm):
     assert d["level_sigma_min"][0] == pytest.approx(sigmas[0], rel=1e-6, abs=1e-12)
     whole = n_arm.module.solve_levels(A, b, lev, w, np.ones(A.shape[1]), lam, eps)
     assert not np.allclose(whole[6:], qd[6:], atol=1e-6)  # damping the whole level differs
+
+
+@pytest.mark.parametrize("spec", ["task_specs/contour_following.yaml",
+                                  "task_specs/laser_tracing.yaml",
+                                  "tests/specs/two_arm_carry.yaml"])
+def test_shared_kinematics_give_the_direct_jacobians(spec):
+    """A, B and H_u from the links' body Jacobians (kin once per cycle, dr/deps J_b) equal
+    those of differentiating the whole closure over q directly, at configurations off the
+    nominal one."""
+    import casadi as ca
+
+    from itascc.compiler import analyse
+    from itascc.lower import _block_solve, solve_features
+
+    lt = analyse(f"{ROOT}/{spec}")
+    m = lt.model
+    q, f, u, p, r = m.q, m.chi_f, m.chi_u, m.p, m.residual
+    J_q, J_f, J_u = ca.jacobian(r, q), ca.jacobian(r, f), ca.jacobian(r, u)
+    X = _block_solve(m, J_f, ca.horzcat(J_q, J_u))
+    X_q, X_u = X[:, :q.numel()], X[:, q.numel():]
+    A = ca.jacobian(m.y, q) - ca.jacobian(m.y, f) @ X_q
+    B = ca.jacobian(m.y, f) @ X_u - ca.jacobian(m.y, u)
+    H = ca.jacobian(m.z, u) - ca.jacobian(m.z, f) @ X_u
+    direct = ca.Function("direct", [q, f, u, p], [A, B, H])
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        qk = m.q_nominal + 0.05 * rng.standard_normal(m.q_nominal.size)
+        uk = m.chi_u0 + 0.01 * rng.standard_normal(m.chi_u0.size)
+        x, res, _ = solve_features(lt.functions["gn"], qk, lt.chi_f_nominal, uk, m.p0)
+        assert res < 1e-8  # (the last residual evaluated: one more step was taken)
+        A_d, B_d, H_d = (np.asarray(v) for v in direct(qk, x, uk, m.p0))
+        _, A_k, B_k = (np.asarray(v) for v in lt.functions["yAB"](qk, x, uk, m.p0))
+        H_k = np.asarray(lt.functions["Hu"](qk, x, uk, m.p0))
+        for got, want in ((A_k, A_d), (B_k, B_d), (H_k, H_d)):
+            np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10)

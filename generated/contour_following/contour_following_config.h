@@ -29,10 +29,13 @@
 #define BLK_MAXQ 12
 #define BLK_MAXY 22
 #define NFREE_Y 0
-#define SZ_ARG 4
+/* the shared kinematics: the link poses (12 each) and the nonzeros of their body Jacobians */
+#define NKL 24
+#define NKJ 64
+#define SZ_ARG 6
 #define SZ_RES 3
 #define SZ_IW 0
-#define SZ_W 373
+#define SZ_W 305
 #define GN_TOL 1e-14
 #define GN_FLOOR 1e-10
 #define GN_ACCEPT 1e-08
@@ -53,6 +56,7 @@
 #define ITASCC_DIAGNOSTICS_T contour_following_diagnostics_t
 #define ITASCC_ESTIMATE_T contour_following_estimate_t
 
+#define ITASCC_FN_KIN contour_following_kin
 #define ITASCC_FN_GN contour_following_gn
 #define ITASCC_FN_Y contour_following_y
 #define ITASCC_FN_YAB contour_following_yAB

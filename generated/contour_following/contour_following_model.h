@@ -17,6 +17,24 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
+int contour_following_kin(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int contour_following_kin_checkout(void);
+void contour_following_kin_release(int mem);
+void contour_following_kin_incref(void);
+void contour_following_kin_decref(void);
+casadi_int contour_following_kin_n_in(void);
+casadi_int contour_following_kin_n_out(void);
+casadi_real contour_following_kin_default_in(casadi_int i);
+const char* contour_following_kin_name_in(casadi_int i);
+const char* contour_following_kin_name_out(casadi_int i);
+const casadi_int* contour_following_kin_sparsity_in(casadi_int i);
+const casadi_int* contour_following_kin_sparsity_out(casadi_int i);
+int contour_following_kin_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int contour_following_kin_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define contour_following_kin_SZ_ARG 1
+#define contour_following_kin_SZ_RES 2
+#define contour_following_kin_SZ_IW 0
+#define contour_following_kin_SZ_W 0
 int contour_following_gn(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int contour_following_gn_checkout(void);
 void contour_following_gn_release(int mem);
@@ -31,7 +49,7 @@ const casadi_int* contour_following_gn_sparsity_in(casadi_int i);
 const casadi_int* contour_following_gn_sparsity_out(casadi_int i);
 int contour_following_gn_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_gn_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define contour_following_gn_SZ_ARG 4
+#define contour_following_gn_SZ_ARG 6
 #define contour_following_gn_SZ_RES 2
 #define contour_following_gn_SZ_IW 0
 #define contour_following_gn_SZ_W 0
@@ -49,7 +67,7 @@ const casadi_int* contour_following_y_sparsity_in(casadi_int i);
 const casadi_int* contour_following_y_sparsity_out(casadi_int i);
 int contour_following_y_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_y_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define contour_following_y_SZ_ARG 4
+#define contour_following_y_SZ_ARG 6
 #define contour_following_y_SZ_RES 1
 #define contour_following_y_SZ_IW 0
 #define contour_following_y_SZ_W 0
@@ -67,7 +85,7 @@ const casadi_int* contour_following_yAB_sparsity_in(casadi_int i);
 const casadi_int* contour_following_yAB_sparsity_out(casadi_int i);
 int contour_following_yAB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_yAB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define contour_following_yAB_SZ_ARG 4
+#define contour_following_yAB_SZ_ARG 6
 #define contour_following_yAB_SZ_RES 3
 #define contour_following_yAB_SZ_IW 0
 #define contour_following_yAB_SZ_W 0
@@ -85,7 +103,7 @@ const casadi_int* contour_following_z_sparsity_in(casadi_int i);
 const casadi_int* contour_following_z_sparsity_out(casadi_int i);
 int contour_following_z_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_z_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define contour_following_z_SZ_ARG 4
+#define contour_following_z_SZ_ARG 6
 #define contour_following_z_SZ_RES 1
 #define contour_following_z_SZ_IW 0
 #define contour_following_z_SZ_W 0
@@ -103,7 +121,7 @@ const casadi_int* contour_following_Hu_sparsity_in(casadi_int i);
 const casadi_int* contour_following_Hu_sparsity_out(casadi_int i);
 int contour_following_Hu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_Hu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define contour_following_Hu_SZ_ARG 4
+#define contour_following_Hu_SZ_ARG 6
 #define contour_following_Hu_SZ_RES 1
 #define contour_following_Hu_SZ_IW 0
 #define contour_following_Hu_SZ_W 0
@@ -121,7 +139,7 @@ const casadi_int* contour_following_Jf_sparsity_in(casadi_int i);
 const casadi_int* contour_following_Jf_sparsity_out(casadi_int i);
 int contour_following_Jf_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_Jf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define contour_following_Jf_SZ_ARG 4
+#define contour_following_Jf_SZ_ARG 6
 #define contour_following_Jf_SZ_RES 1
 #define contour_following_Jf_SZ_IW 0
 #define contour_following_Jf_SZ_W 0

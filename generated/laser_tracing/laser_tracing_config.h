@@ -29,10 +29,13 @@
 #define BLK_MAXQ 6
 #define BLK_MAXY 11
 #define NFREE_Y 0
-#define SZ_ARG 4
+/* the shared kinematics: the link poses (12 each) and the nonzeros of their body Jacobians */
+#define NKL 12
+#define NKJ 32
+#define SZ_ARG 6
 #define SZ_RES 3
 #define SZ_IW 0
-#define SZ_W 177
+#define SZ_W 135
 #define GN_TOL 1e-14
 #define GN_FLOOR 1e-10
 #define GN_ACCEPT 1e-08
@@ -53,6 +56,7 @@
 #define ITASCC_DIAGNOSTICS_T laser_tracing_diagnostics_t
 #define ITASCC_ESTIMATE_T laser_tracing_estimate_t
 
+#define ITASCC_FN_KIN laser_tracing_kin
 #define ITASCC_FN_GN laser_tracing_gn
 #define ITASCC_FN_Y laser_tracing_y
 #define ITASCC_FN_YAB laser_tracing_yAB

@@ -70,9 +70,13 @@ extern const itascc_task_desc itascc_task;
 typedef int (*itascc_casadi_fn)(const casadi_real** arg, casadi_real** res, casadi_int* iw,
                                 casadi_real* w, int mem);
 
-/* The model state and the CasADi work buffers. */
+/* The model state and the CasADi work buffers. Every function but kin reads
+ * (q, L, J_b, chi_f, chi_u, p): L and J_b, the robot links' poses and body Jacobians, come from
+ * kin(q), evaluated once for each new q. */
 typedef struct {
     double q[NQ + 1], chi_f[NF + 1], chi_u[NU + 1], p[NP + 1];
+    double L[NKL + 1], J_b[NKJ + 1], kin_q[NQ + 1];
+    int kin_valid;     /* L and J_b are kin(kin_q) */
     double r[NF + 1], chi_f_next[NF + 1], chi_f_prev[NF + 1];
     double solved_q[NQ + 1], solved_u[NU + 1], solved_p[NP + 1];
     int solved;        /* chi_f is the closure solution for solved_{q,u,p} */
@@ -90,6 +94,7 @@ void itascc_model_reset(itascc_model* s);
 void itascc_model_mark_solved(itascc_model* s);
 int itascc_model_close(itascc_model* s);   /* 0, or ITASCC_E_CLOSURE (chi_f restored) */
 int itascc_model_call(itascc_model* s, itascc_casadi_fn f);  /* 0 or ITASCC_E_FUNCTION */
+int itascc_model_kin(itascc_model* s);    /* L, J_b for the current q: 0 or ITASCC_E_FUNCTION */
 void itascc_model_args(itascc_model* s);
 int itascc_check_vec(const double* v, int n, int nan_ok);   /* -1 or the first bad index */
 

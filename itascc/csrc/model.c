@@ -4,9 +4,23 @@
 
 void itascc_model_args(itascc_model* s) {
     s->arg[0] = s->q;
-    s->arg[1] = s->chi_f;
-    s->arg[2] = s->chi_u;
-    s->arg[3] = s->p;
+    s->arg[1] = s->L;
+    s->arg[2] = s->J_b;
+    s->arg[3] = s->chi_f;
+    s->arg[4] = s->chi_u;
+    s->arg[5] = s->p;
+}
+
+/* The shared kinematics of the current q (once per new q: every function reads them). */
+int itascc_model_kin(itascc_model* s) {
+    if (s->kin_valid && memcmp(s->q, s->kin_q, sizeof(double) * NQ) == 0) return 0;
+    const casadi_real* arg[2] = {s->q, NULL};
+    casadi_real* res[3] = {s->L, s->J_b, NULL};
+    s->kin_valid = 0;
+    if (ITASCC_FN_KIN(arg, res, s->iw, s->w, 0) != 0) return ITASCC_E_FUNCTION;
+    memcpy(s->kin_q, s->q, sizeof(double) * NQ);
+    s->kin_valid = 1;
+    return 0;
 }
 
 void itascc_model_reset(itascc_model* s) {
@@ -16,6 +30,7 @@ void itascc_model_reset(itascc_model* s) {
     s->gn_iterations = 0;
     s->gn_residual = 0.0;
     s->fail_loop = -1;
+    s->kin_valid = 0;
 }
 
 /* chi_f closes the loops for the current (q, chi_u, p): the next call with the same inputs
@@ -38,6 +53,7 @@ int itascc_model_close(itascc_model* s) {
         && memcmp(s->chi_u, s->solved_u, sizeof(double) * NU) == 0
         && memcmp(s->p, s->solved_p, sizeof(double) * NP) == 0)
         return 0;
+    if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
     memcpy(s->chi_f_prev, s->chi_f, sizeof(double) * NF);
     s->gn_residual = INFINITY;
     s->gn_iterations = 0;
@@ -81,6 +97,7 @@ int itascc_model_close(itascc_model* s) {
 }
 
 int itascc_model_call(itascc_model* s, itascc_casadi_fn f) {
+    if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
     itascc_model_args(s);
     return f(s->arg, s->res, s->iw, s->w, 0) != 0 ? ITASCC_E_FUNCTION : 0;
 }
