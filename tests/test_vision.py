@@ -6,6 +6,8 @@ the ISEF filter, input checks."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from conftest import SPECS
@@ -218,3 +220,32 @@ def test_camera_model_projects_onto_the_depth_buffer(cell):
     assert cam.coc_px(np.array([2.0]))[0] > 3.0
     blurred = cam.apply(rgb, depth, None).astype(float)
     assert blurred.shape == rgb.shape
+
+
+def test_the_camera_band_is_all_the_tracker_reads(cell):
+    """While tracking, the camera model runs on the band of the estimator's roi(): there its
+    blur is the whole frame's bit for bit, and the tracker's result does not change when
+    every pixel outside the band is replaced by noise."""
+    scene, cam, rend, rep, q0 = cell
+    est = VisionContourEstimator(cam, VisionConfig())
+    d, img, T, p, R = frame(cell, q0)
+    assert est.roi() is None  # not tracking: the whole frame
+    assert est.process(img, T, p, R, seed_pixel(cam, T, p, R)).ok
+    q = q0.copy()
+    q[5] += 0.01
+    d = rep.set(q)
+    T, p, R = camera_geometry(scene, d)
+    u0, v0, u1, v1 = roi = est.roi()
+    assert 0 <= u0 < u1 <= cam.width and 0 <= v0 < v1 <= cam.height
+    assert (u1 - u0) * (v1 - v0) < 0.5 * cam.width * cam.height  # a band, not the frame
+    rgb, depth = rend.render(d)
+    whole = cam.apply(rgb, depth, None)
+    band = cam.apply(rgb, depth, None, roi)
+    np.testing.assert_array_equal(band[v0:v1, u0:u1], whole[v0:v1, u0:u1])
+    garbage = np.random.default_rng(0).integers(0, 256, whole.shape, dtype=np.uint8)
+    garbage[v0:v1, u0:u1] = whole[v0:v1, u0:u1]
+    est2 = copy.deepcopy(est)
+    a, b = est.process(whole, T, p, R), est2.process(garbage, T, p, R)
+    assert a.ok and b.ok
+    assert a.theta == b.theta and a.var == b.var
+    np.testing.assert_array_equal(a.knots_px, b.knots_px)

@@ -167,7 +167,8 @@ class VisionContour:
 
         sim = self.sim
         d = sim.data
-        img = self.renderer.capture(d)
+        # while tracking, the camera model runs on the band the tracker reads
+        img = self.renderer.capture(d, self.est.roi())
         T, p, R = camera_geometry(sim.scene, d)
         t0 = time.perf_counter()
         res = self.est.process(img, T, p, R,

@@ -114,13 +114,37 @@ class CameraModel:
         out = img + sd * rng.standard_normal(img.shape, dtype=np.float32)
         return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
-    def apply(self, rgb: np.ndarray, depth: np.ndarray,
-              rng: np.random.Generator | None) -> np.ndarray:
-        """The camera's image of an ideal (pinhole, noiseless) rendering and its depth."""
-        img = self.defocus(rgb, depth)
-        if rng is None:
-            return np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        return self.noise(img, rng)
+    @property
+    def blur_radius(self) -> int:
+        """Pixels that the blur of one pixel reads around it (the Gaussians' truncation)."""
+        return int(2.5 * self.max_blur_sigma + 0.5) + 1
+
+    def apply(self, rgb: np.ndarray, depth: np.ndarray, rng: np.random.Generator | None,
+              roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """The camera's image of an ideal (pinhole, noiseless) rendering and its depth.
+
+        ``roi`` (u0, v0, u1, v1): only that band is modelled (blur and noise), from the band
+        grown by the blur's reach, so that its pixels are those of the whole frame's blur
+        (the noise is drawn for the band's pixels only); outside it the image is the ideal
+        rendering. The tracker reads only its band (VisionContourEstimator.roi)."""
+        if roi is None:
+            img = self.defocus(rgb, depth)
+            if rng is None:
+                return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+            return self.noise(img, rng)
+        h, w = depth.shape
+        u0, v0, u1, v1 = (int(x) for x in roi)
+        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
+        out = rgb.copy()
+        if u1 <= u0 or v1 <= v0:
+            return out
+        r = self.blur_radius
+        a0, b0, a1, b1 = max(u0 - r, 0), max(v0 - r, 0), min(u1 + r, w), min(v1 + r, h)
+        img = self.defocus(rgb[b0:b1, a0:a1], depth[b0:b1, a0:a1])
+        img = img[v0 - b0:v1 - b0, u0 - a0:u1 - a0]
+        out[v0:v1, u0:u1] = (np.clip(np.rint(img), 0, 255).astype(np.uint8) if rng is None
+                             else self.noise(img, rng))
+        return out
 
 
 class CameraRenderer:
@@ -145,21 +169,39 @@ class CameraRenderer:
             raise ValueError(f"camera {camera} has fovy {fovy} deg, the model {cam.fovy_deg}")
 
     def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """(H, W, 3) uint8 ideal image and (H, W) depth in m along the optical axis."""
+        """(H, W, 3) uint8 ideal image and (H, W) depth in m along the optical axis, both read
+        from one rendering pass (the OpenGL depth buffer undone as mujoco.Renderer does)."""
         r = self.renderer
         r.update_scene(data, camera=self.camera, scene_option=self.option)
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-        rgb = r.render().copy()
-        r.enable_depth_rendering()
-        try:
-            depth = r.render().copy()
-        finally:
-            r.disable_depth_rendering()
-        return rgb, depth
+        ctx = r._mjr_context  # mujoco.Renderer keeps its context and viewport private
+        if r._gl_context:
+            r._gl_context.make_current()
+        if r.scene.camera[0].orthographic:
+            raise ValueError(f"camera {self.camera} is orthographic: the depth is perspective")
+        mujoco.mjr_render(r._rect, r.scene, ctx)
+        rgb = np.empty((self.cam.height, self.cam.width, 3), np.uint8)
+        zbuf = np.empty((self.cam.height, self.cam.width), np.float32)
+        mujoco.mjr_readPixels(rgb, zbuf, r._rect, ctx)
+        return np.flipud(rgb), np.flipud(self._metric_depth(zbuf))
 
-    def capture(self, data: mujoco.MjData) -> np.ndarray:
+    def _metric_depth(self, zbuf: np.ndarray) -> np.ndarray:
+        """OpenGL depth (reversed Z, perspective) -> metric depth along the axis, in float32
+        precision for the projection terms as mujoco.Renderer computes them."""
+        m = self.renderer.model
+        extent = m.stat.extent
+        zfar, znear = np.float32(m.vis.map.zfar * extent), np.float32(m.vis.map.znear * extent)
+        c = -(zfar + znear) / (zfar - znear)
+        d = -(np.float32(2) * zfar * znear) / (zfar - znear)
+        c = np.float32(-0.5) * c - np.float32(0.5)
+        d = np.float32(-0.5) * d
+        return (d / (zbuf.astype(np.float64) + c)).astype(np.float32)
+
+    def capture(self, data: mujoco.MjData,
+                roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """The camera's image; with ``roi``, modelled only in that band (CameraModel.apply)."""
         rgb, depth = self.render(data)
-        return self.cam.apply(rgb, depth, self.rng)
+        return self.cam.apply(rgb, depth, self.rng, roi)
 
     def close(self) -> None:
         self.renderer.close()

@@ -35,7 +35,7 @@ from itascc.vision.camera import CameraModel
 from itascc.vision.geometry import rays_to_plane
 from itascc.vision.segment import Segmentation, SegmentConfig, initialise
 from itascc.vision.spline import EdgeSpline
-from itascc.vision.track import TrackConfig, track
+from itascc.vision.track import TrackConfig, search_box, track
 
 
 @dataclass(frozen=True)
@@ -92,6 +92,16 @@ class VisionContourEstimator:
     @property
     def tracking(self) -> bool:
         return self.spline is not None and not self.lost
+
+    def roi(self) -> tuple[int, int, int, int] | None:
+        """The pixels (u0, v0, u1, v1) that the next frame's tracking reads, while tracking;
+        None when the next frame needs the whole image (initialisation). A camera model may
+        process only this band."""
+        if not self.tracking:
+            return None
+        sp = self.spline
+        return search_box(sp.knots, self.outward * sp.normal(sp.s), self.cfg.track,
+                          self.cam.width, self.cam.height)
 
     def _fail(self, reason: str, contact_px: np.ndarray, init: bool = False) -> VisionResult:
         knots = self.spline.knots.copy() if self.spline is not None else np.zeros((0, 2))

@@ -203,6 +203,29 @@ def _outliers(off: np.ndarray, votes: np.ndarray, good: np.ndarray, tol: float) 
     return out
 
 
+# pixels beyond the sample points that the votes read: bilinear samples (1) of a Sobel
+# gradient (its 3 x 3 stencil, 1 more)
+SEARCH_MARGIN = 3
+
+
+def search_box(knots: np.ndarray, normals: np.ndarray, cfg: TrackConfig, width: int,
+               height: int) -> tuple[int, int, int, int]:
+    """The pixels (u0, v0, u1, v1), end-exclusive and clipped to the image, that the votes of
+    ``knot_votes`` read for these knots: the search lines along the normals, the parallel
+    lines across, and SEARCH_MARGIN."""
+    reach = cfg.half_length + cfg.side_px + cfg.step
+    across = float(np.max(np.abs(cfg.across)))
+    tang = np.c_[normals[:, 1], -normals[:, 0]]
+    corners = [knots + sn * reach * normals + st * across * tang
+               for sn in (-1, 1) for st in (-1, 1)]
+    pts = np.concatenate(corners)
+    lo = np.floor(np.min(pts, axis=0)) - SEARCH_MARGIN
+    hi = np.ceil(np.max(pts, axis=0)) + SEARCH_MARGIN + 1
+    u0, v0 = int(max(lo[0], 0)), int(max(lo[1], 0))
+    u1, v1 = int(min(hi[0], width)), int(min(hi[1], height))
+    return u0, v0, max(u1, u0), max(v1, v0)
+
+
 def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.ndarray,
           fg_hue: float, fg_sat: float, span: float, n_knots: int, cfg: TrackConfig,
           ) -> TrackResult:
@@ -212,7 +235,15 @@ def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.nd
     s_k = spline.s
     knots = spline.knots
     normals = outward * spline.normal(s_k)
-    offs, votes, zc = knot_votes(img.astype(np.float32), knots, normals, fg_hue, fg_sat, cfg)
+    # only the band the votes read (the rest of the frame is never looked at): the same
+    # votes as on the whole image, where that band does not touch the image's border
+    u0, v0, u1, v1 = search_box(knots, normals, cfg, w, h)
+    if u1 - u0 < 2 or v1 - v0 < 2:
+        return TrackResult(None, False, "the search band is outside the image",
+                           np.zeros(k), np.zeros(k, dtype=bool), np.zeros(k))
+    band = img[v0:v1, u0:u1].astype(np.float32)
+    shift = np.array([u0, v0], dtype=float)
+    offs, votes, zc = knot_votes(band, knots - shift, normals, fg_hue, fg_sat, cfg)
     j = np.argmax(votes, axis=-1)[..., None]
     best_l = np.take_along_axis(votes, j, -1)[..., 0]
     off_l = np.take_along_axis(offs, j, -1)[..., 0]
