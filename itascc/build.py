@@ -153,21 +153,88 @@ def _run(cmd: list[str], what: str) -> None:
                          value=proc.returncode)
 
 
+# runtime sources that do not read the task's configuration: compiled once per machine into
+# the object cache (their object depends only on their text, the flags and the compiler)
+TASK_INDEPENDENT = ("qp_dense.c",)
+
+
+def _cache_dir() -> Path | None:
+    root = os.environ.get("ITASCC_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "itascc")
+    try:
+        Path(root).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return Path(root) if os.access(root, os.W_OK) else None
+
+
+def _cached_object(cmd: list[str], src: Path, out: Path) -> bool:
+    """Copy a cached object of (cmd, src) to out; False if none (then cmd must run and
+    _store_object keep it)."""
+    cache = _cache_dir()
+    if cache is None:
+        return False
+    hit = cache / f"{src.stem}-{_object_key(cmd, src)}.o"
+    if hit.is_file():
+        shutil.copyfile(hit, out)
+        return True
+    return False
+
+
+def _store_object(cmd: list[str], src: Path, obj: Path) -> None:
+    cache = _cache_dir()
+    if cache is None:
+        return
+    fd, tmp = tempfile.mkstemp(dir=cache, suffix=".tmp")
+    os.close(fd)
+    shutil.copyfile(obj, tmp)
+    os.replace(tmp, cache / f"{src.stem}-{_object_key(cmd, src)}.o")  # atomic for readers
+
+
+def _object_key(cmd: list[str], src: Path) -> str:
+    h = hashlib.sha256(src.read_bytes() + (CSRC / "qp_dense.h").read_bytes())
+    for part in (*cmd[1:], _compiler_id(cmd[0])):
+        if not part.startswith(("-o", "/")) or part.startswith("-O"):
+            h.update(part.encode() + b"\0")
+    return h.hexdigest()[:16]
+
+
 def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> list[Path]:
-    """Compile the runtime, the task's tables and its CasADi functions, two at a time."""
+    """Compile the runtime, the task's tables, its CasADi functions (one unit each) and the
+    extension's wrapper, in parallel, the largest first. Returns the library's objects (the
+    wrapper's is work/module.o)."""
     cc = _compiler()
     config = f"-DITASCC_CONFIG=\"{task}_config.h\""
     inc = [f"-I{src_dir}", f"-I{CSRC}"]
-    jobs = [([cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), config, *inc, "-c",
-              str(p), "-o", str(work / f"rt_{p.stem}.o")], work / f"rt_{p.stem}.o")
-            for p in [*runtime_sources(), src_dir / f"{task}_task.c"]]
-    model = src_dir / f"{task}_model.c"
-    jobs.insert(0, ([cc, opt, *MODEL_FLAGS, *_flags(compile_only=True), *inc, "-c", str(model),
-                     "-o", str(work / "model.o")], work / "model.o"))
+    lib, cached = [], []
+    for p in [*runtime_sources(), src_dir / f"{task}_task.c"]:
+        o = work / f"rt_{p.stem}.o"
+        if p.name in TASK_INDEPENDENT:
+            cmd = [cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), f"-I{CSRC}", "-c",
+                   str(p), "-o", str(o)]
+            if not _cached_object(cmd, p, o):
+                cached.append((cmd, p, o))
+                lib.append((cmd, o, p.stat().st_size))
+            else:
+                lib.append((None, o, 0))
+            continue
+        lib.append(([cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), config, *inc,
+                     "-c", str(p), "-o", str(o)], o, p.stat().st_size))
+    for p in sorted(src_dir.glob(f"{task}_model_*.c")):
+        o = work / f"{p.stem}.o"
+        lib.append(([cc, opt, *MODEL_FLAGS, *_flags(compile_only=True), *inc, "-c", str(p),
+                     "-o", str(o)], o, 4 * p.stat().st_size))  # straight-line: slower per byte
+    includes = [sysconfig.get_paths()["include"], np.get_include(), str(src_dir)]
+    wrapper = ([cc, "-O2", *[f for f in _flags() if f != "-shared"],
+                *(f"-I{i}" for i in includes), "-c", str(src_dir / f"{task}_module.c"), "-o",
+                str(work / "module.o")], work / "module.o", 0)
+    jobs = sorted([j for j in (*lib, wrapper) if j[0] is not None], key=lambda j: -j[2])
     with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
-        for f in [pool.submit(_run, cmd, f"compiling {module}") for cmd, _ in jobs]:
+        for f in [pool.submit(_run, cmd, f"compiling {module}") for cmd, _, _ in jobs]:
             f.result()
-    return [o for _, o in jobs]
+    for cmd, p, o in cached:
+        _store_object(cmd, p, o)
+    return [o for _, o, _ in lib]
 
 
 def _build(src_dir: Path, task: str, module: str, opt: str, target: Path) -> Path:
@@ -186,10 +253,8 @@ def _build(src_dir: Path, task: str, module: str, opt: str, target: Path) -> Pat
         lib_tmp = work / f"lib{task}.a"
         _run(["ar", "rcs", str(lib_tmp), str(whole)], f"archiving lib{task}.a")
         so_tmp = work / f"{module}{ext_suffix()}"
-        includes = [sysconfig.get_paths()["include"], np.get_include(), str(src_dir)]
-        _run([cc, "-O2", *_flags(), *(f"-I{i}" for i in includes),
-              str(src_dir / f"{task}_module.c"), str(lib_tmp), "-o", str(so_tmp), "-lm"],
-             f"compiling {module}")
+        _run([cc, "-O2", *_flags(), str(work / "module.o"), str(lib_tmp), "-o", str(so_tmp),
+              "-lm"], f"linking {module}")
         os.chmod(so_tmp, 0o755)
         for old in target_dir.glob(f"{module}-*{ext_suffix()}"):
             old.unlink()  # one build per folder; a process that loaded it keeps its mapping
@@ -204,10 +269,11 @@ def _build(src_dir: Path, task: str, module: str, opt: str, target: Path) -> Pat
 
 def _write_link_files(build_dir: Path, task: str) -> None:
     """How a C or C++ build links the library: a compile line and a CMake snippet."""
-    src = build_dir.parent
+    # relative to the task's folder: the build runs in a staging folder that is renamed after
     (build_dir / "link.txt").write_text(
-        f"# compile and link a C (or C++) program against the controller of task {task}\n"
-        f"cc -std=c99 -O2 -I{src} your_loop.c {build_dir / f'lib{task}.a'} -lm\n")
+        f"# compile and link a C (or C++) program against the controller of task {task};\n"
+        f"# paths relative to the task's folder (generated/{task}), where this line runs\n"
+        f"cc -std=c99 -O2 -I. your_loop.c {build_dir.name}/lib{task}.a -lm\n")
     (build_dir / f"{task}.cmake").write_text(f"""\
 # Generated by itascc: the controller of task {task} as an imported static library.
 #   include(path/to/{task}.cmake)

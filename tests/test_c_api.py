@@ -222,6 +222,30 @@ def test_the_c_example_commands_what_the_extension_commands(compiled, tasks, tmp
     np.testing.assert_allclose(c_qdot, py_qdot, rtol=0, atol=1e-12)
 
 
+def test_the_link_line_builds_a_program_from_the_task_folder(compiled, tmp_path):
+    """build/link.txt is the command a user copies: run in the task's folder (its paths are
+    relative to it, so the folder may move), it builds examples/c_loop."""
+    path, _ = _lib(compiled, "laser_tracing")
+    line = [ln for ln in (path / "build" / "link.txt").read_text().splitlines()
+            if ln and not ln.startswith("#")]
+    assert len(line) == 1 and str(path) not in line[0]
+    moved = tmp_path / "moved"
+    shutil.copytree(path, moved)
+    src = tmp_path / "loop.c"
+    src.write_text("#include <math.h>\n#include <stdlib.h>\n#include \"laser_tracing.h\"\n"
+                   "int main(void) {\n"
+                   "    size_t n = laser_tracing_memory_size();\n"
+                   "    void* mem = aligned_alloc(64, (n + 63) / 64 * 64);\n"
+                   "    laser_tracing_controller* c = laser_tracing_init(mem, n, 0);\n"
+                   "    double qd[6], z[1] = {NAN};\n"
+                   "    return c && laser_tracing_step(c, laser_tracing_q_nominal(), z, 0.0, qd) "
+                   ">= 0 ? 0 : 1;\n}\n")
+    cmd = line[0].replace("your_loop.c", str(src)).replace("-std=c99", "-std=c11").split()
+    _run([*cmd, *([f"-fsanitize={SANITIZE}"] if SANITIZE else []), "-o", tmp_path / "loop"],
+         cwd=moved)
+    _run([tmp_path / "loop"])
+
+
 def test_loading_and_running_a_task_imports_no_compiler(compiled):
     """The runtime and the controller read the manifest and the contract only: neither
     casadi, jinja2 nor osqp is imported to load and step a compiled task."""
