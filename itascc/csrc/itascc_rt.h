@@ -109,11 +109,11 @@ typedef struct {
  * doubles, laid out by itascc_level_work_carve. */
 typedef struct {
     double *Z, *Zn, *GT, *T, *S, *Sc, *bt, *tau, *v, *xs, *as, *t;
-    int* perm;
+    int *perm, *nz;
 } itascc_level_work;
 
 #define ITASCC_LEVEL_WORK(m, n) \
-    (4 * (n) * (n) + 2 * ((m) > (n) ? (m) : (n)) * (n) + 5 * ((m) > (n) ? (m) : (n)) + 10 * (n) + 8)
+    (4 * (n) * (n) + 2 * ((m) > (n) ? (m) : (n)) * (n) + 5 * ((m) > (n) ? (m) : (n)) + 11 * (n) + 8)
 size_t itascc_level_work_doubles(int m, int n);
 void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n);
 void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,

@@ -185,12 +185,15 @@ static double sigma_min_of(const double* S, const double* d, int k, int lower, i
 }
 
 /* out (r) = Z' x (x: n), Z n x r with orthonormal columns (identity: out = x) */
-static void z_project(const double* Z, int n, int r, int identity, const double* x, double* out) {
+static void z_project(const double* Z, int n, int r, int identity, const double* x, double* out,
+                      int* nz) {
     if (identity) { memcpy(out, x, sizeof(double) * n); return; }
+    int m = 0;  /* x's nonzeros (nz: n ints of work): a posture row has one */
+    for (int j = 0; j < n; ++j) if (x[j] != 0.0) nz[m++] = j;
     for (int k = 0; k < r; ++k) {
         const double* zk = Z + (size_t)k * n;
         double g = 0.0;
-        for (int j = 0; j < n; ++j) g += zk[j] * x[j];
+        for (int t = 0; t < m; ++t) g += zk[nz[t]] * x[nz[t]];
         out[k] = g;
     }
 }
@@ -227,6 +230,7 @@ void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n) {
     ws->t = p; p += nn;
     ws->Zn = p; p += nn * nn;
     ws->perm = (int*)(void*)p;
+    ws->nz = ws->perm + mr;
 }
 
 /* The prioritised weighted damped least-squares solution (eq. 22 generalised to any number
@@ -262,7 +266,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             double ax = 0.0;
             for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] * isq[j]; ax += as[j] * xs[j]; }
             ws->bt[m] = sw * b[i] - ax;
-            z_project(Z, n, r, z_identity, as, GT + (size_t)m * r);
+            z_project(Z, n, r, z_identity, as, GT + (size_t)m * r, ws->nz);
             ++m;
         }
         d->rows = m;
@@ -355,7 +359,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
             have = nw > 0.5;
             if (have) {
-                z_project(Z, n, r, z_identity, wl, t);
+                z_project(Z, n, r, z_identity, wl, t, ws->nz);
                 for (int j = 0; j < rank; ++j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, t + j, 1);
                 memcpy(x1, t, sizeof(double) * rank);
             }

@@ -26,10 +26,17 @@ static int qp_level(itascc_controller* c, const int* qj, int nq, const int* yi, 
             || !(c->d.weight_used[r] > 0.0))
             continue;
         double w = c->d.weight_used[r];
+        int nzi[BLK_MAXQ + 1], nnz = 0;  /* the row's nonzeros: a posture row has one */
+        double nzv[BLK_MAXQ + 1];
         for (int j = 0; j < n; ++j) {
-            double aj = w * A[r + (size_t)qj[j] * NY];
+            double a = A[r + (size_t)qj[j] * NY];
+            if (a != 0.0) { nzi[nnz] = j; nzv[nnz++] = a; }
+        }
+        for (int pj = 0; pj < nnz; ++pj) {
+            int j = nzi[pj];
+            double aj = w * nzv[pj];
             g[j] -= aj * c->d.b[r];
-            for (int i = 0; i <= j; ++i) H[i + j * n] += aj * A[r + (size_t)qj[i] * NY];
+            for (int pi = 0; pi <= pj; ++pi) H[nzi[pi] + j * n] += aj * nzv[pi];
         }
     }
     for (int j = 0; j < n; ++j)
