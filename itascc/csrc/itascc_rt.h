@@ -115,6 +115,7 @@ typedef struct {
 #define ITASCC_LEVEL_WORK(m, n) \
     (4 * (n) * (n) + 2 * ((m) > (n) ? (m) : (n)) * (n) + 5 * ((m) > (n) ? (m) : (n)) + 11 * (n) + 8)
 size_t itascc_level_work_doubles(int m, int n);
+int itascc_rank(double* M, int rows, int cols);  /* M destroyed */
 void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n);
 void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,
                          const int* lev, const double* w, int nlev, const double* wq,
@@ -190,6 +191,7 @@ struct ITASCC_CONTROLLER_STRUCT {
     double qH[BLK_MAXQ * BLK_MAXQ + 1], qg[BLK_MAXQ + 1], qC[(QP_MAXM + 1) * BLK_MAXQ],
         qlo[QP_MAXM + 1], qhi[QP_MAXM + 1], qxlo[BLK_MAXQ + 1], qxhi[BLK_MAXQ + 1];
     int qactive[QP_MAXM + BLK_MAXQ + 1];
+    double qrank[QP_MAXM * BLK_MAXQ + 1];  /* the held rows, for their rank */
     itascc_estimator est;
     /* followed in the caller's memory by the QP solver's work space */
 };

@@ -210,6 +210,37 @@ static void z_expand(const double* Z, int n, int r, int identity, const double* 
     }
 }
 
+/* The numerical rank of M (rows x cols, column-major, leading dimension rows; destroyed) by
+ * Householder QR with column pivoting, at the levels' tolerance. */
+int itascc_rank(double* M, int rows, int cols) {
+    int kmax = rows < cols ? rows : cols, k;
+    double tol = 0.0;
+    for (k = 0; k < kmax; ++k) {
+        int p = k;
+        double best = -1.0;
+        for (int j = k; j < cols; ++j) {
+            const double* cj = M + (size_t)j * rows;
+            double s2 = 0.0;
+            for (int i = k; i < rows; ++i) s2 += cj[i] * cj[i];
+            if (s2 > best) { best = s2; p = j; }
+        }
+        if (k == 0) tol = RANK_RTOL * fmax(sqrt(best), 1.0);
+        if (!(sqrt(best) > tol)) break;
+        if (p != k)
+            for (int i = 0; i < rows; ++i) {
+                double t = M[i + (size_t)k * rows];
+                M[i + (size_t)k * rows] = M[i + (size_t)p * rows];
+                M[i + (size_t)p * rows] = t;
+            }
+        double* ck = M + (size_t)k * rows + k;
+        double beta;
+        double alpha = house(ck, rows - k, &beta);
+        for (int j = k + 1; j < cols; ++j) apply_house(ck, beta, rows - k, M + (size_t)j * rows + k, 1);
+        ck[0] = alpha;
+    }
+    return k;
+}
+
 size_t itascc_level_work_doubles(int m, int n) {
     return (size_t)ITASCC_LEVEL_WORK((size_t)m, (size_t)n);
 }

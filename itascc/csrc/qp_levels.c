@@ -76,6 +76,28 @@ static int qp_level(itascc_controller* c, const int* qj, int nq, const int* yi, 
                             ? c->gain[r] * (c->upper[r] - c->d.y[r]) + fmin(ff, 0.0) : INFINITY;
         }
     }
+    /* nothing left to this level: the held rows of the levels above fix every joint of the
+     * block (full column rank) and the level adds no inequality row */
+    if (l > 0) {
+        int held = 0, own_ineq = 0;
+        for (int i = 0; i < nd; ++i) {
+            int r = rowsel[i];
+            if (c->kind[r] == ITASCC_ROW_INEQUALITY) { own_ineq |= c->level[r] == l; continue; }
+            if (!(c->d.weight_used[r] > 0.0)) continue;
+            for (int j = 0; j < n; ++j) c->qrank[held + (size_t)j * nd] = c->qC[i + (size_t)j * QP_MAXM];
+            ++held;
+        }
+        if (!own_ineq && held >= n) {
+            /* compact to leading dimension held */
+            for (int j = 1; j < n; ++j)
+                memmove(c->qrank + (size_t)j * held, c->qrank + (size_t)j * nd, sizeof(double) * held);
+            if (itascc_rank(c->qrank, held, n) == n) {
+                memcpy(x, xprev, sizeof(double) * n);
+                *iterations = 0;
+                return ITASCC_QP_SOLVED;
+            }
+        }
+    }
     for (int t = 0; t < n; ++t) {
         int j = qj[t];
         double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
