@@ -155,6 +155,8 @@ def test_qp_hierarchy_against_a_level_by_level_reference(which, request):
     assert np.sum(np.isclose(np.abs(qd), 0.08, atol=1e-9)) >= 1  # a bound is active
     ref = qp_reference(task, ctrl, d, q)
     np.testing.assert_allclose(qd, ref, atol=1e-6)
+    if which == "n_arm":  # each arm's pose rows fix its joints: the posture level is skipped
+        assert d["qp_iterations"][1] == 0
 
 
 def test_a_singular_arm_is_damped_alone(n_arm):
