@@ -99,6 +99,7 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     itascc_estimator* e = &c->est;
     itascc_model* s = &c->m;
     if (!e->enabled) return 0;
+    if (NZ == 0 && NU == 0 && NCONT == 0) return 0;  /* nothing to estimate or absorb */
     if (!e->have_t) {
         for (int g = 0; g < NGROUPS; ++g) e->last_info[g] = t;
         e->t_prev = t;

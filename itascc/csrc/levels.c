@@ -19,6 +19,11 @@
 #define INV_ITER_MAX 24
 #define JACOBI_SWEEPS 40
 
+/* y[0..n) = x[0..n): the vectors here have a few entries, where a loop beats a libc call */
+static void copy(double* y, const double* x, int n) {
+    for (int i = 0; i < n; ++i) y[i] = x[i];
+}
+
 /* Householder reflector H = I - beta v v' with v[0] = 1 (v[1..len) overwrites x[1..len)) such
  * that H x = alpha e_0; returns alpha and sets beta (0: no reflection). */
 static double house(double* x, int len, double* beta) {
@@ -28,8 +33,8 @@ static double house(double* x, int len, double* beta) {
     if (s == 0.0) { *beta = 0.0; return x0; }
     double mu = sqrt(x0 * x0 + s);
     double alpha = x0 <= 0.0 ? mu : -mu;
-    double v0 = x0 - alpha;
-    for (int i = 1; i < len; ++i) x[i] /= v0;
+    double v0 = x0 - alpha, iv0 = 1.0 / v0;
+    for (int i = 1; i < len; ++i) x[i] *= iv0;
     *beta = 2.0 * v0 * v0 / (v0 * v0 + s);
     return alpha;
 }
@@ -163,7 +168,7 @@ static double sigma_min_of(const double* S, const double* d, int k, int lower, i
     double rtol = exact ? 1e-14 : 1e-8;
     double mu_prev = 0.0;
     for (int it = 1; it <= INV_ITER_MAX; ++it) {
-        memcpy(u, x, sizeof(double) * k);
+        copy(u, x, k);
         trsv(S, d, k, lower, 1, u);   /* u = S^-T x */
         double mu = 0.0;
         for (int i = 0; i < k; ++i) mu += u[i] * u[i];
@@ -171,7 +176,7 @@ static double sigma_min_of(const double* S, const double* d, int k, int lower, i
         if (!(mu < INFINITY)) return 0.0;  /* S singular to rounding */
         if (fabs(mu - mu_prev) <= rtol * mu) return 1.0 / sqrt(mu);
         mu_prev = mu;
-        memcpy(x, u, sizeof(double) * k);
+        copy(x, u, k);
         trsv(S, d, k, lower, 0, x);   /* x = S^-1 u */
         double nx = 0.0;
         for (int i = 0; i < k; ++i) nx += x[i] * x[i];
@@ -187,7 +192,7 @@ static double sigma_min_of(const double* S, const double* d, int k, int lower, i
 /* out (r) = Z' x (x: n), Z n x r with orthonormal columns (identity: out = x) */
 static void z_project(const double* Z, int n, int r, int identity, const double* x, double* out,
                       int* nz) {
-    if (identity) { memcpy(out, x, sizeof(double) * n); return; }
+    if (identity) { copy(out, x, n); return; }
     int m = 0;  /* x's nonzeros (nz: n ints of work): a posture row has one */
     for (int j = 0; j < n; ++j) if (x[j] != 0.0) nz[m++] = j;
     for (int k = 0; k < r; ++k) {
@@ -392,7 +397,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             if (have) {
                 z_project(Z, n, r, z_identity, wl, t, ws->nz);
                 for (int j = 0; j < rank; ++j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, t + j, 1);
-                memcpy(x1, t, sizeof(double) * rank);
+                copy(x1, t, rank);
             }
         }
         double* dinv = ws->tau + rank;  /* reciprocals of S's diagonal */
@@ -410,7 +415,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         d->sigma_min = smin;
         d->damping = sqrt(lam2);
         if (lam2 == 0.0) {
-            memcpy(wv, c, sizeof(double) * rank);
+            copy(wv, c, rank);
             trsv(S, dinv, rank, lower, 0, wv);
         } else {  /* (S'S + lambda^2 I) w = S'c by Cholesky */
             double* M = ws->Sc;
