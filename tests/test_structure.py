@@ -222,3 +222,28 @@ def test_shared_kinematics_give_the_direct_jacobians(spec):
         H_k = np.asarray(lt.functions["Hu"](qk, x, uk, m.p0))
         for got, want in ((A_k, A_d), (B_k, B_d), (H_k, H_d)):
             np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_unmoved_joints_and_free_rows(tmp_path, solver):
+    """A joint that no row moves is in no block and commanded exactly 0; a row that acts on no
+    joint is a free row: counted in its level, its residual its |b| (weighted)."""
+    res = itascc.compile(f"{ROOT}/tests/specs/odd_shapes.yaml", tmp_path)
+    task = itascc.load(res.path)
+    st = task.manifest["structure"]
+    assert [b["joints"] for b in st["blocks"]] == [list(range(6))]
+    w_row = task.index("y", "w")
+    assert st["free_rows"] == [w_row]
+    ctrl = task.controller(solver)
+    q = task.q_nominal.copy()
+    for k in range(20):
+        qd = ctrl.step(q, [0.001], 0.002 * k)
+        q = q + 0.002 * qd
+    d = ctrl.diagnostics()
+    assert d["status_text"] == "ok"
+    np.testing.assert_array_equal(qd[6:], 0.0)
+    assert np.abs(qd[:6]).max() > 1e-4
+    lv = next(c["level_index"] for c in task.manifest["constraints"] if c["output"] == "w")
+    assert d["level_rows"][lv] == 1
+    assert d["level_residual"][lv] == pytest.approx(np.sqrt(d["weight_used"][w_row])
+                                                    * abs(d["b"][w_row]), rel=1e-12)
