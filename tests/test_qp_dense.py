@@ -47,6 +47,8 @@ def lib(tmp_path_factory):
     p, i = ctypes.c_void_p, ctypes.c_int
     so.itascc_qp_solve.restype = ctypes.c_int
     so.itascc_qp_solve.argtypes = [i, i, p, p, p, i, p, p, p, p, i, p, p, p, p, p, p]
+    so.itascc_qp_solve_warm.restype = ctypes.c_int
+    so.itascc_qp_solve_warm.argtypes = [i, i, p, p, p, i, p, p, p, p, i, p, p, p, p, p, p, p]
     return so
 
 
@@ -77,7 +79,8 @@ def _f64(a):
     return None if a is None else np.ascontiguousarray(a, dtype=np.float64)
 
 
-def solve(lib, p: Problem, max_iter=0, ldc=None, scratch=None, guard=GUARD) -> Result:
+def solve(lib, p: Problem, max_iter=0, ldc=None, scratch=None, guard=GUARD,
+          hint=None) -> Result:
     """Call the solver with guard zones after every output and work buffer (guard = 0: none,
     so that AddressSanitizer sees any access past them), the work space full of NaN (or the
     given dirty ``scratch``), C in a column-major buffer of leading dimension ldc whose
@@ -100,10 +103,18 @@ def solve(lib, p: Problem, max_iter=0, ldc=None, scratch=None, guard=GUARD) -> R
     lam = np.full(m + n + guard, SENTINEL)
     active = np.full(m + n + guard, ISENTINEL, dtype=np.intc)
     it = ctypes.c_int(-1)
-    status = lib.itascc_qp_solve(n, m, _ptr(H), _ptr(g), _ptr(C) if m else None, ldc, _ptr(lo),
-                                 _ptr(hi), _ptr(xlo), _ptr(xhi), max_iter, _ptr(x),
-                                 _ptr(active), _ptr(lam), ctypes.byref(it), _ptr(work),
-                                 _ptr(iwork))
+    if hint is None:
+        status = lib.itascc_qp_solve(n, m, _ptr(H), _ptr(g), _ptr(C) if m else None, ldc,
+                                     _ptr(lo), _ptr(hi), _ptr(xlo), _ptr(xhi), max_iter, _ptr(x),
+                                     _ptr(active), _ptr(lam), ctypes.byref(it), _ptr(work),
+                                     _ptr(iwork))
+    else:
+        hint = np.ascontiguousarray(hint, dtype=np.intc)
+        assert hint.shape == (m + n,)
+        status = lib.itascc_qp_solve_warm(n, m, _ptr(H), _ptr(g), _ptr(C) if m else None, ldc,
+                                          _ptr(lo), _ptr(hi), _ptr(xlo), _ptr(xhi), max_iter,
+                                          _ptr(hint), _ptr(x), _ptr(active), _ptr(lam),
+                                          ctypes.byref(it), _ptr(work), _ptr(iwork))
     assert np.all(work[nd:] == SENTINEL) and np.all(iwork[ni:] == ISENTINEL)
     assert np.all(x[n:] == SENTINEL) and np.all(lam[m + n:] == SENTINEL)
     assert np.all(active[m + n:] == ISENTINEL)
@@ -282,6 +293,38 @@ def random_problem(rng, n, m, degenerate=False) -> Problem:
 
 
 # ---- 1. random feasible problems: KKT and OSQP -------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_warm_start_same_solution_fewer_steps(lib, seed):
+    """Warm-started by the active set of the same problem slightly moved (the next control
+    cycle), the solution is the cold solve's and, over the problems, there are fewer steps (a
+    hinted constraint no longer active can cost an add and a drop); a hint of random sides
+    changes the steps, never the solution."""
+    rng = np.random.default_rng(300 + seed)
+    fewer, steps_cold, steps_warm = 0, 0, 0
+    for _ in range(25):
+        n = int(rng.integers(2, 25))
+        m = int(rng.integers(1, 40))
+        p = random_problem(rng, n, m)
+        r0 = solve(lib, p)
+        if r0.status != SOLVED:
+            continue
+        moved = p._replace(g=p.g + 1e-3 * rng.standard_normal(n))
+        cold = solve(lib, moved)
+        warm = solve(lib, moved, hint=r0.active)
+        assert warm.status == cold.status == SOLVED
+        check_kkt(moved, warm)
+        np.testing.assert_allclose(warm.x, cold.x, rtol=1e-9, atol=1e-9)
+        steps_cold += cold.iterations
+        steps_warm += warm.iterations
+        fewer += warm.iterations < cold.iterations
+        junk = solve(lib, moved, hint=rng.choice([-1, 0, 1, 2], size=m + n))
+        assert junk.status == SOLVED
+        np.testing.assert_allclose(junk.x, cold.x, rtol=1e-9, atol=1e-9)
+    assert fewer >= 3 and steps_warm < steps_cold  # the warm start does save steps
+
+
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -335,6 +335,7 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     for (int j = 0; j < NQ; ++j) { c->d.qdot[j] = 0.0; c->qdot_good[j] = 0.0; }
     c->have_pred = 0;
     for (size_t i = 0; i < sizeof c->warm / sizeof c->warm[0]; ++i) c->warm[i] = 0.0;
+    for (size_t i = 0; i < sizeof c->qhint_m / sizeof c->qhint_m[0]; ++i) c->qhint_m[i] = -1;
     c->d.steps = 0;
     c->d.status = ITASCC_CYCLE_OK;
     itascc_estimator* e = &c->est;

@@ -192,6 +192,8 @@ struct ITASCC_CONTROLLER_STRUCT {
         qlo[QP_MAXM + 1], qhi[QP_MAXM + 1], qxlo[BLK_MAXQ + 1], qxhi[BLK_MAXQ + 1];
     int qactive[QP_MAXM + BLK_MAXQ + 1];
     double qrank[QP_MAXM * BLK_MAXQ + 1];  /* the held rows, for their rank */
+    /* per block and level: the active set of the last solve (the next one's warm start) */
+    int qhint[NBLK * NLEV * (QP_MAXM + BLK_MAXQ) + 1], qhint_m[NBLK * NLEV + 1];
     itascc_estimator est;
     /* followed in the caller's memory by the QP solver's work space */
 };

@@ -579,6 +579,16 @@ int itascc_qp_solve(int n, int m, const double* H, const double* g,
                     double* x, int* active, double* lambda, int* iterations,
                     double* work, int* iwork)
 {
+    return itascc_qp_solve_warm(n, m, H, g, C, ldc, lo, hi, xlo, xhi, max_iter, NULL, x,
+                                active, lambda, iterations, work, iwork);
+}
+
+int itascc_qp_solve_warm(int n, int m, const double* H, const double* g,
+                         const double* C, int ldc, const double* lo, const double* hi,
+                         const double* xlo, const double* xhi, int max_iter, const int* hint,
+                         double* x, int* active, double* lambda, int* iterations,
+                         double* work, int* iwork)
+{
     qp_t P;
     const size_t nn = n > 0 ? (size_t)n * (size_t)n : 0;
     int i, j, k, total, infeasible = 0, refined_at = -1;
@@ -688,20 +698,25 @@ int itascc_qp_solve(int n, int m, const double* H, const double* g,
             return finish(&P, ITASCC_QP_MAX_ITER, active, lambda, iterations);
     }
 
-    /* inequalities: the most violated (distance to its side) until none is */
+    /* inequalities: the most violated (distance to its side) until none is; with a hint
+     * (the last solution's active set), the violated ones it names go first: any violated
+     * constraint is a valid next step of the dual method, and those are the likely active
+     * set, so fewer are added and dropped again */
     for (;;) {
-        int best = -1, side = 0, res;
+        int best = -1, side = 0, res, pass;
         double bestv = 0.0, xn;
         compute_cx(&P);
         xn = sqrt(dot(n, x, x));
+        for (pass = hint ? 0 : 1; pass < 2 && best < 0; ++pass)
         for (i = 0; i < total; ++i) {
             double v, l, h, nr;
             if (P.st[i] != ST_INACTIVE) continue;
+            if (pass == 0 && hint[i] != 1 && hint[i] != -1) continue;
             v = i < m ? P.cx[i] : x[i - m];
             l = side_lo(&P, i);
             h = side_hi(&P, i);
             nr = row_norm(&P, i);
-            if (l > -INFINITY) {
+            if (l > -INFINITY && (pass == 1 || hint[i] == -1)) {
                 const double s = v - l;
                 if (s < -FEAS_TOL * (nr * xn + fabs(l)) && -s / nr > bestv) {
                     bestv = -s / nr;
@@ -709,7 +724,7 @@ int itascc_qp_solve(int n, int m, const double* H, const double* g,
                     side = 1;
                 }
             }
-            if (h < INFINITY) {
+            if (h < INFINITY && (pass == 1 || hint[i] == 1)) {
                 const double s = h - v;
                 if (s < -FEAS_TOL * (nr * xn + fabs(h)) && -s / nr > bestv) {
                     bestv = -s / nr;

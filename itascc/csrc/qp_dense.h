@@ -41,6 +41,15 @@ int itascc_qp_solve(int n, int m, const double* H, const double* g,
                     const double* xlo, const double* xhi, int max_iter,
                     double* x, int* active, double* lambda, int* iterations,
                     double* work, int* iwork);
+/* The same, warm-started by hint (m + n, may be NULL): the active states of the last
+ * solution of a similar problem (as written to active); the violated constraints it names
+ * are added first. The solution is the same (the method's optimum does not depend on the
+ * order in which violated constraints are taken); the number of steps is usually smaller. */
+int itascc_qp_solve_warm(int n, int m, const double* H, const double* g,
+                         const double* C, int ldc, const double* lo, const double* hi,
+                         const double* xlo, const double* xhi, int max_iter, const int* hint,
+                         double* x, int* active, double* lambda, int* iterations,
+                         double* work, int* iwork);
 #ifdef __cplusplus
 }
 #endif

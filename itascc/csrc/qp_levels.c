@@ -12,8 +12,8 @@
 #include "itascc_rt.h"
 
 /* Level l of block k (joints qj[0..nq), rows yi[0..ny)) over its joint rates x. */
-static int qp_level(itascc_controller* c, const int* qj, int nq, const int* yi, int ny, int l,
-                    const double* xprev, double* x, int* iterations) {
+static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const int* yi, int ny,
+                    int l, const double* xprev, double* x, int* iterations) {
     const int n = nq;
     const double* A = c->d.A;
     double* H = c->qH;
@@ -108,9 +108,20 @@ static int qp_level(itascc_controller* c, const int* qj, int nq, const int* yi, 
         c->qxlo[t] = lo;
         c->qxhi[t] = hi;
     }
-    int st = itascc_qp_solve(n, nd, H, g, c->qC, QP_MAXM, c->qlo, c->qhi, c->qxlo, c->qxhi,
-                             itascc_task.qp_max_iter, x, c->qactive, NULL, iterations,
-                             itascc_qp_work(c), itascc_qp_iwork(c));
+    /* warm start: the active set this block's level ended with last cycle, if its rows are
+     * the same (qhint_m: their count then; -1 none) */
+    int* hint = c->qhint + (size_t)(blk * NLEV + l) * (QP_MAXM + BLK_MAXQ);
+    int* hint_m = &c->qhint_m[blk * NLEV + l];
+    int st = itascc_qp_solve_warm(n, nd, H, g, c->qC, QP_MAXM, c->qlo, c->qhi, c->qxlo,
+                                  c->qxhi, itascc_task.qp_max_iter, *hint_m == nd ? hint : NULL,
+                                  x, c->qactive, NULL, iterations, itascc_qp_work(c),
+                                  itascc_qp_iwork(c));
+    if (st == ITASCC_QP_SOLVED) {
+        memcpy(hint, c->qactive, sizeof(int) * (size_t)(nd + n));
+        *hint_m = nd;
+    } else {
+        *hint_m = -1;
+    }
     return st;
 }
 
@@ -157,7 +168,7 @@ int itascc_solve_qp(itascc_controller* c) {
         for (int j = 0; j < nq; ++j) c->bxprev[j] = 0.0;
         for (int l = 0; l < NLEV; ++l) {
             int iter = 0;
-            int st = qp_level(c, qj, nq, yi, ny, l, c->bxprev, c->bx, &iter);
+            int st = qp_level(c, k, qj, nq, yi, ny, l, c->bxprev, c->bx, &iter);
             c->d.qp_iterations[l] += iter;
             if (st != ITASCC_QP_SOLVED) {
                 if (c->d.qp_status[l] == ITASCC_QP_UNSOLVED) c->d.qp_status[l] = st < 0 ? 0 : st;
