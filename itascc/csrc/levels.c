@@ -33,8 +33,8 @@ static double house(double* x, int len, double* beta) {
     if (s == 0.0) { *beta = 0.0; return x0; }
     double mu = sqrt(x0 * x0 + s);
     double alpha = x0 <= 0.0 ? mu : -mu;
-    double v0 = x0 - alpha, iv0 = 1.0 / v0;
-    for (int i = 1; i < len; ++i) x[i] *= iv0;
+    double v0 = x0 - alpha;
+    for (int i = 1; i < len; ++i) x[i] /= v0;
     *beta = 2.0 * v0 * v0 / (v0 * v0 + s);
     return alpha;
 }
