@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from itascc.lower import LoweredTask
+from itascc.structure import blocks
 
 
 def report(lowered: LoweredTask) -> dict[str, Any]:
@@ -31,6 +32,8 @@ def report(lowered: LoweredTask) -> dict[str, Any]:
                            "closure_residual": float(f"{c.residual:.3g}")}
                   for c in lowered.checks},
         "rank_ok": all(c.ok for c in lowered.checks),
+        "blocks": [{"joints": [m.q_names[j] for j in b.joints], "rows": len(b.rows)}
+                   for b in blocks(lowered.a_pattern, m.dims["n_y"], m.dims["n_q"]).blocks],
         "n_instructions": lowered.n_instructions(),
     }
 
@@ -53,4 +56,9 @@ def format_report(r: dict[str, Any]) -> str:
                      f"{', '.join(lp['features'])}; uncertainty "
                      f"{', '.join(lp['uncertainty']) or '-'}: {status}")
     lines.append(f"  rank check at the nominal configuration: {'ok' if r['rank_ok'] else 'FAILED'}")
+    bl = r["blocks"]
+    moved = sum(len(b["joints"]) for b in bl)
+    lines.append(f"  structure: {len(bl)} independent block{'s' if len(bl) != 1 else ''} ("
+                 + ", ".join(f"{len(b['joints'])} joints x {b['rows']} rows" for b in bl)
+                 + (f"); {r['dof'] - moved} joints moved by no row" if moved < r["dof"] else ")"))
     return "\n".join(lines)

@@ -208,6 +208,9 @@ def test_check_json_budget(tmp_path):
             rep["measurements"], rep["secondary"]) == (12, 10, 1, 8, 6, 12)
     assert set(rep["loops"]) == {"a", "b", "c", "d"} and rep["rank_ok"]
     assert rep["loops"]["b"]["uncertainty"] == ["x_p", "y_p"]
+    # the contour loop couples both robots: one block of all 12 joints and 22 rows
+    assert len(rep["blocks"]) == 1 and len(rep["blocks"][0]["joints"]) == 12
+    assert rep["blocks"][0]["rows"] == 22
 
 
 def test_version():
