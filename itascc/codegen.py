@@ -238,6 +238,9 @@ def emit(lowered: LoweredTask) -> Emitted:
     task = _c_ident(lowered.name)
     m = lowered.model
     shash = spec_hash(m.spec)
+    kin = lowered.c_functions["kin"]
+    if kin.nnz_out(0) != m.L.numel() or kin.nnz_in(0) != m.q.numel():  # NKL dense link poses
+        raise CodegenError("kin must give every link pose entry (12 per link) densely")
     largest = max(f.n_instructions() for f in lowered.c_functions.values())
     opt = "-O2" if largest <= O2_MAX_INSTRUCTIONS else "-O1"
     with tempfile.TemporaryDirectory(prefix="itascc-cg-") as tmp:

@@ -126,8 +126,8 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
                            names_out, opts)
 
     c_fns = {
-        "kin": ca.Function(f"{task}_kin", [q], [model.link_fk, J_b_q], ["q"], ["L", "J_b"],
-                           opts),
+        "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],
+                           ["L", "J_b"], opts),
         "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
         "y": fn("y", [y], ["y"]),
         "yAB": fn("yAB", [y, A, B], ["y", "A", "B"]),

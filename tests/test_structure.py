@@ -243,6 +243,17 @@ def test_unmoved_joints_and_free_rows(tmp_path, solver):
     assert d["status_text"] == "ok"
     np.testing.assert_array_equal(qd[6:], 0.0)
     assert np.abs(qd[:6]).max() > 1e-4
+    # beyond its position limit, such a joint is driven back by the QP (the rate nearest 0
+    # within K_lim (q_lim - q)); pinv, which has no position limits, leaves it
+    q_out = q.copy()
+    q_out[6] = ctrl.q_upper[6] + 0.1
+    qd = ctrl.step(q_out, [0.001], 0.1)
+    kg = task.manifest["control"]["limit_gain"]
+    if solver == "qp":
+        assert qd[6] == pytest.approx(max(-ctrl.v_max[6], -kg * 0.1), rel=1e-12)
+    else:
+        assert qd[6] == 0.0
+    assert qd[7] == 0.0
     lv = next(c["level_index"] for c in task.manifest["constraints"] if c["output"] == "w")
     assert d["level_rows"][lv] == 1
     assert d["level_residual"][lv] == pytest.approx(np.sqrt(d["weight_used"][w_row])

@@ -11,8 +11,8 @@
  * the same filter sigma / (sigma^2 + lambda^2) on every singular value as the SVD gives.
  * sigma_min comes from inverse iteration on S'S through the two triangles (the condition of
  * S, not of S'S), with a one-sided Jacobi SVD of S as the fallback when it converges slowly.
- * Cost per level: O(m^2 r) for the QR, O(k n r) for the next null space, O(k^2) per inverse
- * iteration; nothing iterates over all n x n. */
+ * Cost per level: O(m^2 r) for the QR, O(k n r) for the next null space, O(k^3) for the lower
+ * bound on sigma_min and O(k^2) per inverse iteration (k the rank: at most the level's rows). */
 #include "itascc_rt.h"
 
 #define RANK_RTOL 1e-10   /* |R_kk| below this times max(|R_00|, 1): numerically zero */

@@ -11,6 +11,17 @@
  */
 #include "itascc_rt.h"
 
+/* Joint j's rate bounds: its velocity limit and its position limits as K_lim (q_lim - q). */
+static void joint_bounds(const itascc_controller* c, int j, double* lo_out, double* hi_out) {
+    double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
+    double hi = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
+    if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
+    if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
+    if (lo > hi) lo = hi = 0.5 * (lo + hi);
+    *lo_out = lo;
+    *hi_out = hi;
+}
+
 /* Level l of block k (joints qj[0..nq), rows yi[0..ny)) over its joint rates x. */
 static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const int* yi, int ny,
                     int l, const double* xprev, double* x, int* iterations) {
@@ -98,16 +109,7 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
             }
         }
     }
-    for (int t = 0; t < n; ++t) {
-        int j = qj[t];
-        double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
-        double hi = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
-        if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
-        if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
-        if (lo > hi) lo = hi = 0.5 * (lo + hi);
-        c->qxlo[t] = lo;
-        c->qxhi[t] = hi;
-    }
+    for (int t = 0; t < n; ++t) joint_bounds(c, qj[t], &c->qxlo[t], &c->qxhi[t]);
     /* warm start: the active set this block's level ended with last cycle, if its rows are
      * the same (qhint_m: their count then; -1 none) */
     int* hint = c->qhint + (size_t)(blk * NLEV + l) * (QP_MAXM + BLK_MAXQ);
@@ -180,6 +182,17 @@ int itascc_solve_qp(itascc_controller* c) {
             memcpy(c->bxprev, c->bx, sizeof(double) * nq);
         }
         for (int j = 0; j < nq; ++j) c->d.qdot[qj[j]] = c->bxprev[j];
+    }
+    /* joints that no row moves: the rate nearest 0 within their velocity and position
+     * limits (a joint beyond a limit is driven back, as the whole-problem QP did) */
+    int in_block[NQ + 1];
+    for (int j = 0; j < NQ; ++j) in_block[j] = 0;
+    for (int t = 0; t < T->blk_q0[NBLK]; ++t) in_block[T->blk_q[t]] = 1;
+    for (int j = 0; j < NQ; ++j) {
+        if (in_block[j]) continue;
+        double lo, hi;
+        joint_bounds(c, j, &lo, &hi);
+        c->d.qdot[j] = lo > 0.0 ? lo : hi < 0.0 ? hi : 0.0;
     }
     for (int l = 0; l < NLEV; ++l) {
         if (nsolved[l] == NBLK) c->d.qp_status[l] = ITASCC_QP_SOLVED;
