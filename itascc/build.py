@@ -192,7 +192,10 @@ def _store_object(cmd: list[str], src: Path, obj: Path) -> None:
 
 
 def _object_key(cmd: list[str], src: Path) -> str:
-    h = hashlib.sha256(src.read_bytes() + (CSRC / "qp_dense.h").read_bytes())
+    h = hashlib.sha256(src.read_bytes())
+    for header in _runtime_files():  # whatever header it includes
+        if header.suffix == ".h":
+            h.update(header.name.encode() + b"\0" + header.read_bytes())
     for part in (*cmd[1:], _compiler_id(cmd[0])):  # the flags, not the paths (-I, -o, files)
         if not part.startswith(("-o", "-I", "/")) or part.startswith("-O"):
             h.update(part.encode() + b"\0")

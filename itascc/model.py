@@ -21,7 +21,7 @@ dr/dq = dr/deps (at eps = 0) times the body Jacobians.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -245,12 +245,7 @@ def build_model(spec: TaskSpec) -> TaskModel:
         residuals.append(r)
         fidx = tuple(f_names.index(n) for n, _ in lp.features)
         dep_u = tuple(i for i in range(len(u_names)) if ca.depends_on(r, chi_u[i]))
-        r_q = r
-        for L_l, eps_l, T_q in tree.links.values():
-            r_q = ca.substitute(r_q, ca.vertcat(L_l, eps_l),
-                                ca.vertcat(ca.vec(T_q[:3, :4]), ca.SX.zeros(6)))
-        dep_q = tuple(i for i in range(len(q_names)) if ca.depends_on(r_q, q[i]))
-        loops.append(LoopInfo(lp.name, fidx, dep_u, dep_q, lp.loc))
+        loops.append(LoopInfo(lp.name, fidx, dep_u, (), lp.loc))  # joints: below, over q
 
     y = ca.vertcat(*[ex.evaluate(o.expr.ast, env) for o in spec.outputs])
     z = ca.vertcat(*[ex.evaluate(m.expr.ast, env) for m in spec.measurements]) \
@@ -263,6 +258,10 @@ def build_model(spec: TaskSpec) -> TaskModel:
     link_fk = ca.vertcat(*[ca.vec(T[:3, :4]) for T in link_q]) if nodes else ca.SX(0, 1)
     residual = ca.substitute(residual_L, ca.vertcat(L, eps),
                              ca.vertcat(link_fk, ca.SX.zeros(eps.numel())))
+    for li, info in enumerate(loops):  # the joints each loop's closure depends on (6 rows each)
+        r_q = residual[6 * li:6 * li + 6]
+        dep_q = tuple(i for i in range(len(q_names)) if ca.depends_on(r_q, q[i]))
+        loops[li] = replace(info, joints=dep_q)
 
     qn = []
     for r in spec.robots:

@@ -170,9 +170,9 @@ static void pinv_blocks(itascc_controller* c) {
     itascc_level_work ws;
     itascc_level_work_carve(&ws, c->lw, BLK_MAXY, BLK_MAXQ);
     for (int k = 0; k < NBLK; ++k) {
-        const int* qj = T->blk_q + T->blk_q0[k];
-        const int* yi = T->blk_y + T->blk_y0[k];
-        int nq = T->blk_q0[k + 1] - T->blk_q0[k], ny = T->blk_y0[k + 1] - T->blk_y0[k];
+        const itascc_block bk = itascc_block_of(k);
+        const int *qj = bk.q, *yi = bk.y;
+        const int nq = bk.nq, ny = bk.ny;
         for (int i = 0; i < ny; ++i) {
             int r = yi[i];
             c->bb[i] = c->d.b[r];

@@ -65,6 +65,19 @@ typedef struct {
 
 extern const itascc_task_desc itascc_task;
 
+/* Block k of the task: its joints and rows (indices into q and y). */
+typedef struct {
+    const int *q, *y;
+    int nq, ny;
+} itascc_block;
+
+static inline itascc_block itascc_block_of(int k) {
+    const itascc_task_desc* T = &itascc_task;
+    itascc_block b = {T->blk_q + T->blk_q0[k], T->blk_y + T->blk_y0[k],
+                      T->blk_q0[k + 1] - T->blk_q0[k], T->blk_y0[k + 1] - T->blk_y0[k]};
+    return b;
+}
+
 /* ------------------------------------------------------------------ the model */
 
 typedef int (*itascc_casadi_fn)(const casadi_real** arg, casadi_real** res, casadi_int* iw,
@@ -115,7 +128,7 @@ typedef struct {
 #define ITASCC_LEVEL_WORK(m, n) \
     (4 * (n) * (n) + 2 * ((m) > (n) ? (m) : (n)) * (n) + 5 * ((m) > (n) ? (m) : (n)) + 11 * (n) + 8)
 size_t itascc_level_work_doubles(int m, int n);
-int itascc_rank(double* M, int rows, int cols);  /* M destroyed */
+int itascc_rank(double* M, int rows, int cols, double* work);  /* M destroyed; work: 2 cols */
 void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n);
 void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,
                          const int* lev, const double* w, int nlev, const double* wq,

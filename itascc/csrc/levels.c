@@ -215,35 +215,73 @@ static void z_expand(const double* Z, int n, int r, int identity, const double* 
     }
 }
 
-/* The numerical rank of M (rows x cols, column-major, leading dimension rows; destroyed) by
- * Householder QR with column pivoting, at the levels' tolerance. */
-int itascc_rank(double* M, int rows, int cols) {
-    int kmax = rows < cols ? rows : cols, k;
+/* Householder QR with column pivoting of M (rows x cols, column-major, leading dimension
+ * rows), in place, up to kmax columns: the reflectors below the diagonal (v[0] = 1 implicit),
+ * R on and above it. The pivot is the column of largest trailing norm, downdated after each
+ * step and recomputed where it cancels; a pivot below RANK_RTOL times max(its first, 1)
+ * stops it. tau (the reflectors' beta) and perm (the columns' order) may be NULL; cn: 2 cols
+ * doubles of work. Returns the rank. */
+static int pivoted_qr(double* M, int rows, int cols, int kmax, double* tau, int* perm,
+                      double* cn) {
+    double* cn0 = cn + cols;  /* the norms^2 when last computed exactly */
+    for (int j = 0; j < cols; ++j) {
+        if (perm) perm[j] = j;
+        const double* cj = M + (size_t)j * rows;
+        double s2 = 0.0;
+        for (int i = 0; i < rows; ++i) s2 += cj[i] * cj[i];
+        cn[j] = cn0[j] = s2;
+    }
+    int k;
     double tol = 0.0;
     for (k = 0; k < kmax; ++k) {
         int p = k;
         double best = -1.0;
         for (int j = k; j < cols; ++j) {
-            const double* cj = M + (size_t)j * rows;
-            double s2 = 0.0;
-            for (int i = k; i < rows; ++i) s2 += cj[i] * cj[i];
-            if (s2 > best) { best = s2; p = j; }
+            if (k > 0) {  /* downdate by the row just eliminated; recompute on cancellation */
+                double g = M[(k - 1) + (size_t)j * rows];
+                cn[j] -= g * g;
+                if (!(cn[j] > 1e-6 * cn0[j])) {
+                    const double* cj = M + (size_t)j * rows;
+                    double s2 = 0.0;
+                    for (int i = k; i < rows; ++i) s2 += cj[i] * cj[i];
+                    cn[j] = cn0[j] = s2;
+                }
+            }
+            if (cn[j] > best) { best = cn[j]; p = j; }
         }
         if (k == 0) tol = RANK_RTOL * fmax(sqrt(best), 1.0);
         if (!(sqrt(best) > tol)) break;
-        if (p != k)
-            for (int i = 0; i < rows; ++i) {
-                double t = M[i + (size_t)k * rows];
-                M[i + (size_t)k * rows] = M[i + (size_t)p * rows];
-                M[i + (size_t)p * rows] = t;
-            }
+        if (p != k) {
+            double* a = M + (size_t)k * rows;
+            double* c2 = M + (size_t)p * rows;
+            for (int i = 0; i < rows; ++i) { double t = a[i]; a[i] = c2[i]; c2[i] = t; }
+            if (perm) { int t = perm[k]; perm[k] = perm[p]; perm[p] = t; }
+            double cs = cn[k]; cn[k] = cn[p]; cn[p] = cs;
+            cs = cn0[k]; cn0[k] = cn0[p]; cn0[p] = cs;
+        }
         double* ck = M + (size_t)k * rows + k;
         double beta;
         double alpha = house(ck, rows - k, &beta);
         for (int j = k + 1; j < cols; ++j) apply_house(ck, beta, rows - k, M + (size_t)j * rows + k, 1);
         ck[0] = alpha;
+        if (tau) tau[k] = beta;
     }
     return k;
+}
+
+/* t (r) <- Q t with Q = H_0 ... H_{k-1}, the first k reflectors of pivoted_qr on the r-row
+ * matrix QR (the last one applied first); with transpose, t <- Q' t. */
+static void apply_q(const double* QR, int r, const double* tau, int k, double* t, int transpose) {
+    if (transpose)
+        for (int j = 0; j < k; ++j) apply_house(QR + (size_t)j * r + j, tau[j], r - j, t + j, 1);
+    else
+        for (int j = k - 1; j >= 0; --j) apply_house(QR + (size_t)j * r + j, tau[j], r - j, t + j, 1);
+}
+
+/* The numerical rank of M (rows x cols, column-major, leading dimension rows; destroyed), at
+ * the levels' tolerance; work: 2 cols doubles. */
+int itascc_rank(double* M, int rows, int cols, double* work) {
+    return pivoted_qr(M, rows, cols, rows < cols ? rows : cols, NULL, NULL, work);
 }
 
 size_t itascc_level_work_doubles(int m, int n) {
@@ -309,51 +347,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         if (m == 0 || r == 0) continue;
         /* Householder QR of G' with column (row-of-G) pivoting */
         int* perm = ws->perm;
-        double* cn = ws->v;  /* column norms^2 of the trailing part */
-        double* cn0 = cn + m;  /* the norms^2 when last computed exactly */
-        for (int j = 0; j < m; ++j) {
-            perm[j] = j;
-            const double* cj = GT + (size_t)j * r;
-            double s2 = 0.0;
-            for (int i = 0; i < r; ++i) s2 += cj[i] * cj[i];
-            cn[j] = cn0[j] = s2;
-        }
-        int kmax = m < r ? m : r, k = 0;
-        double tol = 0.0;
-        for (k = 0; k < kmax; ++k) {
-            int p = k;
-            double best = -1.0;
-            for (int j = k; j < m; ++j) {
-                if (k > 0) {  /* downdate by the row just eliminated; recompute on cancellation */
-                    double g = GT[(k - 1) + (size_t)j * r];
-                    cn[j] -= g * g;
-                    if (!(cn[j] > 1e-6 * cn0[j])) {
-                        const double* cj = GT + (size_t)j * r;
-                        double s2 = 0.0;
-                        for (int i = k; i < r; ++i) s2 += cj[i] * cj[i];
-                        cn[j] = cn0[j] = s2;
-                    }
-                }
-                if (cn[j] > best) { best = cn[j]; p = j; }
-            }
-            if (k == 0) tol = RANK_RTOL * fmax(sqrt(best), 1.0);
-            if (!(sqrt(best) > tol)) break;
-            if (p != k) {
-                double* a = GT + (size_t)k * r;
-                double* c2 = GT + (size_t)p * r;
-                for (int i = 0; i < r; ++i) { double t = a[i]; a[i] = c2[i]; c2[i] = t; }
-                int t = perm[k]; perm[k] = perm[p]; perm[p] = t;
-                double cs = cn[k]; cn[k] = cn[p]; cn[p] = cs;
-                cs = cn0[k]; cn0[k] = cn0[p]; cn0[p] = cs;
-            }
-            double* ck = GT + (size_t)k * r + k;
-            double beta;
-            double alpha = house(ck, r - k, &beta);
-            for (int j = k + 1; j < m; ++j) apply_house(ck, beta, r - k, GT + (size_t)j * r + k, 1);
-            ck[0] = alpha;
-            ws->tau[k] = beta;
-        }
-        const int rank = k;
+        const int rank = pivoted_qr(GT, r, m, m < r ? m : r, ws->tau, perm, ws->v);
         d->rank = rank;
         if (rank == 0) continue;
         /* bp = P' bt; S w = c on the row space */
@@ -396,7 +390,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             have = nw > 0.5;
             if (have) {
                 z_project(Z, n, r, z_identity, wl, t, ws->nz);
-                for (int j = 0; j < rank; ++j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, t + j, 1);
+                apply_q(GT, r, ws->tau, rank, t, 1);
                 copy(x1, t, rank);
             }
         }
@@ -407,7 +401,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         if (wl != NULL) {  /* warm <- Z Q [x1; 0] */
             double* t = ws->t;
             for (int i = 0; i < r; ++i) t[i] = i < rank ? x1[i] : 0.0;
-            for (int j = rank - 1; j >= 0; --j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, t + j, 1);
+            apply_q(GT, r, ws->tau, rank, t, 0);
             z_expand(Z, n, r, z_identity, t, wl, 0);
         }
         double lam2 = 0.0;
@@ -449,7 +443,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         int need_null = rank < r && l < last;
         double* v = ws->v;
         for (int i = 0; i < r; ++i) v[i] = i < rank ? wv[i] : 0.0;
-        for (int j = rank - 1; j >= 0; --j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, v + j, 1);
+        apply_q(GT, r, ws->tau, rank, v, 0);
         z_expand(Z, n, r, z_identity, v, xs, 1);
         if (need_null) {  /* Z <- Z Q[:, rank:r], the columns Q e_i by the reflectors */
             double* Zn = ws->Zn;
@@ -457,7 +451,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             for (int cidx = 0; cidx < r - rank; ++cidx) {
                 for (int i = 0; i < r; ++i) t[i] = 0.0;
                 t[rank + cidx] = 1.0;
-                for (int j = rank - 1; j >= 0; --j) apply_house(GT + (size_t)j * r + j, ws->tau[j], r - j, t + j, 1);
+                apply_q(GT, r, ws->tau, rank, t, 0);
                 z_expand(Z, n, r, z_identity, t, Zn + (size_t)cidx * n, 0);
             }
             memcpy(Z, Zn, sizeof(double) * n * (size_t)(r - rank));

@@ -102,7 +102,7 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
             /* compact to leading dimension held */
             for (int j = 1; j < n; ++j)
                 memmove(c->qrank + (size_t)j * held, c->qrank + (size_t)j * nd, sizeof(double) * held);
-            if (itascc_rank(c->qrank, held, n) == n) {
+            if (itascc_rank(c->qrank, held, n, itascc_qp_work(c)) == n) {  /* work: free here */
                 memcpy(x, xprev, sizeof(double) * n);
                 *iterations = 0;
                 return ITASCC_QP_SOLVED;
@@ -164,9 +164,9 @@ int itascc_solve_qp(itascc_controller* c) {
     c->d.qp_failed_level = -1;
     for (int j = 0; j < NQ; ++j) c->d.qdot[j] = 0.0;  /* joints that no row moves */
     for (int k = 0; k < NBLK; ++k) {
-        const int* qj = T->blk_q + T->blk_q0[k];
-        const int* yi = T->blk_y + T->blk_y0[k];
-        int nq = T->blk_q0[k + 1] - T->blk_q0[k], ny = T->blk_y0[k + 1] - T->blk_y0[k];
+        const itascc_block bk = itascc_block_of(k);
+        const int *qj = bk.q, *yi = bk.y;
+        const int nq = bk.nq, ny = bk.ny;
         for (int j = 0; j < nq; ++j) c->bxprev[j] = 0.0;
         for (int l = 0; l < NLEV; ++l) {
             int iter = 0;
@@ -200,9 +200,9 @@ int itascc_solve_qp(itascc_controller* c) {
         c->diag[l].rows = 0;
     }
     for (int k = 0; k < NBLK; ++k) {
-        const int* qj = T->blk_q + T->blk_q0[k];
-        const int* yi = T->blk_y + T->blk_y0[k];
-        int nq = T->blk_q0[k + 1] - T->blk_q0[k], ny = T->blk_y0[k + 1] - T->blk_y0[k];
+        const itascc_block bk = itascc_block_of(k);
+        const int *qj = bk.q, *yi = bk.y;
+        const int nq = bk.nq, ny = bk.ny;
         for (int t = 0; t < ny; ++t) {
             double ax = 0.0;
             for (int j = 0; j < nq; ++j) ax += c->d.A[yi[t] + (size_t)qj[j] * NY] * c->d.qdot[qj[j]];

@@ -128,10 +128,7 @@ class CameraModel:
         (the noise is drawn for the band's pixels only); outside it the image is the ideal
         rendering. The tracker reads only its band (VisionContourEstimator.roi)."""
         if roi is None:
-            img = self.defocus(rgb, depth)
-            if rng is None:
-                return np.clip(np.rint(img), 0, 255).astype(np.uint8)
-            return self.noise(img, rng)
+            return self._digitise(self.defocus(rgb, depth), rng)
         h, w = depth.shape
         u0, v0, u1, v1 = (int(x) for x in roi)
         u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
@@ -142,9 +139,14 @@ class CameraModel:
         a0, b0, a1, b1 = max(u0 - r, 0), max(v0 - r, 0), min(u1 + r, w), min(v1 + r, h)
         img = self.defocus(rgb[b0:b1, a0:a1], depth[b0:b1, a0:a1])
         img = img[v0 - b0:v1 - b0, u0 - a0:u1 - a0]
-        out[v0:v1, u0:u1] = (np.clip(np.rint(img), 0, 255).astype(np.uint8) if rng is None
-                             else self.noise(img, rng))
+        out[v0:v1, u0:u1] = self._digitise(img, rng)
         return out
+
+    def _digitise(self, img: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """The sensor's 8-bit output of a float image: with noise, or only rounded."""
+        if rng is None:
+            return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        return self.noise(img, rng)
 
 
 class CameraRenderer:
