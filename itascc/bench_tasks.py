@@ -35,13 +35,16 @@ def bases(n: int) -> list[tuple[float, float]]:
     return [(SPACING * (i % cols), SPACING * (i // cols)) for i in range(n)]
 
 
-def _tool_pose(q: np.ndarray) -> np.ndarray:
+def _ur5_tool_and_limits(q: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """The UR5's tool pose at q and its joints' velocity limits (one parse of the URDF)."""
     import pinocchio as pin
 
     model = pin.buildModelFromUrdf(str(UR5))
     data = model.createData()
     pin.framesForwardKinematics(model, data, q)
-    return data.oMf[model.getFrameId("tool0")].homogeneous.copy()
+    limits = [float(model.velocityLimit[model.joints[model.getJointId(j)].idx_v])
+              for j in JOINTS]
+    return data.oMf[model.getFrameId("tool0")].homogeneous.copy(), limits
 
 
 def _rpy(R: np.ndarray) -> tuple[float, float, float]:
@@ -76,7 +79,7 @@ def write_n_arm(n: int, folder: Path) -> Path:
     (folder / "robots").mkdir(exist_ok=True)
     shutil.copyfile(UR5, folder / "robots" / "ur5.urdf")
     q0 = np.array(Q_NOMINAL)
-    T_tool = _tool_pose(q0)
+    T_tool, v_limits = _ur5_tool_and_limits(q0)
     lines = [f"# {n} UR5 arms, a 6-D pose loop each and a posture level (itascc.bench_tasks)",
              f"task: n_arm_{n}", f"description: {n} UR5 arms, 6-D pose each, posture level.",
              "", "robots:"]
@@ -115,16 +118,9 @@ def write_n_arm(n: int, folder: Path) -> Path:
     spec = folder / f"n_arm_{n}.yaml"
     spec.write_text(text)
     peers["urdf"] = str(write_combined_urdf(n, folder))
-    peers["velocity_limits"] = _velocity_limits()
+    peers["velocity_limits"] = v_limits
     (folder / f"n_arm_{n}.json").write_text(json.dumps(peers, indent=1))
     return spec
-
-
-def _velocity_limits() -> list[float]:
-    import pinocchio as pin
-
-    m = pin.buildModelFromUrdf(str(UR5))
-    return [float(m.velocityLimit[m.joints[m.getJointId(j)].idx_v]) for j in JOINTS]
 
 
 def write_combined_urdf(n: int, folder: Path) -> Path:
