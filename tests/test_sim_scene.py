@@ -12,8 +12,8 @@ from conftest import SPECS
 
 import itascc
 from itascc import se3
-from itascc.sim.contour import default_contour
-from itascc.sim.scene import SceneConfig, build_scene, reset
+from itascc.sim.paper.contour import default_contour
+from itascc.sim.paper.scene import SceneConfig, build_scene, reset
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +70,7 @@ def test_nominal_contact_matches_the_task_model(spec, scene):
     for _ in range(1000):
         d.ctrl[scene.actuators] = 0.0
         mujoco.mj_step(m, d)
-    from itascc.sim.sensors import probe_force
+    from itascc.sim.paper.sensors import probe_force
 
     f = probe_force(scene, d)
     # 30 N less what the arms' servo stiffness gives way under the load (about 1 mm)
@@ -108,7 +108,7 @@ def test_contour_is_about_1_2_m_with_varying_curvature():
 
 
 def test_laser_scanner_sees_walls_and_persons(spec, scene):
-    from itascc.sim.scene import scan
+    from itascc.sim.paper.scene import scan
 
     m, d = scene.model, mujoco.MjData(scene.model)
     reset(scene, d, np.r_[spec.robots[0].q_nominal, spec.robots[1].q_nominal])

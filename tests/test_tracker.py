@@ -299,7 +299,7 @@ def test_closest_person_and_switches():
 
 # ------------------------------------------------------------------ MuJoCo
 def test_mujoco_walker_is_tracked():
-    from itascc.tracker import evaluate as ev
+    from itascc.sim.paper import eval_tracker as ev
 
     path = ev.Path(((0, -2.0, -1.5), (2, -3.0, 0.0), (4, -2.5, 1.5)))
     cell = ev.Cell(1, seed=0)

@@ -14,7 +14,8 @@ from conftest import SPECS
 
 import itascc
 from itascc.errors import InputError
-from itascc.sim.scene import build_scene
+from itascc.sim.paper.eval_vision import Replay
+from itascc.sim.paper.scene import build_scene
 from itascc.vision import (
     CameraModel,
     CameraRenderer,
@@ -23,7 +24,6 @@ from itascc.vision import (
     camera_geometry,
     seed_pixel,
 )
-from itascc.vision.evaluate import Replay
 from itascc.vision.segment import SegmentConfig, initialise
 from itascc.vision.track import isef, isef_edges, isef_kernel
 

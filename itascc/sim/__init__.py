@@ -1,1 +1,2 @@
-"""The MuJoCo plant of the paper's experiment: a cell built from the task's own robot files."""
+"""MuJoCo plants: ``itascc.sim.paper`` is the paper's contour-following cell, built from the
+task's own robot files."""

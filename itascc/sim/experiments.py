@@ -32,7 +32,7 @@ SCALE = {"tangential_speed_rms_error_mps": 1e3, "contour_rms_error_m": 1e3}
 
 def _run(name: str, out: str) -> dict[str, Any]:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from itascc.sim.run import simulate
+    from itascc.sim.paper import simulate
 
     summary = simulate(SPEC, name, Path(out) / name, frames=60)
     summary.pop("files", None)

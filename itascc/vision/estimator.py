@@ -14,7 +14,7 @@ The outputs:
   plane-image homography (spline points within +-fit_px (+-curv_px for the curvature), each
   back-projected onto the plane exactly, and a quadratic fitted to them), giving the metric
   tangent and the signed curvature d(angle)/ds along the direction of travel (the probe's x
-  axis), the convention of ``itascc.sim.contour``;
+  axis), the convention of ``itascc.sim.paper.contour``;
 - theta_a = heading(probe x) - heading(tangent) about the plane's normal, the tangent oriented
   within 90 degrees of the probe's x axis (the convention of ``y4_true`` in the simulation);
 - the tangent from a cubic over +-fit_px (a line-to-arc transition is followed without the lag

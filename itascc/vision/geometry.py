@@ -19,7 +19,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from itascc.sim.scene import Scene, _const_pose
+from itascc.sim.paper.scene import Scene, _const_pose
 
 
 def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -1,5 +1,6 @@
 """Evaluation of the people tracker on simulated scan sequences of increasing difficulty,
-scanned with the project's MuJoCo cell (``itascc.sim.scene``: 181 beams, 8 m, 1 cm noise, 25 Hz):
+scanned with the project's MuJoCo cell (``itascc.sim.paper.scene``: 181 beams, 8 m, 1 cm
+noise, 25 Hz):
 
 (a) one walker; (b) two persons crossing (one passes behind the other); (c) three persons, one
 occluding another; (d) people entering and leaving the field of view; and, in the full run,
@@ -17,7 +18,7 @@ and ``closest``). A person is in view when at least one beam would hit them were
 in the cell: one hidden by another person counts (the tracker must carry them), one behind a
 wall or outside the scanner's half plane does not.
 
-Run ``python -m itascc.tracker.evaluate [--quick]``.
+Run ``python -m itascc.sim.paper.eval_tracker [--quick]``.
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 import itascc
-from itascc.sim.scenario import load_scenario
-from itascc.sim.scene import SceneConfig, build_scene, scan, scan_angles
+from itascc.sim.paper.scenario import load_scenario
+from itascc.sim.paper.scene import SceneConfig, build_scene, scan, scan_angles
 from itascc.tracker import BackgroundModel, PeopleTracker, TrackerConfig
 
 SPEC = "task_specs/contour_following.yaml"

@@ -21,10 +21,18 @@ import numpy as np
 
 import itascc
 from itascc.errors import SpecError
-from itascc.sim.faults import FaultInjector
-from itascc.sim.scenario import Scenario, load_scenario
-from itascc.sim.scene import Scene, SceneConfig, build_scene, reset, scan, scan_angles, scan_origin
-from itascc.sim.sensors import SensorNoise, measure, role_index
+from itascc.sim.paper.faults import FaultInjector
+from itascc.sim.paper.scenario import Scenario, load_scenario
+from itascc.sim.paper.scene import (
+    Scene,
+    SceneConfig,
+    build_scene,
+    reset,
+    scan,
+    scan_angles,
+    scan_origin,
+)
+from itascc.sim.paper.sensors import SensorNoise, measure, role_index
 
 log = logging.getLogger(__name__)
 
@@ -609,7 +617,7 @@ def write_outputs(sim: Simulation, out: dict[str, Any], summary: dict[str, Any],
     files = [out_dir / "log.csv", out_dir / "summary.json"]
     header = ",".join(cols) + f"\n# person_source: {sim.scenario.person_source}"
     np.savetxt(files[0], table, delimiter=",", header=header, comments="", fmt="%.9g")
-    from itascc.sim.plots import plot_all
+    from itascc.sim.paper.plots import plot_all
 
     files += plot_all(sim, out, out_dir)
     sc = out["scans"]

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from itascc.errors import SpecError
-from itascc.sim.faults import Fault, parse_faults
-from itascc.sim.sensors import PERSON_SOURCES
+from itascc.sim.paper.faults import Fault, parse_faults
+from itascc.sim.paper.sensors import PERSON_SOURCES
 from itascc.spec.yamlsrc import YMap, load_yaml
 
 SOLVERS = ("pinv", "qp")

@@ -5,7 +5,7 @@ camera 2 renders the scene through the camera model, and the estimator's tangent
 curvature are compared with the truth (``true.y4``; ``Contour.sample``'s curvature at
 ``true.contact_s``).
 
-    python -m itascc.vision.evaluate [--quick] [--log /work/shared-runs/experiment1/log.csv]
+    python -m itascc.sim.paper.eval_vision [--quick] [--log /work/shared-runs/experiment1/log.csv]
 
 Reference: Smits et al., iTASC, Sec. VI-B.
 """
@@ -25,12 +25,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
 import itascc  # noqa: E402
-from itascc.sim.scene import Scene, build_scene  # noqa: E402
+from itascc.sim.paper.scene import Scene, build_scene  # noqa: E402
 from itascc.vision.camera import CameraModel, CameraRenderer  # noqa: E402
 from itascc.vision.estimator import VisionConfig, VisionContourEstimator  # noqa: E402
 from itascc.vision.geometry import camera_geometry, seed_pixel  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SPEC = ROOT / "task_specs" / "contour_following.yaml"
 DEFAULT_LOG = Path("/work/shared-runs/experiment1/log.csv")
 

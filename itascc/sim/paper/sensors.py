@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from itascc.sim.scene import Scene
+from itascc.sim.paper.scene import Scene
 
 PERSON_SOURCES = ("tracker", "ground_truth")
 # what each sensor reading is, by the task's measurement names

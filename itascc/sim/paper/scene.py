@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from itascc import se3
-from itascc.sim.contour import Contour, default_contour
+from itascc.sim.paper.contour import Contour, default_contour
 from itascc.spec.schema import TaskSpec
 
 
