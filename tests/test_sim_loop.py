@@ -11,7 +11,7 @@ import pytest
 from conftest import SPECS
 
 import itascc
-from itascc.sim.paper.loop import Simulation, simulate, summarize
+from itascc.sim.paper import Simulation, simulate, summarize
 from itascc.sim.paper.scenario import load_scenario
 from itascc.sim.paper.scene import build_scene, reset
 from itascc.sim.paper.sensors import SensorNoise, measure, probe_force, role_index
@@ -83,7 +83,7 @@ def test_sensor_models_against_raw_readings(tasks):
     assert laser == pytest.approx(sc.read(d, "laser")[0]) and 0.05 < laser < 0.15
     np.testing.assert_allclose([z[zi["px"]], z[zi["py"]]], [-3.6, 0.1])
     # contact force from the F/T model = MuJoCo's own contact force (normal, and friction)
-    from itascc.sim.paper.loop import contact_force
+    from itascc.sim.paper.truth import contact_force
 
     assert np.hypot(f[0], f[1]) == pytest.approx(contact_force(sc, d), rel=0.06)
 

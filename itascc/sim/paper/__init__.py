@@ -1,6 +1,37 @@
 """The MuJoCo plant of the paper's experiment (Smits et al., iTASC, Sec. VII): the
-contour-following cell built from the task's own robot files."""
+contour-following cell built from the task's own robot files (``scene``), the scenario file
+(``scenario``), sensors and faults, the people tracker's and camera 2's adapters
+(``sources``), the closed loop (``loop``), the ground truth (``truth``), the figures of a run
+(``metrics``) and its files (``files``). ``simulate`` runs one scenario of the scenario file's
+``cell: contour_plate``.
+"""
 
-from itascc.sim.paper.loop import Simulation, simulate, summarize
+from __future__ import annotations
 
-__all__ = ["Simulation", "simulate", "summarize"]
+import json
+from pathlib import Path
+from typing import Any
+
+import itascc
+from itascc.sim.paper.files import write_outputs
+from itascc.sim.paper.loop import Simulation
+from itascc.sim.paper.metrics import summarize
+from itascc.sim.paper.scenario import load_scenario
+
+__all__ = ["Simulation", "simulate", "summarize", "write_outputs"]
+
+
+def simulate(spec_path: str | Path, scenario: str, out_dir: str | Path,
+             generated: str | Path | None = None, progress: bool = False,
+             frames: int = 120) -> dict[str, Any]:
+    spec_path = Path(spec_path)
+    spec = itascc.parse_spec(spec_path)
+    gen = Path(generated) if generated else Path("generated") / spec.name
+    if not (gen / "manifest.json").exists():
+        itascc.compile(spec_path, gen.parent)
+    sim = Simulation(spec_path, load_scenario(spec_path, scenario), gen)
+    out = sim.run(progress=progress, frames=frames)
+    summary = summarize(sim, out)
+    summary["files"] = [str(p) for p in write_outputs(sim, out, summary, Path(out_dir))]
+    (Path(out_dir) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
