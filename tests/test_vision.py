@@ -15,7 +15,7 @@ from conftest import SPECS
 import itascc
 from itascc.errors import InputError
 from itascc.sim.paper.eval_vision import Replay
-from itascc.sim.paper.scene import build_scene
+from itascc.sim.paper.scene import build_scene, camera_rig
 from itascc.vision import (
     CameraModel,
     CameraRenderer,
@@ -70,7 +70,7 @@ def true_theta(scene, rep: Replay, d) -> float:
 def frame(cell, q):
     scene, cam, rend, rep, _ = cell
     d = rep.set(q)
-    return d, rend.capture(d), *camera_geometry(scene, d)
+    return d, rend.capture(d), *camera_geometry(scene.model, d, camera_rig(scene))
 
 
 def test_segmentation_and_spline_fit_the_true_edge(cell):
@@ -234,7 +234,7 @@ def test_the_camera_band_is_all_the_tracker_reads(cell):
     q = q0.copy()
     q[5] += 0.01
     d = rep.set(q)
-    T, p, R = camera_geometry(scene, d)
+    T, p, R = camera_geometry(scene.model, d, camera_rig(scene))
     u0, v0, u1, v1 = roi = est.roi()
     assert 0 <= u0 < u1 <= cam.width and 0 <= v0 < v1 <= cam.height
     assert (u1 - u0) * (v1 - v0) < 0.5 * cam.width * cam.height  # a band, not the frame

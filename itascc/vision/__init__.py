@@ -2,7 +2,7 @@
 
 from itascc.vision.camera import CameraModel, CameraRenderer
 from itascc.vision.estimator import VisionConfig, VisionContourEstimator, VisionResult
-from itascc.vision.geometry import camera_geometry, seed_pixel
+from itascc.vision.geometry import CameraRig, camera_geometry, seed_pixel
 
-__all__ = ["CameraModel", "CameraRenderer", "VisionConfig", "VisionContourEstimator",
-           "VisionResult", "camera_geometry", "seed_pixel"]
+__all__ = ["CameraModel", "CameraRenderer", "CameraRig", "VisionConfig",
+           "VisionContourEstimator", "VisionResult", "camera_geometry", "seed_pixel"]

@@ -1,10 +1,14 @@
 """Geometry between camera 2, the modelled front plane and the probe, from what the robots'
-kinematics know (no ground truth): the plane-to-image homography and its inverse.
+kinematics know (no ground truth): the plane-to-image homography and its inverse. The cell
+is read through a ``CameraRig`` of plain data (names in the MuJoCo model, a constant pose),
+which the simulator builds (``itascc.sim.paper.scene.camera_rig``).
 
-- the modelled plate frame is robot 1's ``tool0`` composed with the spec's ``workpiece``
-  offset (not the ``plate`` body, which carries the true, unknown front-plane error);
-- the camera pose is MuJoCo's ``camera2`` (robot 2's kinematics and the spec's camera frame);
-- the probe frame is the site ``probe_tip`` on robot 2: x along the direction of travel,
+- the modelled plate frame is the rig's plane body (robot 1's ``tool0``) composed with the
+  plane's constant pose on it (the spec's ``workpiece`` offset; not the ``plate`` body, which
+  carries the true, unknown front-plane error);
+- the camera pose is MuJoCo's camera of the rig, ``camera2`` (robot 2's kinematics and the
+  spec's camera frame);
+- the probe frame is the rig's site, ``probe_tip`` on robot 2: x along the direction of travel,
   y along the outward contour normal (the task's convention: the probe centre lies at
   y_a > 0), z along the probe axis, out of the plate;
 - the contact point is the probe centre displaced by R along minus the probe's y axis (the
@@ -16,10 +20,21 @@ Reference: Smits et al., iTASC, Sec. VI-B.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import mujoco
 import numpy as np
 
-from itascc.sim.paper.scene import Scene, _const_pose
+
+@dataclass(frozen=True)
+class CameraRig:
+    """Where camera_geometry reads the cell in a MuJoCo model."""
+
+    plane_body: str  # the body the modelled plane is fixed to
+    T_body_plane: np.ndarray  # (4, 4) the modelled plane's constant pose on that body
+    camera: str  # the camera
+    probe_site: str  # the probe's frame
+    probe_radius: float  # m
 
 
 def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -29,20 +44,18 @@ def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return T
 
 
-def camera_geometry(scene: Scene, data: mujoco.MjData
+def camera_geometry(model: mujoco.MjModel, data: mujoco.MjData, rig: CameraRig
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(T_cam_plane (4, 4), p_contact_cam (3,), R_cam_probe (3, 3)) in the MuJoCo camera
-    frame of camera 2 (-z along the ray, y up)."""
-    m, cfg = scene.model, scene.config
-    parent, T_link_wp = _const_pose(scene.spec, cfg.workpiece)
-    b = m.body(parent).id
-    T_w_plane = _pose(data.xmat[b].reshape(3, 3), data.xpos[b]) @ T_link_wp
-    c = m.camera(cfg.camera2).id
+    frame of the rig's camera (-z along the ray, y up)."""
+    b = model.body(rig.plane_body).id
+    T_w_plane = _pose(data.xmat[b].reshape(3, 3), data.xpos[b]) @ rig.T_body_plane
+    c = model.camera(rig.camera).id
     T_w_cam = _pose(data.cam_xmat[c].reshape(3, 3), data.cam_xpos[c])
     T_cam_w = np.linalg.inv(T_w_cam)
-    s = m.site("probe_tip").id
+    s = model.site(rig.probe_site).id
     R_w_probe = data.site_xmat[s].reshape(3, 3)
-    R = float(scene.spec.constants.get("R", 0.01))
+    R = rig.probe_radius
     p_contact_w = data.site_xpos[s] - R * R_w_probe[:, 1]
     T_cam_plane = T_cam_w @ T_w_plane
     p_contact = T_cam_w[:3, :3] @ p_contact_w + T_cam_w[:3, 3]

@@ -25,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
 import itascc  # noqa: E402
-from itascc.sim.paper.scene import Scene, build_scene  # noqa: E402
+from itascc.sim.paper.scene import Scene, build_scene, camera_rig  # noqa: E402
 from itascc.vision.camera import CameraModel, CameraRenderer  # noqa: E402
 from itascc.vision.estimator import VisionConfig, VisionContourEstimator  # noqa: E402
 from itascc.vision.geometry import camera_geometry, seed_pixel  # noqa: E402
@@ -101,6 +101,7 @@ def evaluate(log_path: str | Path = DEFAULT_LOG, quick: bool = False, dt: float 
     rend = CameraRenderer(scene.model, cam, seed=seed)
     est = VisionContourEstimator(cam, VisionConfig())
     rep = Replay(scene)
+    rig = camera_rig(scene)
     th_err, k_err, lost, t_render, t_proc, reinit = [], [], 0, [], [], 0
     t_ok, var = [], []
     need_seed = True
@@ -109,7 +110,7 @@ def evaluate(log_path: str | Path = DEFAULT_LOG, quick: bool = False, dt: float 
         t0 = time.perf_counter()
         img = rend.capture(d)
         t1 = time.perf_counter()
-        T, p, R = camera_geometry(scene, d)
+        T, p, R = camera_geometry(scene.model, d, rig)
         seed_px = seed_pixel(cam, T, p, R) if need_seed else None
         res = est.process(img, T, p, R, seed_px)
         t_proc.append(time.perf_counter() - t1)

@@ -25,6 +25,7 @@ import numpy as np
 from itascc import se3
 from itascc.sim.paper.contour import Contour, default_contour
 from itascc.spec.schema import TaskSpec
+from itascc.vision.geometry import CameraRig
 
 
 @dataclass(frozen=True)
@@ -362,3 +363,14 @@ def reset(scene: Scene, data: mujoco.MjData, q: np.ndarray) -> None:
     data.qpos[scene.qpos_adr] = q
     data.act[scene.model.actuator_actadr[scene.actuators]] = q
     mujoco.mj_forward(scene.model, data)
+
+
+def camera_rig(scene: Scene) -> CameraRig:
+    """What camera 2's estimator reads of the cell: the modelled workpiece frame's constant
+    pose on its robot link (not the plate body, which carries the front-plane error), camera
+    2, the probe's site and the spec's probe radius R."""
+    cfg = scene.config
+    parent, T_link_wp = _const_pose(scene.spec, cfg.workpiece)
+    return CameraRig(plane_body=parent, T_body_plane=T_link_wp, camera=cfg.camera2,
+                     probe_site="probe_tip",
+                     probe_radius=float(scene.spec.constants.get("R", 0.01)))

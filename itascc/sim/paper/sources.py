@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from itascc.sim.paper.scene import scan_angles, scan_origin
+from itascc.sim.paper.scene import camera_rig, scan_angles, scan_origin
 
 if TYPE_CHECKING:
     from itascc.sim.paper.loop import Simulation
@@ -99,6 +99,7 @@ class VisionContour:
                                        seed=sim.scenario.seed + 3)
         self.est = VisionContourEstimator(self.cam, VisionConfig(
             probe_radius=float(sim.spec.constants.get("R", 0.01))))
+        self.rig = camera_rig(sim.scene)
         self.need_seed = True
         self.last_ok_t = -np.inf
         # t, ok, theta, var, curvature, true theta (y4), true curvature, ms processing
@@ -111,7 +112,7 @@ class VisionContour:
         d = sim.data
         # while tracking, the camera model runs on the band the tracker reads
         img = self.renderer.capture(d, self.est.roi())
-        T, p, R = camera_geometry(sim.scene, d)
+        T, p, R = camera_geometry(sim.scene.model, d, self.rig)
         t0 = time.perf_counter()
         res = self.est.process(img, T, p, R,
                                seed_pixel(self.cam, T, p, R) if self.need_seed else None)
