@@ -5,6 +5,7 @@
 # workpiece if robot 1 did not back off: the minimum-distance constraint is active then.
 scenarios:
   experiment1:
+    cell: contour_plate          # the paper's cell (itascc.sim.paper); extends inherits it
     description: All constraints on; one person standing, two walking.
     duration: 122.0              # one lap of the 1.22 m contour at 1 cm/s
     solver: pinv

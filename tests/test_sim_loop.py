@@ -113,6 +113,16 @@ def test_bad_scenario_is_a_located_error(tmp_path):
     assert "experiment1" in e.value.choices
 
 
+def test_the_scenarios_cell_is_the_papers(tmp_path):
+    assert load_scenario(SPEC, "short").cell == "contour_plate"  # inherited from experiment1
+    (tmp_path / "t.scenarios.yaml").write_text(
+        "scenarios:\n  a: {cell: gantry, duration: 1, solver: pinv, person_source: tracker,"
+        " seed: 0}\n")
+    with pytest.raises(itascc.SpecError, match="unknown cell 'gantry'") as e:
+        load_scenario(tmp_path / "t.yaml", "a")
+    assert e.value.choices == ("contour_plate",) and "t.scenarios.yaml:2" in str(e.value)
+
+
 def test_faults_are_gated_bounded_and_recovered_from(compiled):
     """F/T spike, laser dropout and missed control cycles in a short run: the spike is gated,
     the commands stay finite and within the joint velocity limits, contact is kept, and each

@@ -1,5 +1,6 @@
-"""Scenarios beside a task spec (``<task>.scenarios.yaml``): duration, solver, person source,
-constraint weights, and the persons' scripted paths. Read with the spec's located YAML, so a
+"""Scenarios beside a task spec (``<task>.scenarios.yaml``): the cell (``contour_plate``, the
+paper's), duration, solver, person source, constraint weights, and the persons' scripted
+paths. Read with the spec's located YAML, so a
 bad scenario is reported at its file:line:column too."""
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from itascc.spec.yamlsrc import YMap, load_yaml
 SOLVERS = ("pinv", "qp")
 TRACKER_FILTERS = ("jpdaf", "sjpdaf")
 CURVATURE_SOURCES = ("vision", "ground_truth")
+CELLS = ("contour_plate",)  # the cells this simulator builds: the paper's
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,7 @@ class Scenario:
     curvature_feedforward: bool = False
     curvature_source: str = "vision"
     faults: tuple[Fault, ...] = ()
+    cell: str = "contour_plate"
 
 
 def scenario_file(spec_path: Path) -> Path:
@@ -69,9 +72,9 @@ def _resolve(table: YMap, name: str, seen: set[str]) -> Scenario:
     if name in seen:
         raise table.error(f"scenario '{name}' extends itself", value=name)
     node = table.req(name).as_map()
-    node.check_keys(("description", "extends", "duration", "solver", "person_source", "seed",
-                     "weights", "persons", "tracker_filter", "vision", "curvature_feedforward",
-                     "curvature_source", "faults"))
+    node.check_keys(("cell", "description", "extends", "duration", "solver", "person_source",
+                     "seed", "weights", "persons", "tracker_filter", "vision",
+                     "curvature_feedforward", "curvature_source", "faults"))
     base = None
     if "extends" in node:
         parent = node.req("extends").as_str()
@@ -88,8 +91,8 @@ def _resolve(table: YMap, name: str, seen: set[str]) -> Scenario:
         kw["duration"] = node.req("duration").as_float()
         if kw["duration"] <= 0:
             raise node.req("duration").error("duration must be > 0", value=kw["duration"])
-    for key, choices in (("solver", SOLVERS), ("person_source", PERSON_SOURCES),
-                         ("tracker_filter", TRACKER_FILTERS),
+    for key, choices in (("cell", CELLS), ("solver", SOLVERS),
+                         ("person_source", PERSON_SOURCES), ("tracker_filter", TRACKER_FILTERS),
                          ("curvature_source", CURVATURE_SOURCES)):
         if key in node:
             v = node.req(key).as_str()
