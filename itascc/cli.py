@@ -26,10 +26,16 @@ def _parser() -> argparse.ArgumentParser:
     k = sub.add_parser("check", help="report the degree-of-freedom budget and the rank check")
     k.add_argument("spec")
     k.add_argument("--json", action="store_true", help="print the report as JSON")
-    s = sub.add_parser("simulate", help="run a scenario of the task on the MuJoCo plant")
+    s = sub.add_parser("simulate", help="run the task on a MuJoCo plant (built from the spec, "
+                       "or a scenario's)")
     s.add_argument("spec")
-    s.add_argument("--scenario", required=True, help="a name in <spec>.scenarios.yaml")
-    s.add_argument("--out", required=True, help="folder for log.csv, summary.json, plots")
+    s.add_argument("--scenario", help="a name in <spec>.scenarios.yaml (default: the plant "
+                   "from the spec alone)")
+    s.add_argument("--duration", type=float, help="seconds (default: the scenario's, 10)")
+    s.add_argument("--solver", choices=("pinv", "qp"), help="default: the scenario's, pinv")
+    s.add_argument("--seed", type=int, help="default: the scenario's, 0")
+    s.add_argument("--out", help="folder for log.csv, summary.json, plots (default "
+                   "out/<task>/<scenario>)")
     s.add_argument("--generated", help="the compiled task (default generated/<task>)")
     s.add_argument("--frames", type=int, default=120, help="frames of run.gif (0: none)")
     return p
@@ -63,10 +69,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             import os
 
             os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
-            from itascc.sim.run import simulate
+            from itascc import parse_spec
+            from itascc.sim.dispatch import simulate
 
-            summary = simulate(args.spec, args.scenario, args.out, args.generated,
-                               progress=True, frames=args.frames)
+            out = args.out or f"out/{parse_spec(args.spec).name}/{args.scenario or 'default'}"
+            summary = simulate(args.spec, args.scenario, out, args.generated,
+                               progress=True, frames=args.frames, duration=args.duration,
+                               solver=args.solver, seed=args.seed)
             files = summary.pop("files")
             print(json.dumps(summary, indent=2))
             print("wrote " + ", ".join(files))

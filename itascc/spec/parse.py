@@ -45,7 +45,7 @@ C_KEYWORDS = frozenset(
     "_Generic _Noreturn _Static_assert _Thread_local casadi PyInit NULL".split())
 RESERVED = frozenset(set(ex.FUNCTIONS) | set(ex.BUILTIN_CONSTANTS) | {"q", "world", "nominal"})
 TOP_KEYS = ("task", "description", "robots", "constants", "frames", "uncertainty", "loops",
-            "outputs", "constraints", "measurements", "control", "estimation")
+            "outputs", "constraints", "measurements", "control", "estimation", "package_path")
 WORLD = "world"
 CONTOUR_FEEDFORWARD = ("curvature",)
 
@@ -200,7 +200,7 @@ def _robots(node: YNode) -> list[Robot]:
         r = rn.as_map()
         r.check_keys(("urdf", "base", "joints", "q_nominal"), required=("urdf", "joints"))
         urdf_node = r.req("urdf")
-        urdf = Path(urdf_node.as_str())
+        urdf = urdf_node.as_str()
         joints_node = r.req("joints")
         joints = tuple(_ident(j, "joint name") for j in joints_node.as_seq())
         if not joints:
@@ -547,8 +547,54 @@ def _frame_tree(spec_frames: list[Frame], robots: list[Robot]) -> None:
             p = names[p].parent
 
 
-def _urdf_path(spec_path: Path, urdf: Path, node: YNode) -> Path:
-    """The URDF file, relative to the spec; an error at the urdf key if it is no file."""
+def _package_path(spec_path: Path, node: YNode | None) -> tuple[Path, ...]:
+    """Where ``package://NAME/...`` resolves: the spec's ``package_path`` (folders relative to
+    the spec), then $ITASCC_PACKAGE_PATH and $ROS_PACKAGE_PATH (colon-separated), then the
+    ``share`` folders of Python packages that ship robot descriptions (cmeel's prefix, as
+    example-robot-data installs it)."""
+    dirs: list[Path] = []
+    if node is not None:
+        for item in node.as_seq():
+            d = (spec_path.parent / item.as_str()).resolve()
+            if not d.is_dir():
+                raise item.error(f"{item.path}: no such folder: {d}", value=item.as_str())
+            dirs.append(d)
+    return tuple(dirs) + package_search_path()
+
+
+def package_search_path() -> tuple[Path, ...]:
+    """The search path for ``package://`` beyond the spec's own folders."""
+    import os
+    import sysconfig
+
+    dirs = []
+    for var in ("ITASCC_PACKAGE_PATH", "ROS_PACKAGE_PATH"):
+        dirs += [Path(d) for d in os.environ.get(var, "").split(os.pathsep) if d]
+    share = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share"
+    if share.is_dir():
+        dirs.append(share)
+    return tuple(dirs)
+
+
+def resolve_package(uri: str, search: tuple[Path, ...]) -> Path | None:
+    """The file of a ``package://NAME/rest`` URI on the search path (None if not found)."""
+    rest = uri[len("package://"):]
+    for d in search:
+        if (d / rest).exists():
+            return (d / rest).resolve()
+    return None
+
+
+def _urdf_path(spec_path: Path, urdf: str, node: YNode, search: tuple[Path, ...]) -> Path:
+    """The URDF file, relative to the spec or a ``package://`` URI on the search path; an
+    error at the urdf key if it is no file."""
+    if urdf.startswith("package://"):
+        found = resolve_package(urdf, search)
+        if found is None:
+            raise node.error(f"{node.path}: {urdf} not found on the package path "
+                             f"({', '.join(map(str, search)) or 'empty'}; set package_path in "
+                             "the spec or $ITASCC_PACKAGE_PATH)", value=urdf)
+        urdf = str(found)
     try:
         p = (spec_path.parent / urdf).resolve()
         ok = p.is_file()
@@ -720,8 +766,10 @@ def parse_spec(path: Path | str) -> TaskSpec:
     sources = [path.resolve()]
     resolved_robots = []
     robots_node = root.req("robots").as_map()
+    search = _package_path(path, root.get("package_path"))
     for r in robots:
-        urdf = _urdf_path(path, r.urdf, robots_node.req(r.name).as_map().req("urdf"))
+        urdf = _urdf_path(path, str(r.urdf), robots_node.req(r.name).as_map().req("urdf"),
+                          search)
         resolved_robots.append(Robot(r.name, urdf, r.base, r.joints, r.q_nominal, r.loc))
         sources.append(urdf)
     control = _control(root.get("control"))
@@ -739,4 +787,4 @@ def parse_spec(path: Path | str) -> TaskSpec:
             f"{len(control.joint_weights)}", value=len(control.joint_weights))
     return TaskSpec(task, path, tuple(resolved_robots), constants, tuple(frames), tuple(groups),
                     tuple(loops), tuple(expanded), tuple(constraints), tuple(meas),
-                    tuple(dict.fromkeys(sources)), control, regain)
+                    tuple(dict.fromkeys(sources)), control, regain, search)

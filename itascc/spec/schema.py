@@ -198,6 +198,7 @@ class TaskSpec:
     # but a persistent innovation means the world moved (the closest person switched, the
     # probe came back onto a contour that turned away); 0 gates for ever
     estimation_regain: int = 25  # the files the task depends on (spec, URDFs), for hashing
+    package_path: tuple[Path, ...] = ()  # where package:// URIs (URDFs, meshes) resolve
 
     @property
     def uncertainty_coords(self) -> list[str]:

@@ -6,7 +6,6 @@ the estimates.
 from __future__ import annotations
 
 import logging
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -24,6 +23,7 @@ from itascc.sim.paper.scene import SceneConfig, build_scene, reset, scan, scan_a
 from itascc.sim.paper.sensors import SensorNoise, measure, role_index
 from itascc.sim.paper.sources import GroundTruthPersons, TrackerPersons, VisionContour
 from itascc.sim.paper.truth import Truth, contact_force, plate_frame
+from itascc.sim.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -179,13 +179,9 @@ class Simulation:
             if renderer is not None and k % max(n // frames, 1) == 0:
                 renderer.update_scene(d, camera="overview", scene_option=view)
                 images.append(renderer.render().copy())
-            if progress and k % max(n // 50, 1) == 0:
-                bar = "#" * int(50 * k / n)
-                sys.stderr.write(f"\r[{bar:<50}] {t:6.1f}/{self.scenario.duration:.0f} s")
-                sys.stderr.flush()
+            if progress:
+                progress_bar(k, n, t, self.scenario.duration)
         wall = time.perf_counter() - t_wall
-        if progress:
-            sys.stderr.write("\n")
         out = {k: np.array(v) for k, v in rec.items()}
         out["wall_s"] = wall
         out["contact_1khz"] = np.array(contact_1khz)
