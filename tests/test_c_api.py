@@ -258,7 +258,7 @@ def test_loading_and_running_a_task_imports_no_compiler(compiled):
     assert _run([sys.executable, "-c", code]).strip() == "[]"
 
 
-CARRY = ROOT / "tests" / "specs" / "two_arm_carry.yaml"
+CARRY = ROOT / "task_specs" / "two_arm_carry.yaml"
 
 CARRY_C = r"""
 #include <stdio.h>

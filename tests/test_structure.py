@@ -40,7 +40,7 @@ def n_arm(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def carry(tmp_path_factory):
-    res = itascc.compile(f"{ROOT}/tests/specs/two_arm_carry.yaml",
+    res = itascc.compile(f"{ROOT}/task_specs/two_arm_carry.yaml",
                          tmp_path_factory.mktemp("carry_out"))
     return itascc.load(res.path)
 
@@ -191,7 +191,7 @@ def test_a_singular_arm_is_damped_alone(n_arm):
 
 @pytest.mark.parametrize("spec", ["task_specs/contour_following.yaml",
                                   "task_specs/laser_tracing.yaml",
-                                  "tests/specs/two_arm_carry.yaml"])
+                                  "task_specs/two_arm_carry.yaml"])
 def test_shared_kinematics_give_the_direct_jacobians(spec):
     """A, B and H_u from the links' body Jacobians (kin once per cycle, dr/deps J_b) equal
     those of differentiating the whole closure over q directly, at configurations off the

@@ -34,7 +34,9 @@ def simulate(spec_path: str | Path, scenario: str | None, out_dir: str | Path,
                               frames=frames)
     sc = default_scenario(spec) if scenario is None else load_generic(spec_path, spec, scenario)
     sc = with_options(sc, duration, solver, seed)
-    if not (gen / "manifest.json").exists():
+    try:  # compiled, and from this spec (a stale build is rebuilt)
+        itascc.load(gen, spec=spec_path)
+    except itascc.ItasccError:
         itascc.compile(spec_path, gen.parent)
     from itascc.sim.generic import simulate_generic
 

@@ -78,6 +78,8 @@ class GenericSimulation:
         t_wall = time.perf_counter()
         for k in range(n):
             t = k * CONTROL_DT
+            # the sensors and body poses of this q (mj_step leaves those of the step's start)
+            mujoco.mj_forward(m, d)
             q = d.qpos[plant.qpos_adr].copy()
             L = self.truth.links(m, d)
             y_true, z_true = self.truth.evaluate(q, L, self.u_true, p)

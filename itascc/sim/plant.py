@@ -98,13 +98,13 @@ def _site_name(frame: str) -> str:
 
 
 def _add_triad(body: mujoco.MjsBody, T: np.ndarray, name: str) -> None:
+    """The frame's site and its axes drawn as sites too (rays, as a rangefinder's, pass
+    through sites: the drawing never changes a measurement)."""
     body.add_site(name=name, pos=T[:3, 3], quat=quat(T[:3, :3]), size=[0.006, 0, 0],
                   rgba=[0.9, 0.9, 0.2, 0.8])
     for k, rgba in enumerate(([0.9, 0.1, 0.1, 1], [0.1, 0.8, 0.1, 1], [0.1, 0.2, 0.9, 1])):
-        a = T[:3, k]
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.r_[T[:3, 3],
-                      T[:3, 3] + TRIAD * a], size=[0.002, 0, 0], rgba=rgba, contype=0,
-                      conaffinity=0, group=2, mass=0.0)
+        body.add_site(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.002, 0, 0], rgba=rgba,
+                      fromto=np.r_[T[:3, 3], T[:3, 3] + TRIAD * T[:3, k]])
 
 
 def build_plant(spec: TaskSpec, scenario: GenericScenario, truth: TruthModel,

@@ -8,8 +8,9 @@ joined by fixed joints (the task's frames sit on such links: ``tool0``, a TCP). 
   URDF's folder; every mesh gets an absolute path (``strippath="false"``);
 - a visual mesh MuJoCo cannot read is replaced by the same link's collision mesh when that
   one is readable, else dropped; an unreadable collision mesh is dropped (logged);
-- a link left with no geometry gets primitive geometry: a capsule from its origin to each
-  child joint (visual only), so every robot is seen in renders;
+- a link left with no geometry gets primitive geometry: a cylinder from its origin to each
+  child joint (visual only), so every robot is seen in renders; one with no ``<inertial>``
+  a small mass (MuJoCo refuses massless moving bodies; the arms are gravity compensated);
 - ``fusestatic="false"``: every URDF link stays a MuJoCo body of its own name.
 """
 
@@ -27,6 +28,8 @@ log = logging.getLogger(__name__)
 
 READABLE = (".stl", ".obj", ".msh")
 PRIMITIVE_RADIUS = 0.03  # m, of the capsules drawn for links without geometry
+MISSING_MASS = 0.01  # kg and kg m^2, for links without <inertial> (gravity compensated)
+MISSING_INERTIA = 1e-5
 
 
 def _mesh_file(name: str, base: Path, search: tuple[Path, ...]) -> Path | None:
@@ -120,6 +123,12 @@ def mujoco_urdf(urdf: Path, search: tuple[Path, ...] = ()) -> str:
         _resolve_meshes(link, base, search)
         if link.find("visual") is None and link.find("collision") is None:
             _primitive(link, children.get(link.get("name", ""), []))
+        if link.find("inertial") is None:  # MuJoCo needs mass on a moving body
+            inertial = ET.SubElement(link, "inertial")
+            ET.SubElement(inertial, "mass", {"value": f"{MISSING_MASS}"})
+            i = f"{MISSING_INERTIA}"
+            ET.SubElement(inertial, "inertia", {"ixx": i, "iyy": i, "izz": i, "ixy": "0",
+                                                "ixz": "0", "iyz": "0"})
     for old in root.findall("mujoco"):
         root.remove(old)
     mj = ET.SubElement(root, "mujoco")

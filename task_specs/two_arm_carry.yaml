@@ -1,4 +1,5 @@
-# A spec not written for the paper: two UR5 arms facing each other carry one object. Loop
+# A spec not written for the paper: two UR5 arms facing each other carry one object (a closed
+# chain through it: on the plant, the scenario welds a box to both grippers). Loop
 # "hold" couples the two robots (their tools' relative pose); loop "reach" places robot 1's
 # tool in the world. Three levels: the grasp, then the carried object's height (an inequality)
 # and a table-profiled sideways motion, then the posture. No uncertainty, no measurements.
