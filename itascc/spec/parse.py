@@ -46,6 +46,24 @@ C_KEYWORDS = frozenset(
 RESERVED = frozenset(set(ex.FUNCTIONS) | set(ex.BUILTIN_CONSTANTS) | {"q", "world", "nominal"})
 TOP_KEYS = ("task", "description", "robots", "constants", "frames", "uncertainty", "loops",
             "outputs", "constraints", "measurements", "control", "estimation", "package_path")
+# the keys each section allows, as module constants: the JSON Schema's test
+# (tests/test_schema.py) checks that itascc/spec/jsonschema.py names the same
+POSE_KEYS = ("xyz", "rpy")
+ROBOT_KEYS = ("urdf", "base", "joints", "q_nominal")
+FRAME_KEYS = ("on", "xyz", "rpy", "motion")
+UNCERTAINTY_KEYS = ("coords", "model", "mean0", "sigma0", "process_noise", "external",
+                    "reset_after")
+SUB_KEYS = (("o1_to_f1", "f1_to_o1"), ("f1_to_f2", "f2_to_f1"), ("f2_to_o2", "o2_to_f2"))
+LOOP_KEYS = ("o1", "o2", "f1", "f2", "features", *(k for p in SUB_KEYS for k in p))
+CONTOUR_KEYS = ("contour", "start", "feedforward")
+RAMP_KEYS = ("start", "rate")
+SINE_KEYS = ("offset", "amplitude", "frequency", "phase")
+CONTROL_KEYS = ("joint_weights", "damping", "sigma_threshold", "limit_gain", "velocity_scale",
+                "qp_regularization", "qp_eps", "qp_max_iter", "safe_command")
+CONSTRAINT_KEYS = ("output", "equal", "at_least", "at_most", "rate", "gain", "weight", "level",
+                   "band", "max_rate")
+MEASUREMENT_KEYS = ("expr", "sigma", "gate")
+ESTIMATION_KEYS = ("regain_after",)
 WORLD = "world"
 CONTOUR_FEEDFORWARD = ("curvature",)
 
@@ -83,7 +101,7 @@ def _pose(node: YNode | None) -> Pose:
     if node is None:
         return Pose()
     m = node.as_map()
-    m.check_keys(("xyz", "rpy"))
+    m.check_keys(POSE_KEYS)
     xyz = tuple(m.req("xyz").as_floats(3)) if "xyz" in m else (0.0, 0.0, 0.0)
     rpy = tuple(_const_floats(m.req("rpy"), 3)) if "rpy" in m else (0.0, 0.0, 0.0)
     return Pose(xyz, rpy)  # type: ignore[arg-type]
@@ -135,7 +153,7 @@ def _motion(node: YNode) -> list[Motion]:
     m = node.as_map()
     keys = m.keys()
     if "contour" in m:
-        m.check_keys(("contour", "start", "feedforward"), required=("contour",))
+        m.check_keys(CONTOUR_KEYS, required=("contour",))
         start = (0.0, 0.0, 0.0)
         if "start" in m:
             start = tuple(_const_floats(m.req("start"), 3))  # type: ignore[assignment]
@@ -198,7 +216,7 @@ def _robots(node: YNode) -> list[Robot]:
     for name, rn in m.items():
         _key_ident(m, name, "robot name")
         r = rn.as_map()
-        r.check_keys(("urdf", "base", "joints", "q_nominal"), required=("urdf", "joints"))
+        r.check_keys(ROBOT_KEYS, required=("urdf", "joints"))
         urdf_node = r.req("urdf")
         urdf = urdf_node.as_str()
         joints_node = r.req("joints")
@@ -237,7 +255,7 @@ def _frames(node: YNode | None) -> list[Frame]:
     for name, fn in m.items():
         _key_ident(m, name, "frame name")
         f = fn.as_map()
-        f.check_keys(("on", "xyz", "rpy", "motion"), required=("on",))
+        f.check_keys(FRAME_KEYS, required=("on",))
         on = f.req("on")
         parent = on.as_str()
         pose = Pose(tuple(f.req("xyz").as_floats(3)) if "xyz" in f else (0.0, 0.0, 0.0),
@@ -258,8 +276,7 @@ def _uncertainty(node: YNode | None) -> list[UncertaintyGroup]:
     for name, gn in m.items():
         _key_ident(m, name, "uncertainty group")
         g = gn.as_map()
-        g.check_keys(("coords", "model", "mean0", "sigma0", "process_noise", "external",
-                      "reset_after"), required=("coords",))
+        g.check_keys(UNCERTAINTY_KEYS, required=("coords",))
         cn = g.req("coords")
         coords = tuple(_ident(c, "uncertainty coordinate") for c in cn.as_seq())
         if not coords:
@@ -292,9 +309,6 @@ def _uncertainty(node: YNode | None) -> list[UncertaintyGroup]:
     return out
 
 
-SUB_KEYS = (("o1_to_f1", "f1_to_o1"), ("f1_to_f2", "f2_to_f1"), ("f2_to_o2", "o2_to_f2"))
-
-
 def _loops(node: YNode) -> list[Loop]:
     m = node.as_map()
     if not m.keys():
@@ -303,8 +317,7 @@ def _loops(node: YNode) -> list[Loop]:
     for name, ln in m.items():
         _key_ident(m, name, "loop name")
         lp = ln.as_map()
-        lp.check_keys(("o1", "o2", "f1", "f2", "features", *(k for p in SUB_KEYS for k in p)),
-                      required=("o1", "o2", "features"))
+        lp.check_keys(LOOP_KEYS, required=("o1", "o2", "features"))
         fnode = lp.req("features")
         feats: list[tuple[str, float]] = []
         if isinstance(fnode, YMap):
@@ -363,13 +376,12 @@ def _profile(node: YNode) -> Profile:
         return Profile("constant", (_const_float(body), 0.0, 0.0, 0.0))
     if kind == "ramp":
         b = body.as_map()
-        b.check_keys(("start", "rate"), required=("rate",))
+        b.check_keys(RAMP_KEYS, required=("rate",))
         start = _const_float(b.req("start")) if "start" in b else 0.0
         return Profile("ramp", (start, _const_float(b.req("rate")), 0.0, 0.0))
     if kind == "sine":
         b = body.as_map()
-        b.check_keys(("offset", "amplitude", "frequency", "phase"),
-                     required=("amplitude", "frequency"))
+        b.check_keys(SINE_KEYS, required=("amplitude", "frequency"))
         vals = [_const_float(b.req(k)) if k in b else 0.0
                 for k in ("offset", "amplitude", "frequency", "phase")]
         return Profile("sine", tuple(vals))  # type: ignore[arg-type]
@@ -390,9 +402,7 @@ def _control(node: YNode | None) -> ControlSpec:
     if node is None:
         return ControlSpec()
     m = node.as_map()
-    keys = ("joint_weights", "damping", "sigma_threshold", "limit_gain", "velocity_scale",
-            "qp_regularization", "qp_eps", "qp_max_iter", "safe_command")
-    m.check_keys(keys)
+    m.check_keys(CONTROL_KEYS)
     kw: dict[str, object] = {}
     if "joint_weights" in m:
         jw = m.req("joint_weights")
@@ -423,8 +433,7 @@ def _constraints(node: YNode) -> list[tuple[Constraint, YMap]]:
     out = []
     for cn in node.as_seq():
         c = cn.as_map()
-        c.check_keys(("output", "equal", "at_least", "at_most", "rate", "gain", "weight",
-                      "level", "band", "max_rate"), required=("output",))
+        c.check_keys(CONSTRAINT_KEYS, required=("output",))
         kinds = [k for k in ("equal", "rate") if k in c]
         ineq = "at_least" in c or "at_most" in c
         if len(kinds) + ineq != 1:
@@ -490,7 +499,7 @@ def _measurements(node: YNode | None) -> list[Measurement]:
     for name, mn in m.items():
         _key_ident(m, name, "measurement name")
         mm = mn.as_map()
-        mm.check_keys(("expr", "sigma", "gate"), required=("expr", "sigma"))
+        mm.check_keys(MEASUREMENT_KEYS, required=("expr", "sigma"))
         gate = _positive(mm.req("gate"), "a gate") if "gate" in mm else 3.5
         sigma = _positive(mm.req("sigma"), "a noise level")
         if sigma * sigma < 1e-300:  # its variance would be 0: a singular innovation covariance
@@ -776,7 +785,7 @@ def parse_spec(path: Path | str) -> TaskSpec:
     regain = 25
     if "estimation" in root:
         em = root.req("estimation").as_map()
-        em.check_keys(("regain_after",))
+        em.check_keys(ESTIMATION_KEYS)
         if "regain_after" in em:
             # cycles (0: a gated measurement stays gated)
             regain = em.req("regain_after").as_scalar().as_int_in(0, 1_000_000_000)
