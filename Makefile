@@ -63,8 +63,20 @@ $(BENCH_STAMP): pyproject.toml
 	  print(' '.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']['bench']))")
 	@touch $(BENCH_STAMP)
 
-bench: setup $(BENCH_STAMP)
-	OPENBLAS_NUM_THREADS=1 ITASCC_BENCH_PEERS=$(BENCH_VENV)/bin/python $(PY) -m itascc.bench
+# TSID (pyproject's "bench-tsid" extra, run as itascc/bench_tsid.py) links a third Pinocchio (3.4):
+# a third venv, wheels only.
+TSID_VENV := .venv-tsid
+TSID_STAMP := $(TSID_VENV)/.installed
+$(TSID_STAMP): pyproject.toml
+	python3 -m venv $(TSID_VENV)
+	$(TSID_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(TSID_VENV)/bin/python -m pip install --quiet --only-binary=:all: $$($(PY) -c "import tomllib; \
+	  print(' '.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']['bench-tsid']))")
+	@touch $(TSID_STAMP)
+
+bench: setup $(BENCH_STAMP) $(TSID_STAMP)
+	OPENBLAS_NUM_THREADS=1 ITASCC_BENCH_PEERS=$(BENCH_VENV)/bin/python \
+	  ITASCC_BENCH_TSID=$(TSID_VENV)/bin/python $(PY) -m itascc.bench
 
 # the paper's experiments and their variants, full laps side by side (about 10 minutes)
 experiments: setup
@@ -78,4 +90,4 @@ lint: setup
 	$(VENV)/bin/ruff check itascc tests
 
 clean:
-	rm -rf $(VENV) $(BENCH_VENV) generated/*/build .pytest_cache
+	rm -rf $(VENV) $(BENCH_VENV) $(TSID_VENV) generated/*/build .pytest_cache

@@ -7,7 +7,9 @@
   (itascc/bench_tasks.py), 6 to 48 DOF: compile time, CasADi instructions, the closed-loop step
   of both solvers from Python, side by side with placo and mink on the same URDF and targets
   (itascc/bench_peers.py, run by the peers' own venv in its own process when it exists:
-  ``make bench`` makes it).
+  ``make bench`` makes it);
+- the acceleration level: one UR5 with a 6-D pose task and the posture, the cycle of TSID
+  (itascc/bench_tsid.py, in its own venv ``.venv-tsid``) on the same URDF and targets.
 
 Timings are the best of several repeats of many calls; nothing here is asserted by tests.
 """
@@ -33,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SPECS = ("contour_following", "laser_tracing")
 ARMS = (1, 2, 4, 8)  # 6, 12, 24, 48 DOF
 PEERS_PYTHON = Path(os.environ.get("ITASCC_BENCH_PEERS", ROOT / ".venv-bench" / "bin" / "python"))
+TSID_PYTHON = Path(os.environ.get("ITASCC_BENCH_TSID", ROOT / ".venv-tsid" / "bin" / "python"))
 
 
 def best_per_call(fn: Callable[[int], None], n: int, repeats: int = 5) -> float:
@@ -206,14 +209,26 @@ def closed_loop_step(task: itascc.Task, solver: str, n: int) -> float:
     return best
 
 
-def run_peers(job: Path, n: int) -> dict:
-    if not PEERS_PYTHON.exists():
-        return {"error": f"no peer venv at {PEERS_PYTHON} (make bench creates it)"}
-    proc = subprocess.run([str(PEERS_PYTHON), str(ROOT / "itascc" / "bench_peers.py"), str(job),
+def _run_in_venv(python: Path, script: str, job: Path, n: int) -> dict:
+    if not python.exists():
+        return {"error": f"no peer venv at {python} (make bench creates it)"}
+    proc = subprocess.run([str(python), str(ROOT / "itascc" / script), str(job),
                            "-n", str(n)], capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0:
         return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"}
     return json.loads(proc.stdout)
+
+
+def run_peers(job: Path, n: int) -> dict:
+    return _run_in_venv(PEERS_PYTHON, "bench_peers.py", job, n)
+
+
+def run_tsid(job: Path, n: int) -> dict:
+    """TSID on the N-arm cell ``job`` (bench_tasks' JSON), ``n`` cycles at 500 Hz: its
+    ``cycle_s`` (computeProblemData + solve + getAccelerations, best of 5) and the tool's
+    ``final_position_error_m`` / ``final_rotation_error_rad``, or ``error``."""
+    r = _run_in_venv(TSID_PYTHON, "bench_tsid.py", job, n)
+    return r.get("tsid", r)
 
 
 def bench_scaling(tmp: Path, n: int, peers: bool) -> None:
@@ -251,10 +266,24 @@ def bench_scaling(tmp: Path, n: int, peers: bool) -> None:
                       f"{r['final_position_error_m'] * 1e3:.2f} mm after its timed cycles)")
 
 
+def bench_acceleration(tmp: Path, n: int, peers: bool) -> None:
+    print("\nacceleration level: one UR5, 6-D pose of tool0 (kp 100, kd 20) and the posture "
+          "(weight 0.01),\njoint velocity bounds, 500 Hz, the N-arm targets; per cycle from "
+          "Python, best of 5:")
+    spec = write_n_arm(1, tmp / "acceleration")
+    r = run_tsid(spec.with_suffix(".json"), n) if peers else {"error": "skipped"}
+    if "cycle_s" in r:
+        print(f"  {'tsid (eiquadprog)':<24} {r['cycle_s'] * 1e6:7.2f} us  (tool error left "
+              f"{r['final_position_error_m'] * 1e3:.2f} mm, "
+              f"{r['final_rotation_error_rad'] * 1e3:.2f} mrad)")
+    else:
+        print(f"  {'tsid (eiquadprog)':<24} {'-':>7}     ({r['error']})")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m itascc.bench")
     ap.add_argument("-n", type=int, default=20000, help="calls per timing run")
-    ap.add_argument("--no-peers", action="store_true", help="skip placo and mink")
+    ap.add_argument("--no-peers", action="store_true", help="skip placo, mink and tsid")
     ap.add_argument("--only-scaling", action="store_true", help="the scaling table alone")
     args = ap.parse_args(argv)
     print(f"itascc {itascc.__version__} benchmark (best of 5 runs, one process, ratios within "
@@ -263,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="itascc-bench-") as tmp:
         if args.only_scaling:
             bench_scaling(Path(tmp), args.n // 4, not args.no_peers)
+            bench_acceleration(Path(tmp), args.n // 4, not args.no_peers)
             return 0
         print("compile time per task spec (parse, model, lower, emit, build with gcc):")
         for name in SPECS:
@@ -291,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {label:<56} {ext * 1e6:8.2f} us {ref * 1e6:10.1f} us "
                       f"{ref / ext:6.1f}x")
         bench_scaling(Path(tmp), args.n // 4, not args.no_peers)
+        bench_acceleration(Path(tmp), args.n // 4, not args.no_peers)
     return 0
 
 

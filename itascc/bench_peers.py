@@ -97,7 +97,11 @@ def run_mink(job: dict, n: int) -> dict:
     return {"cycle_s": t, "final_position_error_m": err}
 
 
-def main(argv: list[str] | None = None) -> int:
+PEERS = (("placo", run_placo), ("mink", run_mink))
+
+
+def main(argv: list[str] | None = None, peers=PEERS) -> int:
+    """Run each (name, run(job, n)) of ``peers`` and print their results as JSON."""
     ap = argparse.ArgumentParser()
     ap.add_argument("job")
     ap.add_argument("-n", type=int, default=2000)
@@ -105,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     with open(args.job) as f:
         job = json.load(f)
     out = {}
-    for name, run in (("placo", run_placo), ("mink", run_mink)):
+    for name, run in peers:
         try:
             out[name] = run(job, args.n)
         except Exception as e:  # a peer that fails is reported, the other still measured
