@@ -38,6 +38,11 @@ def _parser() -> argparse.ArgumentParser:
                    "out/<task>/<scenario>)")
     s.add_argument("--generated", help="the compiled task (default generated/<task>)")
     s.add_argument("--frames", type=int, default=120, help="frames of run.gif (0: none)")
+    s.add_argument("--sample", metavar="DIR/ID", help="run one sample of an itascc sweep "
+                   "again, bit for bit, from its params.json (outputs in DIR/ID/replay)")
+    from itascc.sweep.cli import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     return p
 
 
@@ -65,6 +70,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             rep = report(analyse(args.spec, strict=False))
             print(json.dumps(rep, indent=2) if args.json else format_report(rep))
             return 0 if rep["rank_ok"] else 1
+        if args.command == "simulate" and args.sample:
+            from itascc.sweep.cli import replay_main
+
+            return replay_main(args)
+        if args.command == "sweep":
+            from itascc.sweep.cli import sweep_main
+
+            return sweep_main(args)
         if args.command == "simulate":
             import os
 

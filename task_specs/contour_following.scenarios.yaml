@@ -67,3 +67,9 @@ scenarios:
     description: Experiment 2 with the curvature feed-forward.
     extends: experiment2
     curvature_feedforward: true
+  experiment1_segment:
+    description: The first 25 s of experiment 1 (a fifth of the lap - the straight start and
+      the first corner, 3 cm radius at 0.16 to 0.21 m of arc), the base of the sweeps of
+      contour_following.sweeps.yaml (a whole lap costs about 100 s of CPU).
+    extends: experiment1
+    duration: 25.0

@@ -91,3 +91,108 @@ class Contour:
 def default_contour() -> Contour:
     """About 1.2 m around, through the task's contour start (0, -0.1) on the bottom edge."""
     return Contour(-0.19, 0.19, -0.10, 0.18, (0.03, 0.06, 0.10, 0.045))
+
+
+@dataclass(frozen=True)
+class RoundedPolygon:
+    """A convex polygon with rounded corners, for plants other than the paper's (the sweeps
+    of ``itascc.sweep``). Edge k runs from ``vertices[k - 1]`` to ``vertices[k]`` (clockwise
+    seen from +z); edge 0 is the one the probe starts on, and ``sample`` starts at its
+    middle. Corner k (at ``vertices[k]``, between edges k and k + 1) has radius
+    ``radii[k]``. Same interface as ``Contour``."""
+
+    vertices: tuple[tuple[float, float], ...]
+    radii: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.vertices, dtype=float)
+        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or len(self.radii) != len(v):
+            raise ValueError("a rounded polygon needs n >= 3 vertices (x, y) and n radii")
+        for k, (t_in, t_out) in enumerate(self._tangent_lengths()):
+            if t_in < 0 or t_out < 0:
+                raise ValueError(f"corner {k} of the polygon is not convex (clockwise)")
+        straight = self._straights()
+        if np.any(straight < 0):
+            k = int(np.argmin(straight))
+            raise ValueError(f"edge {k} of the polygon is shorter than its corners' arcs need")
+
+    def _headings(self) -> np.ndarray:
+        v = np.asarray(self.vertices, dtype=float)
+        e = v - np.roll(v, 1, axis=0)  # edge k: vertices[k - 1] -> vertices[k]
+        return np.arctan2(e[:, 1], e[:, 0])
+
+    def _turns(self) -> np.ndarray:
+        """The clockwise turn at each corner (rad, > 0 for a convex clockwise polygon)."""
+        h = self._headings()
+        return (h - np.roll(h, -1) + np.pi) % (2 * np.pi) - np.pi
+
+    def _tangent_lengths(self) -> list[tuple[float, float]]:
+        turns = self._turns()
+        return [(float(r * np.tan(a / 2)), float(r * np.tan(a / 2)))
+                for r, a in zip(self.radii, turns)]
+
+    def _straights(self) -> np.ndarray:
+        v = np.asarray(self.vertices, dtype=float)
+        lengths = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1)
+        t = np.array([a for a, _ in self._tangent_lengths()])
+        return lengths - t - np.roll(t, 1)  # edge k loses corner k - 1's and corner k's
+
+    @property
+    def perimeter(self) -> float:
+        return float(sum(length for length, _ in self._segments()))
+
+    # points, tangent angles and curvatures every ds of arc from the middle of edge 0
+    sample = Contour.sample
+
+    def _segments(self):
+        v = np.asarray(self.vertices, dtype=float)
+        n = len(v)
+        h = self._headings()
+        turns = self._turns()
+        t = [r * np.tan(a / 2) for r, a in zip(self.radii, turns)]
+
+        def line(p, heading):
+            d = np.array([np.cos(heading), np.sin(heading)])
+            return lambda u: (p + u[:, None] * d, np.full(len(u), heading), np.zeros(len(u)))
+
+        def arc(c, r, a0):  # clockwise about c from polar angle a0
+            def f(u):
+                phi = a0 - u / r
+                return c + r * np.c_[np.cos(phi), np.sin(phi)], phi - np.pi / 2, \
+                    np.full(len(u), -1.0 / r)
+            return f
+
+        def d(k):
+            return np.array([np.cos(h[k % n]), np.sin(h[k % n])])
+
+        segs = []
+        mid = 0.5 * (v[-1] + v[0])
+        segs.append((float(np.linalg.norm(v[0] - mid) - t[0]), line(mid, h[0])))
+        for k in range(n):
+            r, a = self.radii[k], turns[k]
+            start = v[k] - t[k] * d(k)  # where the arc leaves edge k
+            normal_in = np.array([d(k)[1], -d(k)[0]])  # to the right of the heading: inside
+            c = start + r * normal_in
+            segs.append((float(r * a), arc(c, r, float(np.arctan2(*(start - c)[::-1])))))
+            k1 = (k + 1) % n
+            begin = v[k] + t[k] * d(k1)
+            if k1 == 0:  # back to the middle of edge 0
+                segs.append((float(np.linalg.norm(mid - begin)), line(begin, h[0])))
+            else:
+                end = v[k1] - t[k1] * d(k1)
+                segs.append((float(np.linalg.norm(end - begin)), line(begin, h[k1])))
+        return segs
+
+    @cached_property
+    def _fine(self) -> np.ndarray:
+        return self.sample(0.0005)[0]
+
+    def distance(self, p: np.ndarray) -> float:
+        """Signed distance of a point from the contour, positive outside."""
+        return Contour.distance(self, p)  # type: ignore[arg-type]
+
+
+def rounded_rectangle_polygon(c: Contour) -> RoundedPolygon:
+    """``c`` as a RoundedPolygon (the same curve; a check of the general form)."""
+    verts = ((c.xmin, c.ymin), (c.xmin, c.ymax), (c.xmax, c.ymax), (c.xmax, c.ymin))
+    return RoundedPolygon(verts, tuple(c.radii))

@@ -36,7 +36,7 @@ PRELOAD_S = 0.3  # before t = 0 the servos hold q_nominal: the probe's mount set
 
 class Simulation:
     def __init__(self, spec_path: Path, scenario: Scenario, generated: Path,
-                 config: SceneConfig | None = None) -> None:
+                 config: SceneConfig | None = None, noise: SensorNoise | None = None) -> None:
         self.spec_path = Path(spec_path)
         self.scenario = scenario
         self.spec = itascc.parse_spec(spec_path)
@@ -54,7 +54,7 @@ class Simulation:
             self.ctrl.set_weight(name, w)
         self.data = mujoco.MjData(self.scene.model)
         self.truth = Truth.of(self.scene)
-        self.noise = SensorNoise()
+        self.noise = noise or SensorNoise()
         self.mocap = [self.scene.model.body(f"person{i}").mocapid[0] for i in range(n_persons)]
         self.z_index = role_index(self.task.names["z"])
         # the minimum distance to the closest person (y7's lower bound)
@@ -86,7 +86,7 @@ class Simulation:
         sc, d = self.scene, self.data
         self._place_persons(np.array([[-20.0 - j, 0.0] for j in range(len(self.mocap))]))
         mujoco.mj_kinematics(sc.model, d)
-        return np.array([scan(sc, d, self.rng) for _ in range(n)])
+        return np.array([scan(sc, d, self.rng, self.noise.scanner_m) for _ in range(n)])
 
     def run(self, progress: bool = False, frames: int = 0) -> dict[str, Any]:
         sc, m, d, task, ctrl = self.scene, self.scene.model, self.data, self.task, self.ctrl
@@ -129,8 +129,8 @@ class Simulation:
             closest = int(np.argmin(dist)) if len(dist) else -1
             if k % SCAN_EVERY == 0:
                 mujoco.mj_kinematics(m, d)  # the persons where they are now
-                ranges = self.faults.occlude(t, scan(sc, d, self.rng), rel_angles,
-                                             sc.config.scanner_range)
+                ranges = scan(sc, d, self.rng, self.noise.scanner_m)
+                ranges = self.faults.occlude(t, ranges, rel_angles, sc.config.scanner_range)
                 source.on_scan(t, ranges, wp)
                 scans.append(ranges)
                 scan_t.append(t)

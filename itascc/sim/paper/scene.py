@@ -45,6 +45,8 @@ class SceneConfig:
     # from there: the collision cylinder is that much thinner, so the probe acts with radius R
     contact_margin: float = 0.002
     friction: float = 0.05
+    # the probe mount's stiffness in the plant (N/m); None: the spec's K (the model's)
+    mount_stiffness: float | None = None
     # frame roles: names of the spec's frames
     workpiece: str = "workpiece"
     probe: str = "probe"
@@ -230,6 +232,8 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
 
     # the probe on robot 2: F/T sensor, compliant mount, cylinder
     K = float(spec.constants.get("K", 5000.0))
+    if cfg.mount_stiffness is not None:
+        K = float(cfg.mount_stiffness)
     R = float(spec.constants.get("R", 0.01))
     parent, T_lp = _const_pose(spec, cfg.probe)
     flange = s.body(parent)

@@ -36,6 +36,12 @@ class SensorNoise:
     laser_m: float = 0.0005
     person_m: float = 0.05
     contact_threshold_N: float = 2.0  # below: no contact, z1 and z2 absent
+    # constant biases (the sweeps' plants; zero in the scenarios) and the laser scanner's
+    # range noise
+    force_bias_N: float = 0.0
+    angle_bias_rad: float = 0.0
+    laser_bias_m: float = 0.0
+    scanner_m: float = 0.01
 
 
 def probe_force(scene: Scene, data: mujoco.MjData) -> np.ndarray:
@@ -85,6 +91,10 @@ def measure(scene: Scene, data: mujoco.MjData, person_xy: np.ndarray | None,
     d = scene.read(data, "laser")[0]
     if d > 0:
         reading["laser"] = d + noise.laser_m * rng.standard_normal()
+    for role, bias in (("force", noise.force_bias_N), ("tangent_force", noise.angle_bias_rad),
+                       ("laser", noise.laser_bias_m)):
+        if bias and role in reading:
+            reading[role] += bias
     for role, v in reading.items():
         if role in index:
             z[index[role]] = v
