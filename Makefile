@@ -3,8 +3,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 SPECS  := task_specs/contour_following.yaml task_specs/laser_tracing.yaml
-# Debian libraries for MuJoCo's off-screen rendering (EGL through Mesa) and the C toolchain
-DEBS   := gcc g++ binutils libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1
+# Debian libraries for MuJoCo's off-screen rendering (EGL through Mesa) and the C toolchain;
+# graphviz for itascc graph, chromium for the viewer's browser tests (Playwright drives it)
+DEBS   := gcc g++ binutils libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 graphviz chromium
 
 .PHONY: setup system-deps test demo bench experiments golden lint asan c-example clean
 

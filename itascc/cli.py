@@ -43,6 +43,18 @@ def _parser() -> argparse.ArgumentParser:
     from itascc.sweep.cli import add_parser as add_sweep_parser
 
     add_sweep_parser(sub)
+    g = sub.add_parser("graph", help="draw the task as the paper does: frame tree, loops, "
+                       "coordinates, outputs, measurements (Graphviz)")
+    g.add_argument("spec")
+    g.add_argument("-o", "--out", help="task.svg, .png, .pdf or .dot (default <task>.svg)")
+    v = sub.add_parser("view", help="one self-contained HTML page: the task in 3D with sliders "
+                       "(or replaying a simulation log), the check report, the constraints")
+    v.add_argument("spec")
+    v.add_argument("-o", "--out", help="the page (default <task>.html)")
+    v.add_argument("--log", help="a log.csv of itascc simulate to replay")
+    sc = sub.add_parser("schema", help="write the JSON Schema of the spec language (for "
+                        "editors)")
+    sc.add_argument("-o", "--out", help="file (default: standard output)")
     return p
 
 
@@ -92,6 +104,27 @@ def main(argv: Sequence[str] | None = None) -> int:
             files = summary.pop("files")
             print(json.dumps(summary, indent=2))
             print("wrote " + ", ".join(files))
+            return 0
+        if args.command == "graph":
+            from itascc.graph import write_graph
+
+            print(f"wrote {write_graph(args.spec, args.out)}")
+            return 0
+        if args.command == "view":
+            from itascc.viewer import write_view
+
+            print(f"wrote {write_view(args.spec, args.out, log=args.log)}")
+            return 0
+        if args.command == "schema":
+            from itascc.spec.jsonschema import schema_text
+
+            if args.out:
+                from pathlib import Path
+
+                Path(args.out).write_text(schema_text())
+                print(f"wrote {args.out}")
+            else:
+                sys.stdout.write(schema_text())
             return 0
     except ItasccError as e:
         print(f"itascc: error: {e}", file=sys.stderr)
