@@ -65,7 +65,8 @@ def replay_main(args) -> int:
 
     summary, diffs = replay(Path(args.sample), Path(args.spec),
                             Path(args.out) if args.out else None, frames=args.frames,
-                            progress=True)
+                            progress=True,
+                            generated=Path(args.generated) if args.generated else None)
     files = summary.pop("files", [])
     print(json.dumps(summary, indent=2))
     print("wrote " + ", ".join(files))

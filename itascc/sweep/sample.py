@@ -152,7 +152,8 @@ def _plain(x: Any) -> Any:
 
 
 def replay(sample_dir: Path, spec_path: Path | None = None, out_dir: Path | None = None,
-           frames: int = 120, progress: bool = False) -> tuple[dict[str, Any], list[str]]:
+           frames: int = 120, progress: bool = False,
+           generated: Path | None = None) -> tuple[dict[str, Any], list[str]]:
     """Run sample ``DIR/ID`` again from its ``params.json``, writing its outputs (log.csv,
     figures, summary.json) to ``out_dir`` (default ``DIR/ID/replay``); returns its summary
     and the metrics that differ from the sweep's row (none: bit for bit)."""
@@ -164,9 +165,15 @@ def replay(sample_dir: Path, spec_path: Path | None = None, out_dir: Path | None
         raise SpecError(f"{sample_dir} is not a sample of a sweep: no params.json",
                         value=str(sample_dir))
     job = json.loads(pfile.read_text())
-    if spec_path is not None and Path(spec_path).resolve() != Path(job["spec"]):
-        raise SpecError(f"sample {sample_dir} is of {job['spec']}, not {spec_path}",
-                        value=str(spec_path))
+    if spec_path is not None:  # the spec given (the sweep's folder may have moved)
+        if Path(spec_path).name != Path(job["spec"]).name:
+            raise SpecError(f"sample {sample_dir} is of {job['spec']}, not {spec_path}",
+                            value=str(spec_path))
+        job["spec"] = str(Path(spec_path).resolve())
+    if generated is not None:
+        job["generated"] = str(Path(generated).resolve())
+    elif not (Path(job["generated"]) / "manifest.json").exists():
+        job["generated"] = str((Path("generated") / Path(job["spec"]).stem).resolve())
     out_dir = Path(out_dir) if out_dir else sample_dir / "replay"
     summary = simulate_job(job, out_dir=out_dir, frames=frames, progress=progress)
     diffs = []
