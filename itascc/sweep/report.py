@@ -144,24 +144,36 @@ def write_report(out: Path, sweep: Sweep, spec_path: Path) -> list[Path]:
             r = _spearman(P[p], f)
             md.append(f"| `{p}` | {r:+.2f} | {np.nanmedian(P[p][fail]):.4g} | "
                       f"{np.nanmedian(P[p][~fail]):.4g} |")
+        md += ["", "Per criterion, the parameters most tied to failing it:", "",
+               "| criterion | failed | parameters (rho with failing it) |",
+               "| --- | --- | --- |"]
+        for c in sweep.criteria:
+            fc = ~passed[c.metric]
+            if not fc.any() or fc.all():
+                continue
+            ff = fc.astype(float)
+            top = sorted(params, key=lambda p: -abs(np.nan_to_num(_spearman(P[p], ff))))[:3]
+            md.append(f"| `{c.metric}` | {int(fc.sum())} | " + ", ".join(
+                f"`{p}` ({_spearman(P[p], ff):+.2f})" for p in top) + " |")
         md.append("")
     # the worst samples
     md += ["## The worst samples", "", "Ranked by the criteria failed, then by how far past "
            "its bound the worst metric is (in units of the bound). Each replays alone, bit "
            "for bit, with its outputs (log, figures) in `DIR/ID/replay`:", "",
-           "| sample | failed | worst | command |", "| --- | --- | --- | --- |"]
+           "| sample | criteria failed | what | command |", "| --- | --- | --- | --- |"]
     worst = []
     for i, r in enumerate(rows):
         if r["status"] != "ok":
             worst.append((len(crit) + 1, np.inf, i, r["error"][:60]))
             continue
         fails = [c for c in sweep.criteria if not passed[c.metric][i]]
-        margins = [(c.margin(_num(r[c.metric])), c.metric) for c in sweep.criteria]
-        top = max(margins) if margins else (0.0, "")
-        worst.append((len(fails), top[0], i, f"`{top[1]}` = {_num(r[top[1]]):.4g}"
-                      if top[1] else ""))
+        top = max((c.margin(_num(r[c.metric])) for c in sweep.criteria), default=0.0)
+        worst.append((len(fails), top, i, ", ".join(f"`{c.metric}` = {_num(r[c.metric]):.4g}"
+                                                    for c in fails) or "(passes)"))
     worst.sort(key=lambda w: (-w[0], -w[1]))
-    for nf, _, i, what in worst[:8]:
+    if any(w[0] for w in worst):  # the failing ones only
+        worst = [w for w in worst if w[0]]
+    for nf, _, i, what in worst[:10]:
         sid = rows[i]["id"]
         md.append(f"| `{sid}` | {nf} | {what} | `itascc simulate {spec_path} --sample "
                   f"{out / sid}` |")
