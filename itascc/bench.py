@@ -219,6 +219,33 @@ def _run_in_venv(python: Path, script: str, job: Path, n: int) -> dict:
     return json.loads(proc.stdout)
 
 
+def closed_loop_step_acc(task: itascc.Task, solver: str, n: int) -> float:
+    """Best mean seconds of ``ctrl.step_acc`` from Python along a recorded closed loop of the
+    acceleration scheme (q, qdot integrate the solved qdd at 500 Hz), as closed_loop_step."""
+    ctrl = task.controller(solver)
+    nq = task.dims["n_q"]
+    z = np.full(task.dims["n_z"], np.nan)
+    qs, qds = np.empty((n + 100, nq)), np.empty((n + 100, nq))
+    q, qd, dt = task.q_nominal.copy(), np.zeros(nq), 0.002
+    for k in range(n + 100):
+        qs[k], qds[k] = q, qd
+        ctrl.step_acc(q, qd, z, dt * k)
+        qdd = ctrl.diagnostics()["qdd"]
+        q, qd = q + dt * qd + 0.5 * dt * dt * qdd, qd + dt * qdd
+    out = np.empty(nq)
+    step = ctrl.step_acc
+    best = np.inf
+    for _ in range(5):
+        ctrl.reset(qs[0])
+        for k in range(100):
+            step(qs[k], qds[k], z, dt * k, out)
+        t0 = time.perf_counter()
+        for k in range(100, n + 100):
+            step(qs[k], qds[k], z, dt * k, out)
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
 def run_peers(job: Path, n: int) -> dict:
     return _run_in_venv(PEERS_PYTHON, "bench_peers.py", job, n)
 
@@ -271,6 +298,17 @@ def bench_acceleration(tmp: Path, n: int, peers: bool) -> None:
           "(weight 0.01),\njoint velocity bounds, 500 Hz, the N-arm targets; per cycle from "
           "Python, best of 5:")
     spec = write_n_arm(1, tmp / "acceleration")
+    # itascc on the same task in the acceleration scheme: every row at bandwidth 10 rad/s,
+    # critically damped (kp 100, kd 20), the task's spec extended
+    acc = spec.with_name("n_arm_1_acceleration.yaml")
+    acc.write_text(f"task: n_arm_1_acceleration\nextends: {spec.name}\n"
+                   "control: {scheme: acceleration, bandwidth: 10.0}\n")
+    t_vel = closed_loop_step(itascc.load(itascc.compile(spec, tmp / "out").path), "pinv", n)
+    task = itascc.load(itascc.compile(acc, tmp / "out").path)
+    for solver in ("pinv", "qp"):
+        t_acc = closed_loop_step_acc(task, solver, n)
+        print(f"  {'itascc ' + solver:<24} {t_acc * 1e6:7.2f} us  ({t_acc / t_vel:.2f} times "
+              "the velocity scheme's pinv step)")
     r = run_tsid(spec.with_suffix(".json"), n) if peers else {"error": "skipped"}
     if "cycle_s" in r:
         print(f"  {'tsid (eiquadprog)':<24} {r['cycle_s'] * 1e6:7.2f} us  (tool error left "

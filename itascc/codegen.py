@@ -121,14 +121,15 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
         "casadi_version": ca.__version__,
         "module": f"_itascc_{spec.name}",
         "dims": m.dims,
+        "links": list(m.link_names),  # the links the task's frames sit on (kin's L, J_b order)
         "names": {"q": m.q_names, "chi_f": m.f_names, "chi_u": m.u_names, "p": m.p_names,
                   "y": m.y_names, "z": m.z_names},
         "q_nominal": [_r(v) for v in m.q_nominal],
         "chi_f_nominal": [_r(v) for v in lowered.chi_f_nominal],
         "chi_u0": [_r(v) for v in m.chi_u0],
         "p0": [_r(v) for v in m.p0],
-        "joint_limits": [{"lower": _r(j.lower), "upper": _r(j.upper), "velocity": _r(j.velocity)}
-                         for j in m.limits],
+        "joint_limits": [{"lower": _r(j.lower), "upper": _r(j.upper), "velocity": _r(j.velocity),
+                          "effort": _r(e)} for j, e in zip(m.limits, _efforts(m))],
         "loops": [{"name": c.name, "features": list(c.features), "uncertainty": list(c.uncertainty),
                    "rank": c.rank, "sigma_min": _r(min(c.singular_values))}
                   for c in lowered.checks],
@@ -146,6 +147,8 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                          "level": c.level, "level_index": lidx[c.level], "gain": c.gain,
                          "weight": c.weight, "lower": c.lower, "upper": c.upper,
                          "band": c.band, "max_rate": c.max_rate,
+                         "kp": _bandwidth(ctl, c) ** 2 if c.kp is None else c.kp,
+                         "kd": 2.0 * _bandwidth(ctl, c) if c.kd is None else c.kd,
                          "profile": _profile(c, lowered.y_nominal[m.y_names.index(c.output)])}
                         for c in spec.constraints],
         "levels": len(lidx),
@@ -155,6 +158,9 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                     "limit_gain": ctl.limit_gain, "velocity_scale": ctl.velocity_scale,
                     "qp_regularization": ctl.qp_regularization, "qp_eps": ctl.qp_eps,
                     "qp_max_iter": ctl.qp_max_iter, "safe_command": ctl.safe_command,
+                    "scheme": ctl.scheme, "acceleration_limit": ctl.acceleration_limit,
+                    "torque_scale": ctl.torque_scale, "bandwidth": ctl.bandwidth,
+                    "rotor_inertia": ctl.rotor_inertia,
                     "table_capacity": table_capacity(spec)},
         "measurements": [{"name": z.name, "sigma": z.sigma, "gate": z.gate}
                          for z in spec.measurements],
@@ -164,6 +170,18 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                          "max_iter": GN_MAX_ITER},
         "build": {"opt": opt},
     }
+
+
+def _bandwidth(ctl, c) -> float:
+    """A row's default natural frequency in the acceleration scheme (rad/s)."""
+    return ctl.bandwidth if ctl.bandwidth is not None else c.gain
+
+
+def _efforts(m) -> list[float]:
+    """The joints' torque (force) limits from the URDFs (inf where a URDF gives none)."""
+    from itascc.dynamics import torque_limits
+
+    return [float(v) if v > 0 else math.inf for v in torque_limits(m)]
 
 
 def _estimator_layout(m) -> dict:
@@ -298,9 +316,10 @@ def emit(lowered: LoweredTask) -> Emitted:
         names={**manifest["names"], "group": [g.name for g in m.spec.uncertainty]},
         rows={k: defaults[k] for k in ("kind", "level", "prof", "tab_off", "tab_len", "gain",
                                        "weight", "lower", "upper", "band", "max_rate",
-                                       "prof_par")},
+                                       "prof_par", "kp", "kd")},
         tab=defaults["tab"],
-        joints={k: defaults[k] for k in ("wq", "q_lo", "q_hi", "v_max")},
+        joints={k: defaults[k] for k in ("wq", "q_lo", "q_hi", "v_max", "a_max", "tau_max")},
+        acceleration=m.spec.control.scheme == "acceleration",
         est={"mean0": defaults["u_mean0"], "sigma0": defaults["u_sigma0"],
              "qn": defaults["u_qn"], "reset_after": defaults["reset_after"],
              "z_sigma": defaults["z_sigma"], "z_gate": defaults["z_gate"]},

@@ -66,6 +66,11 @@ SETTINGS = (
     Setting("kind", "NY", integer=True), Setting("level", "NY", integer=True),
     Setting("prof", "NY", integer=True), Setting("tab_off", "NY", integer=True),
     Setting("tab_len", "NY", integer=True),
+    # the acceleration scheme: PD gains of the rows, joint acceleration and torque limits
+    Setting("kp", "NY"), Setting("kd", "NY"), Setting("a_max", "NQ", bound=True),
+    Setting("tau_max", "NQ", bound=True),
+    # the wrenches on the task's links (6 each, body frame), fed forward by the torques
+    Setting("wrench", "NKL / 2"),
 )
 SETTING_ID = {s.name: i for i, s in enumerate(SETTINGS)}
 
@@ -118,7 +123,7 @@ def defaults(manifest: dict) -> dict[str, list]:
         "kind": [0] * ny, "level": [0] * ny, "prof": [0] * ny, "tab_off": [0] * ny,
         "tab_len": [0] * ny, "gain": [0.0] * ny, "weight": [0.0] * ny, "lower": [-inf] * ny,
         "upper": [inf] * ny, "band": [0.0] * ny, "max_rate": [0.0] * ny,
-        "prof_par": [0.0] * (4 * ny), "tab": [],
+        "prof_par": [0.0] * (4 * ny), "tab": [], "kp": [0.0] * ny, "kd": [0.0] * ny,
     }
     tables = {}
     for c in manifest["constraints"]:
@@ -126,6 +131,8 @@ def defaults(manifest: dict) -> dict[str, list]:
         d["kind"][i] = ROW_KINDS.index(c["kind"])
         d["level"][i] = c["level_index"]
         d["gain"][i] = float(c["gain"])
+        d["kp"][i] = float(c.get("kp", c["gain"] ** 2))
+        d["kd"][i] = float(c.get("kd", 2.0 * c["gain"]))
         d["weight"][i] = float(c["weight"])
         d["band"][i] = float(c["band"])
         d["max_rate"][i] = float(c.get("max_rate") or 0.0)
@@ -150,6 +157,9 @@ def defaults(manifest: dict) -> dict[str, list]:
     d["q_lo"] = [float(j["lower"]) for j in lim]
     d["q_hi"] = [float(j["upper"]) for j in lim]
     d["v_max"] = [float(ctl["velocity_scale"]) * float(j["velocity"]) for j in lim]
+    d["a_max"] = [float(ctl.get("acceleration_limit", inf))] * nq
+    d["tau_max"] = [float(ctl.get("torque_scale", 1.0)) * float(j.get("effort", inf))
+                    for j in lim]
     groups = manifest["uncertainty"]
     d["u_mean0"] = [float(v) for g in groups for v in g["mean0"]]
     d["u_sigma0"] = [float(v) for g in groups for v in g["sigma0"]]

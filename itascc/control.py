@@ -65,8 +65,12 @@ class Controller:
         self.task = task
         self.solver = solver
         self._impl = task.module.Controller(SOLVERS[solver])
-        self.step = self._impl.step  # step(q, z, t) -> qdot: straight into the C
         mf = task.manifest
+        # "velocity": step(q, z, t[, out]) -> qdot; "acceleration": step_acc(q, qdot, z, t[, out])
+        # -> tau (straight into the C; the other one raises)
+        self.scheme: str = mf["control"].get("scheme", "velocity")
+        self.step = self._impl.step
+        self.step_acc = self._impl.step_acc
         self.y_names: list[str] = task.names["y"]
         self._cons = {c["output"]: c for c in mf["constraints"]}
         # mirrors of the C side's settings, which start from the same defaults (compiled into
@@ -85,6 +89,10 @@ class Controller:
         self.q_lower = np.array(d["q_lo"], dtype=float)
         self.q_upper = np.array(d["q_hi"], dtype=float)
         self.v_max = np.array(d["v_max"], dtype=float)
+        self.a_max = np.array(d["a_max"], dtype=float)
+        self.tau_max = np.array(d["tau_max"], dtype=float)
+        self.links: list[str] = list(mf.get("links", []))
+        self._wrench = np.zeros(6 * len(self.links))
         self._scalars = np.array(d["scalars"], dtype=float)
         self.z_names: list[str] = task.names["z"]
         self.z_sigma = np.array(d["z_sigma"], dtype=float)
@@ -297,6 +305,20 @@ class Controller:
             raise InputError(f"sigma of {name}: too small ({sigma:g}): its variance is 0")
         self.z_sigma[self.z_names.index(name)] = sigma
         self._impl._set("z_sigma", self.z_sigma)
+
+    def set_wrench(self, link: str, wrench: Any) -> None:
+        """The acceleration scheme: the wrench (force, then torque about the link's origin;
+        in the link's body frame) that the environment applies to one of the task's links,
+        as measured (a force/torque sensor, a contact model), fed forward by the torques:
+        tau = M qdd + h - J_b' wrench. Held until set again (zeros: none)."""
+        if link not in self.links:
+            raise InputError(f"unknown link {link!r}", value=link, choices=self.links)
+        w = _array("wrench", wrench, (6,))
+        if not np.all(np.abs(w) <= MAX_NUMBER):
+            raise InputError("wrench: expected 6 finite numbers")
+        k = self.links.index(link)
+        self._wrench[6 * k:6 * k + 6] = w
+        self._impl._set("wrench", self._wrench)
 
     def set_estimation(self, enabled: bool) -> None:
         """Switch the estimator off (chi_u then stays where set_uncertainty puts it)."""

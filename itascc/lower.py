@@ -88,6 +88,41 @@ def _block_solve(model: TaskModel, J_f: ca.SX, rhs: ca.SX) -> ca.SX:
 C_INPUTS = ["q", "L", "J_b", "chi_f", "chi_u", "p"]  # every generated function but kin
 
 
+def _acceleration_terms(model: TaskModel, J_f: ca.SX, J_u: ca.SX, J_eps: ca.SX, J_b: ca.SX,
+                        J_b_q: ca.SX, qd: ca.SX, ud: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """The acceleration scheme's terms: ``adq`` = d/dt (A qdot - B chi_u_dot) at qdd = 0 and
+    chi_u_ddot = 0 (the ``Adot qdot`` and ``Bdot chi_u_dot`` of ydd = A qdd + adq), and the
+    joint-space dynamics M(q), h(q, qdot) (itascc.dynamics).
+
+    In the links' terms: with the links' body twists xi = J_b qdot, A qdot - B chi_u_dot =
+    C_q qdot - C_f w + C_u chi_u_dot, w = J_f^-1 (J_eps xi + J_u chi_u_dot) (= -chi_f_dot, one
+    6x6 solve a loop). Along the motion L moves as L hat(xi), chi_f at -w, and xi at the
+    links' bias accelerations J_b_dot qdot (the one term over q: d/dt of kin's J_b(q) qdot).
+    One forward sweep (jtimes) along these gives adq: the kinematics are not expanded over q
+    again."""
+    from itascc.dynamics import task_dynamics
+
+    q, f, u, L, y = model.q, model.chi_f, model.chi_u, model.L, model.y
+    nl = model.L.numel() // 12
+    xi = ca.SX.sym("xi", 6 * nl)
+    w = _block_solve(model, J_f, J_eps @ xi + J_u @ ud)
+    v = ca.jacobian(y, q) @ qd - ca.jacobian(y, f) @ w + ca.jacobian(y, u) @ ud
+    Ldot = []
+    for k in range(nl):
+        T = ca.reshape(L[12 * k:12 * k + 12], 3, 4)
+        R, vl, om = T[:, :3], xi[6 * k:6 * k + 3], xi[6 * k + 3:6 * k + 6]
+        Ldot.append(ca.vec(ca.horzcat(R @ ca.skew(om), R @ vl)))
+    alpha = ca.jtimes(J_b_q @ qd, q, qd) if nl else ca.SX(0, 1)
+    x = ca.vertcat(q, L, f, u, xi)
+    dx = ca.vertcat(qd, *Ldot, -w, ud, alpha)
+    adq = ca.jtimes(v, x, dx)
+    adq = ca.substitute(adq, xi, J_b @ qd if nl else xi)
+    qd_dyn, M, h = task_dynamics(model)
+    M, h = ca.substitute([M, h], [qd_dyn], [qd])
+    M = M + model.spec.control.rotor_inertia * ca.SX.eye(q.numel())
+    return adq, M, h
+
+
 def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Function],
                                       tuple[tuple[int, int], ...]]:
     """The task's CasADi Functions: those the C evaluates (``kin`` over q; the others over
@@ -135,11 +170,33 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
         "Hu": fn("Hu", [H_u], ["H_u"]),
         "Jf": fn("Jf", [J_f], ["J_f"]),
     }
-    # the same over (q, chi_f, chi_u, p): L and J_b from kin
+    acc_ins = []
+    if model.spec.control.scheme == "acceleration":
+        qd, ud = ca.SX.sym("qdot", nq), ca.SX.sym("chi_u_dot", nu)
+        # the wrenches (force, torque; in each link's body frame) that the environment
+        # applies to the task's links, measured: tau = M qdd + h - J_b' w
+        wr = ca.SX.sym("wrench", 6 * (model.L.numel() // 12))
+        acc_ins = [qd, ud, wr]
+        adq, M, h = _acceleration_terms(model, J_f, J_u, J_eps, J_b, J_b_q, qd, ud)
+        if wr.numel():
+            h = h - J_b.T @ wr
+        a_names = C_INPUTS + ["qdot", "chi_u_dot", "wrench"]
+        c_fns["acc"] = ca.Function(f"{task}_acc", ins + acc_ins, [dense(adq)], a_names,
+                                   ["adq"], opts)
+        c_fns["dyn"] = ca.Function(f"{task}_dyn", ins + acc_ins, [dense(M), dense(h)], a_names,
+                                   ["M", "h"], opts)
+    # the same over (q, chi_f, chi_u, p[, qdot, chi_u_dot]): L and J_b from kin
     Lq, Jq = c_fns["kin"](q)
     py_fns = {}
     for short, c in c_fns.items():
         if short == "kin":
+            continue
+        if short in ("acc", "dyn"):
+            outs = c(q, Lq, Jq, f, u, p, *acc_ins)
+            outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]
+            py_fns[short] = ca.Function(f"{task}_{short}_q", [q, f, u, p, *acc_ins], outs,
+                                        ["q", "chi_f", "chi_u", "p", "qdot", "chi_u_dot",
+                                         "wrench"], c.name_out(), opts)
             continue
         outs = c(q, Lq, Jq, f, u, p)
         outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]

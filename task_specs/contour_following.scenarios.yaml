@@ -73,3 +73,18 @@ scenarios:
       contour_following.sweeps.yaml (a whole lap costs about 100 s of CPU).
     extends: experiment1
     duration: 25.0
+  # The acceleration-based scheme with the robots' dynamic models (the paper's future work):
+  # the task of contour_following_acceleration.yaml (this one in the acceleration scheme) on
+  # the same cell with motors at the joints instead of velocity servos.
+  experiment1_acceleration:
+    description: Experiment 1 in the acceleration scheme, torque commands on motors.
+    extends: experiment1
+    task_spec: contour_following_acceleration.yaml
+  experiment2_acceleration:
+    description: Experiment 2 in the acceleration scheme, torque commands on motors.
+    extends: experiment2
+    task_spec: contour_following_acceleration.yaml
+  short_acceleration:
+    description: A few seconds of the acceleration scheme, for the tests.
+    extends: experiment1_acceleration
+    duration: 3.0

@@ -33,7 +33,7 @@ extern "C" {
 #define ITASCC_COMMON_V1
 #define ITASCC_ABI_VERSION 1
 #define ITASCC_N_SCALARS 8
-#define ITASCC_N_SETTINGS 30
+#define ITASCC_N_SETTINGS 35
 #if defined(__GNUC__)
 #define ITASCC_EXPORT __attribute__((visibility("default")))
 #else
@@ -122,7 +122,12 @@ enum itascc_setting {
     ITASCC_SET_LEVEL = 26,
     ITASCC_SET_PROF = 27,
     ITASCC_SET_TAB_OFF = 28,
-    ITASCC_SET_TAB_LEN = 29
+    ITASCC_SET_TAB_LEN = 29,
+    ITASCC_SET_KP = 30,
+    ITASCC_SET_KD = 31,
+    ITASCC_SET_A_MAX = 32,
+    ITASCC_SET_TAU_MAX = 33,
+    ITASCC_SET_WRENCH = 34
 };
 #endif
 
@@ -149,6 +154,10 @@ typedef struct {
     double y[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY)], y_d[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY)], ydot_d[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY)];
     double b[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY)], weight_used[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY)];
     double qdot[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NQ)];
+    /* the acceleration scheme: the joint accelerations solved and the torques commanded,
+     * and the fraction of the solved qdd kept within the torque limits (1: none bound) */
+    double qdd[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NQ)], tau[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NQ)], torque_scale;
+    int torque_limited;
     int active[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY)];   /* inequality rows: -1 at the lower bound, +1 upper */
     double level_residual[CONTOUR_FOLLOWING_NLEV], level_sigma_min[CONTOUR_FOLLOWING_NLEV], level_damping[CONTOUR_FOLLOWING_NLEV];
     int level_rank[CONTOUR_FOLLOWING_NLEV], level_rows[CONTOUR_FOLLOWING_NLEV], level_iterations[CONTOUR_FOLLOWING_NLEV];
@@ -180,6 +189,11 @@ ITASCC_EXPORT contour_following_controller* contour_following_init(void* mem, si
 ITASCC_EXPORT int contour_following_reset(contour_following_controller* c, const double* q0);
 ITASCC_EXPORT int contour_following_step(contour_following_controller* c, const double* q, const double* z, double t,
         double* qdot);
+/* The acceleration scheme (control: {scheme: acceleration}): from q and qdot, the torques
+ * tau = M(q) qdd + h(q, qdot) (ITASCC_E_UNSUPPORTED for a velocity-scheme task, and step is
+ * unsupported for an acceleration-scheme one). */
+ITASCC_EXPORT int contour_following_step_acc(contour_following_controller* c, const double* q, const double* qdot,
+        const double* z, double t, double* tau);
 
 /* Run-time settings, by index (look names up once with contour_following_find). */
 ITASCC_EXPORT int contour_following_set_weight(contour_following_controller* c, int row, double weight);

@@ -45,8 +45,8 @@
 #define ITASCC_MAX_INPUT 1000000000000.0
 
 /* per enum itascc_setting (itascc/contract.py): its length, and whether it may hold +-inf */
-#define ITASCC_SETTING_LENGTHS { NY, NY, NY, NY, NY, NY, 4 * NY, 2 * TAB_MAX, NQ, NQ, NQ, NQ, NU, NU, NP, NU, NU, NU, NGROUPS, NZ, NZ, NX * NX, ITASCC_N_SCALARS, 1, 2 * NCONT, NY, NY, NY, NY, NY }
-#define ITASCC_SETTING_BOUNDS { 0, 0, 1, 1, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0 }
+#define ITASCC_SETTING_LENGTHS { NY, NY, NY, NY, NY, NY, 4 * NY, 2 * TAB_MAX, NQ, NQ, NQ, NQ, NU, NU, NP, NU, NU, NU, NGROUPS, NZ, NZ, NX * NX, ITASCC_N_SCALARS, 1, 2 * NCONT, NY, NY, NY, NY, NY, NY, NY, NQ, NQ, NKL / 2 }
+#define ITASCC_SETTING_BOUNDS { 0, 0, 1, 1, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 0 }
 
 #define ITASCC_API(name) contour_following_##name
 #define ITASCC_CONTROLLER_STRUCT contour_following_controller
@@ -63,5 +63,6 @@
 #define ITASCC_FN_Z contour_following_z
 #define ITASCC_FN_HU contour_following_Hu
 #define ITASCC_FN_JF contour_following_Jf
-
+/* the acceleration scheme (control.scheme): d/dt (A qdot - B chi_u_dot) and M(q), h(q, qdot) */
+#define ITASCC_SCHEME_ACC 0
 #endif

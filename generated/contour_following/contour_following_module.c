@@ -65,6 +65,11 @@ static const struct { const char* name; int id; int integer; } SETTINGS[] = {
     {"prof", 27, 1},
     {"tab_off", 28, 1},
     {"tab_len", 29, 1},
+    {"kp", 30, 0},
+    {"kd", 31, 0},
+    {"a_max", 32, 0},
+    {"tau_max", 33, 0},
+    {"wrench", 34, 0},
 };
 
 /* ------------------------------------------------------------------ input checking */
@@ -210,6 +215,11 @@ static PyObject* raise_status(int e, int iterations, double residual, int loop) 
         PyErr_SetString(LoopClosureError, msg);
     } else if (e == ITASCC_E_ARGUMENT) {
         PyErr_SetString(InputError, "the C API refused an argument");
+    } else if (e == ITASCC_E_UNSUPPORTED) {
+        PyErr_SetString(InputError, 0
+                        ? "this task is compiled for the acceleration scheme: step_acc(q, qdot, z, t)"
+                        : "this task is compiled for the velocity scheme: step(q, z, t) (set "
+                          "control: {scheme: acceleration} in the spec for step_acc)");
     } else {
         PyErr_Format(PyExc_RuntimeError, "generated function failed (itascc error %d)", e);
     }
@@ -389,6 +399,37 @@ static PyObject* ctl_raise(ControllerObject* self, int e) {
     return raise_status(e, it, res, loop);
 }
 
+/* A cycle's time t (seconds): -1 and an InputError if it is no finite number in range. */
+static int read_time(PyObject* o, double* t) {
+    *t = PyFloat_CheckExact(o) ? PyFloat_AS_DOUBLE(o) : PyFloat_AsDouble(o);
+    if (*t == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        PyErr_SetString(InputError, "t: expected a number (seconds)");
+        return -1;
+    }
+    if (!isfinite(*t)) { PyErr_SetString(InputError, "t is not finite"); return -1; }
+    if (fabs(*t) > MAX_INPUT) {
+        PyErr_SetString(InputError, "t is out of range (at most " MAX_INPUT_TEXT " s in magnitude)");
+        return -1;
+    }
+    return 0;
+}
+
+/* The (n_q,) result of a cycle: the caller's out array (checked: float64, contiguous,
+ * writeable) with a new reference, or a new array. NULL with an exception set. */
+static PyObject* result_vec(PyObject* o) {
+    if (o == NULL || o == Py_None) return new_vec(NQ);
+    PyArrayObject* a = (PyArrayObject*)o;
+    if (!PyArray_Check(o) || PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != NQ
+        || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISCARRAY(a) || !PyArray_ISNOTSWAPPED(a)) {
+        PyErr_Format(InputError, "out: expected a writeable contiguous float64 array of "
+                     "shape (%d,)", NQ);
+        return NULL;
+    }
+    Py_INCREF(o);
+    return o;
+}
+
 /* step(q, z, t[, out]) -> qdot. out (optional): a float64 array of shape (n_q,), contiguous
  * and writeable, that receives qdot and is returned (no allocation per call). */
 static PyObject* Controller_step(ControllerObject* self, PyObject* const* args, Py_ssize_t nargs) {
@@ -397,37 +438,35 @@ static PyObject* Controller_step(ControllerObject* self, PyObject* const* args, 
                      nargs);
         return NULL;
     }
-    double q[NQ + 1], z[NZ + 1];  /* z: NaN marks a measurement absent this cycle */
+    double q[NQ + 1], z[NZ + 1], t;  /* z: NaN marks a measurement absent this cycle */
     if (read_vec(args[0], q, NQ, "q", FINITE) < 0) return NULL;
     if ((NZ > 0 || args[1] != Py_None) && read_vec(args[1], z, NZ, "z", NAN_ABSENT) < 0)
         return NULL;
-    double t = PyFloat_CheckExact(args[2]) ? PyFloat_AS_DOUBLE(args[2]) : PyFloat_AsDouble(args[2]);
-    if (t == -1.0 && PyErr_Occurred()) {
-        PyErr_Clear();
-        PyErr_SetString(InputError, "t: expected a number (seconds)");
-        return NULL;
-    }
-    if (!isfinite(t)) { PyErr_SetString(InputError, "t is not finite"); return NULL; }
-    if (fabs(t) > MAX_INPUT) {
-        PyErr_SetString(InputError, "t is out of range (at most " MAX_INPUT_TEXT " s in magnitude)");
-        return NULL;
-    }
-    PyObject* out;
-    if (nargs == 4 && args[3] != Py_None) {
-        PyArrayObject* o = (PyArrayObject*)args[3];
-        if (!PyArray_Check(args[3]) || PyArray_NDIM(o) != 1 || PyArray_DIM(o, 0) != NQ
-            || PyArray_TYPE(o) != NPY_DOUBLE || !PyArray_ISCARRAY(o) || !PyArray_ISNOTSWAPPED(o)) {
-            PyErr_Format(InputError, "out: expected a writeable contiguous float64 array of "
-                         "shape (%d,)", NQ);
-            return NULL;
-        }
-        out = args[3];
-        Py_INCREF(out);
-    } else {
-        out = new_vec(NQ);
-        if (out == NULL) return NULL;
-    }
+    if (read_time(args[2], &t) < 0) return NULL;
+    PyObject* out = result_vec(nargs == 4 ? args[3] : NULL);
+    if (out == NULL) return NULL;
     int e = contour_following_step(self->c, q, z, t, (double*)PyArray_DATA((PyArrayObject*)out));
+    if (e < 0) { Py_DECREF(out); return ctl_raise(self, e); }
+    return out;
+}
+
+/* step_acc(q, qdot, z, t[, out]) -> tau: the acceleration scheme's cycle. */
+static PyObject* Controller_step_acc(ControllerObject* self, PyObject* const* args,
+                                     Py_ssize_t nargs) {
+    if (nargs != 4 && nargs != 5) {
+        PyErr_Format(PyExc_TypeError, "step_acc(q, qdot, z, t[, out]) takes 4 or 5 arguments, "
+                     "got %zd", nargs);
+        return NULL;
+    }
+    double q[NQ + 1], qd[NQ + 1], z[NZ + 1], t;
+    if (read_vec(args[0], q, NQ, "q", FINITE) < 0) return NULL;
+    if (read_vec(args[1], qd, NQ, "qdot", FINITE) < 0) return NULL;
+    if ((NZ > 0 || args[2] != Py_None) && read_vec(args[2], z, NZ, "z", NAN_ABSENT) < 0)
+        return NULL;
+    if (read_time(args[3], &t) < 0) return NULL;
+    PyObject* out = result_vec(nargs == 5 ? args[4] : NULL);
+    if (out == NULL) return NULL;
+    int e = contour_following_step_acc(self->c, q, qd, z, t, (double*)PyArray_DATA((PyArrayObject*)out));
     if (e < 0) { Py_DECREF(out); return ctl_raise(self, e); }
     return out;
 }
@@ -530,6 +569,9 @@ static PyObject* Controller_raw_diagnostics(ControllerObject* self, PyObject* Py
         {"t", PyFloat_FromDouble(g->t)}, {"y", get_vec(g->y, NY)}, {"y_d", get_vec(g->y_d, NY)},
         {"ydot_d", get_vec(g->ydot_d, NY)}, {"b", get_vec(g->b, NY)},
         {"qdot", get_vec(g->qdot, NQ)}, {"weight_used", get_vec(g->weight_used, NY)},
+        {"qdd", get_vec(g->qdd, NQ)}, {"tau", get_vec(g->tau, NQ)},
+        {"torque_scale", PyFloat_FromDouble(g->torque_scale)},
+        {"torque_limited", PyBool_FromLong(g->torque_limited)},
         {"active", ivec(g->active, NY)},
         {"level_residual", get_vec(g->level_residual, NLEV)},
         {"level_sigma_min", get_vec(g->level_sigma_min, NLEV)},
@@ -585,6 +627,9 @@ static PyMethodDef Controller_methods[] = {
     {"step", (PyCFunction)(void (*)(void))Controller_step, METH_FASTCALL,
      "step(q, z, t[, out]) -> qdot (n_q,): one control cycle (out: a float64 array of shape "
      "(n_q,) that receives qdot, returned)"},
+    {"step_acc", (PyCFunction)(void (*)(void))Controller_step_acc, METH_FASTCALL,
+     "step_acc(q, qdot, z, t[, out]) -> tau (n_q,): one cycle of the acceleration scheme "
+     "(out receives tau, returned)"},
     {"reset", (PyCFunction)(void (*)(void))Controller_reset, METH_FASTCALL,
      "reset(q0): clear the state and close the loops at q0"},
     {"_set", (PyCFunction)(void (*)(void))Controller_set, METH_FASTCALL,

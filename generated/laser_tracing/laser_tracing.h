@@ -33,7 +33,7 @@ extern "C" {
 #define ITASCC_COMMON_V1
 #define ITASCC_ABI_VERSION 1
 #define ITASCC_N_SCALARS 8
-#define ITASCC_N_SETTINGS 30
+#define ITASCC_N_SETTINGS 35
 #if defined(__GNUC__)
 #define ITASCC_EXPORT __attribute__((visibility("default")))
 #else
@@ -122,7 +122,12 @@ enum itascc_setting {
     ITASCC_SET_LEVEL = 26,
     ITASCC_SET_PROF = 27,
     ITASCC_SET_TAB_OFF = 28,
-    ITASCC_SET_TAB_LEN = 29
+    ITASCC_SET_TAB_LEN = 29,
+    ITASCC_SET_KP = 30,
+    ITASCC_SET_KD = 31,
+    ITASCC_SET_A_MAX = 32,
+    ITASCC_SET_TAU_MAX = 33,
+    ITASCC_SET_WRENCH = 34
 };
 #endif
 
@@ -149,6 +154,10 @@ typedef struct {
     double y[LASER_TRACING_DIM(LASER_TRACING_NY)], y_d[LASER_TRACING_DIM(LASER_TRACING_NY)], ydot_d[LASER_TRACING_DIM(LASER_TRACING_NY)];
     double b[LASER_TRACING_DIM(LASER_TRACING_NY)], weight_used[LASER_TRACING_DIM(LASER_TRACING_NY)];
     double qdot[LASER_TRACING_DIM(LASER_TRACING_NQ)];
+    /* the acceleration scheme: the joint accelerations solved and the torques commanded,
+     * and the fraction of the solved qdd kept within the torque limits (1: none bound) */
+    double qdd[LASER_TRACING_DIM(LASER_TRACING_NQ)], tau[LASER_TRACING_DIM(LASER_TRACING_NQ)], torque_scale;
+    int torque_limited;
     int active[LASER_TRACING_DIM(LASER_TRACING_NY)];   /* inequality rows: -1 at the lower bound, +1 upper */
     double level_residual[LASER_TRACING_NLEV], level_sigma_min[LASER_TRACING_NLEV], level_damping[LASER_TRACING_NLEV];
     int level_rank[LASER_TRACING_NLEV], level_rows[LASER_TRACING_NLEV], level_iterations[LASER_TRACING_NLEV];
@@ -180,6 +189,11 @@ ITASCC_EXPORT laser_tracing_controller* laser_tracing_init(void* mem, size_t siz
 ITASCC_EXPORT int laser_tracing_reset(laser_tracing_controller* c, const double* q0);
 ITASCC_EXPORT int laser_tracing_step(laser_tracing_controller* c, const double* q, const double* z, double t,
         double* qdot);
+/* The acceleration scheme (control: {scheme: acceleration}): from q and qdot, the torques
+ * tau = M(q) qdd + h(q, qdot) (ITASCC_E_UNSUPPORTED for a velocity-scheme task, and step is
+ * unsupported for an acceleration-scheme one). */
+ITASCC_EXPORT int laser_tracing_step_acc(laser_tracing_controller* c, const double* q, const double* qdot,
+        const double* z, double t, double* tau);
 
 /* Run-time settings, by index (look names up once with laser_tracing_find). */
 ITASCC_EXPORT int laser_tracing_set_weight(laser_tracing_controller* c, int row, double weight);

@@ -213,7 +213,8 @@ static void pinv_blocks(itascc_controller* c) {
     }
 }
 
-static int controller_cycle(itascc_controller* c, double t) {
+/* The loops closed at the estimate, and y, A, B there. */
+static int outputs_and_jacobians(itascc_controller* c) {
     itascc_model* s = &c->m;
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
     int err = itascc_model_close(s);
@@ -221,9 +222,12 @@ static int controller_cycle(itascc_controller* c, double t) {
     s->res[0] = c->d.y;
     s->res[1] = c->d.A;
     s->res[2] = c->d.B;
-    if (itascc_model_call(s, ITASCC_FN_YAB) != 0) return ITASCC_E_FUNCTION;
-    c->d.t = t;
-    itascc_setpoints(c, t);
+    return itascc_model_call(s, ITASCC_FN_YAB) != 0 ? ITASCC_E_FUNCTION : 0;
+}
+
+/* The levels solved (pinv or qp) into d.qdot (the solved variable); the status says whether
+ * the solution is usable. */
+static void solve_levels(itascc_controller* c) {
     c->d.status = ITASCC_CYCLE_OK;
     if (c->solver == ITASCC_SOLVER_PINV) {
         pinv_blocks(c);
@@ -232,6 +236,14 @@ static int controller_cycle(itascc_controller* c, double t) {
     }
     for (int j = 0; j < NQ; ++j)
         if (!isfinite(c->d.qdot[j])) { c->d.status = ITASCC_CYCLE_SOLVER_FAILED; break; }
+}
+
+static int controller_cycle(itascc_controller* c, double t) {
+    int err = outputs_and_jacobians(c);
+    if (err != 0) return err;
+    c->d.t = t;
+    itascc_setpoints(c, t);
+    solve_levels(c);
     if (c->d.status != ITASCC_CYCLE_OK) {
         for (int j = 0; j < NQ; ++j) c->d.qdot[j] = c->safe_last ? c->qdot_good[j] : 0.0;
     } else {
@@ -241,6 +253,72 @@ static int controller_cycle(itascc_controller* c, double t) {
     c->d.steps++;
     return 0;
 }
+
+#if ITASCC_SCHEME_ACC
+/* tau = M qdd + h, with qdd scaled back (by the largest s in [0, 1]) where a torque limit
+ * binds: each joint's torque h_j + s (M qdd)_j is linear in s. A torque beyond its limit at
+ * s = 0 (h alone: gravity and Coriolis) is clipped. */
+static void torques(itascc_controller* c) {
+    double Mx[NQ + 1], s = 1.0;
+    for (int i = 0; i < NQ; ++i) {
+        double v = 0.0;
+        for (int j = 0; j < NQ; ++j) v += c->Mq[i + (size_t)j * NQ] * c->d.qdd[j];
+        Mx[i] = v;
+    }
+    for (int i = 0; i < NQ; ++i) {
+        double lim = c->tau_max[i], h = c->hq[i], m = Mx[i];
+        if (!(lim > 0.0) || !isfinite(lim) || fabs(h + m) <= lim) continue;
+        if (fabs(h) >= lim) continue;  /* clipped below */
+        double si = m > 0.0 ? (lim - h) / m : (-lim - h) / m;
+        s = fmin(s, fmax(si, 0.0));
+    }
+    c->d.torque_scale = s;
+    c->d.torque_limited = 0;
+    for (int i = 0; i < NQ; ++i) {
+        c->d.qdd[i] *= s;
+        double tau = c->hq[i] + s * Mx[i], lim = c->tau_max[i];
+        if (lim > 0.0 && isfinite(lim) && fabs(tau) > lim) {
+            tau = copysign(lim, tau);
+            c->d.torque_limited = 1;
+        }
+        c->d.tau[i] = tau;
+    }
+    c->d.torque_limited |= s < 1.0;
+}
+
+/* One cycle of the acceleration scheme: y, A, B and d/dt (A qdot - B chi_u_dot) at the
+ * measured qdot, M and h; the levels solved for qdd (in d.qdot's place: the solvers are the
+ * velocity scheme's, over another variable); the torques. On a failed solve, the safe
+ * command brakes: qdd = -limit_gain qdot, with gravity held (tau = M qdd + h). */
+static int controller_cycle_acc(itascc_controller* c, double t) {
+    itascc_model* s = &c->m;
+    int err = outputs_and_jacobians(c);
+    if (err != 0) return err;
+    if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
+    itascc_model_args(s);
+    s->arg[6] = c->qd_in;
+    s->arg[7] = c->chi_u_dot;
+    s->arg[8] = c->wrench;
+    s->res[0] = c->adq;
+    if (ITASCC_FN_ACC(s->arg, s->res, s->iw, s->w, 0) != 0) return ITASCC_E_FUNCTION;
+    s->res[0] = c->Mq;
+    s->res[1] = c->hq;
+    if (ITASCC_FN_DYN(s->arg, s->res, s->iw, s->w, 0) != 0) return ITASCC_E_FUNCTION;
+    c->d.t = t;
+    itascc_setpoints_acc(c, t);
+    solve_levels(c);
+    if (c->d.status != ITASCC_CYCLE_OK) {
+        for (int j = 0; j < NQ; ++j) c->d.qdot[j] = -c->limit_gain * c->qd_in[j];
+    } else if (c->solver == ITASCC_SOLVER_PINV) {
+        itascc_limit_accel(c);
+    }
+    memcpy(c->d.qdd, c->d.qdot, sizeof(double) * NQ);
+    memcpy(c->d.qdot, c->qd_in, sizeof(double) * NQ);
+    torques(c);
+    c->d.steps++;
+    return 0;
+}
+#endif
 
 
 /* ------------------------------------------------------------------ memory and set-up */
@@ -309,6 +387,10 @@ ITASCC_CONTROLLER_T* ITASCC_API(init)(void* mem, size_t size, int solver) {
     memcpy(c->q_lo, T->q_lo, sizeof c->q_lo);
     memcpy(c->q_hi, T->q_hi, sizeof c->q_hi);
     memcpy(c->v_max, T->v_max, sizeof c->v_max);
+    memcpy(c->kp, T->kp, sizeof c->kp);
+    memcpy(c->kd, T->kd, sizeof c->kd);
+    memcpy(c->a_max, T->a_max, sizeof c->a_max);
+    memcpy(c->tau_max, T->tau_max, sizeof c->tau_max);
     itascc_estimator* e = &c->est;
     memcpy(e->mean0, T->u_mean0, sizeof e->mean0);
     memcpy(e->sigma0, T->u_sigma0, sizeof e->sigma0);
@@ -320,6 +402,7 @@ ITASCC_CONTROLLER_T* ITASCC_API(init)(void* mem, size_t size, int solver) {
     set_scalars(c, T->scalars);
     c->d.qp_failed_level = -1;
     c->d.velocity_scale = 1.0;
+    c->d.torque_scale = 1.0;
     if (ITASCC_API(reset)(c, T->q_nominal) != 0) {
         c->magic = 0;
         return NULL;
@@ -372,6 +455,7 @@ static void publish(itascc_controller* c) {
 
 int ITASCC_API(step)(ITASCC_CONTROLLER_T* c, const double* q, const double* z, double t,
                      double* qdot) {
+    if (ITASCC_SCHEME_ACC) return ITASCC_E_UNSUPPORTED;  /* step_acc: from q and qdot */
     if (!valid(c) || q == NULL || qdot == NULL || (NZ > 0 && z == NULL)) return ITASCC_E_ARGUMENT;
     /* z: NaN marks a measurement absent this cycle */
     if (itascc_check_vec(q, NQ, 0) >= 0 || (NZ > 0 && itascc_check_vec(z, NZ, 1) >= 0)
@@ -393,6 +477,38 @@ int ITASCC_API(step)(ITASCC_CONTROLLER_T* c, const double* q, const double* z, d
     publish(c);
     memcpy(qdot, c->d.qdot, sizeof(double) * NQ);
     return c->d.status;
+}
+
+int ITASCC_API(step_acc)(ITASCC_CONTROLLER_T* c, const double* q, const double* qdot,
+                         const double* z, double t, double* tau) {
+#if ITASCC_SCHEME_ACC
+    if (!valid(c) || q == NULL || qdot == NULL || tau == NULL || (NZ > 0 && z == NULL))
+        return ITASCC_E_ARGUMENT;
+    if (itascc_check_vec(q, NQ, 0) >= 0 || itascc_check_vec(qdot, NQ, 0) >= 0
+        || (NZ > 0 && itascc_check_vec(z, NZ, 1) >= 0) || !(fabs(t) <= ITASCC_MAX_INPUT))
+        return ITASCC_E_ARGUMENT;
+    memcpy(c->m.q, q, sizeof(double) * NQ);
+    memcpy(c->qd_in, qdot, sizeof(double) * NQ);
+    predict_features(c);
+    int err = estimate_cycle(c, z, t);
+    if (err == 0) err = controller_cycle_acc(c, t);
+    if (err != 0) {
+        if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);
+        c->m.solved = 0;
+        c->have_pred = 0;
+        if (err != ITASCC_E_CLOSURE) { publish(c); return err; }
+        /* the loops cannot be closed: brake, holding gravity with the last M and h */
+        c->d.status = ITASCC_CYCLE_CLOSURE_FAILED;
+        for (int j = 0; j < NQ; ++j) c->d.qdd[j] = -c->limit_gain * qdot[j];
+        torques(c);
+    }
+    publish(c);
+    memcpy(tau, c->d.tau, sizeof(double) * NQ);
+    return c->d.status;
+#else
+    (void)c; (void)q; (void)qdot; (void)z; (void)t; (void)tau;
+    return ITASCC_E_UNSUPPORTED;
+#endif
 }
 
 /* ------------------------------------------------------------------ settings */
@@ -424,6 +540,11 @@ static double* setting_dbl(itascc_controller* c, int k) {
     case ITASCC_SET_Z_SIGMA: return e->z_sigma;
     case ITASCC_SET_Z_GATE: return e->z_gate;
     case ITASCC_SET_P_COV: return e->P;
+    case ITASCC_SET_KP: return c->kp;
+    case ITASCC_SET_KD: return c->kd;
+    case ITASCC_SET_A_MAX: return c->a_max;
+    case ITASCC_SET_TAU_MAX: return c->tau_max;
+    case ITASCC_SET_WRENCH: return c->wrench;
     default: return NULL;
     }
 }

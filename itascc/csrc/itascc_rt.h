@@ -40,10 +40,10 @@ typedef struct {
     /* defaults of the run-time settings */
     int kind[NY + 1], level[NY + 1], prof[NY + 1], tab_off[NY + 1], tab_len[NY + 1];
     double gain[NY + 1], weight[NY + 1], lower[NY + 1], upper[NY + 1], band[NY + 1];
-    double max_rate[NY + 1], prof_par[4 * NY + 4];
+    double max_rate[NY + 1], prof_par[4 * NY + 4], kp[NY + 1], kd[NY + 1];
     int tab_n;  /* (t, v) points of the spec's tables */
     double tab[2 * TAB_MAX + 2];
-    double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1];
+    double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1], a_max[NQ + 1], tau_max[NQ + 1];
     double u_mean0[NU + 1], u_sigma0[NU + 1], u_qn[NU + 1], reset_after[NGROUPS + 1];
     double z_sigma[NZ + 1], z_gate[NZ + 1];
     double scalars[ITASCC_N_SCALARS];
@@ -178,6 +178,8 @@ struct ITASCC_CONTROLLER_STRUCT {
     double max_rate[NY + 1];  /* |K (y_d - y)| at most this (0: unbounded) */
     double prof_par[4 * NY + 4], tab[2 * TAB_MAX + 2];
     double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1];
+    /* the acceleration scheme: the rows' PD gains, the joints' acceleration and torque limits */
+    double kp[NY + 1], kd[NY + 1], a_max[NQ + 1], tau_max[NQ + 1];
     double lam_max, eps_sigma, limit_gain, qp_reg;
     int safe_last;           /* on failure: 1 = last good command, 0 = zero */
     double chi_u[NU + 1], chi_u_dot[NU + 1];
@@ -189,6 +191,12 @@ struct ITASCC_CONTROLLER_STRUCT {
     int have_pred;           /* solutions in f_pred, f_pred2: 0, 1 or 2 */
     double f_pred[NF + 1], f_pred2[NF + 1];  /* chi_f of the two cycles before this one */
     double qdot[NQ + 1], qdot_good[NQ + 1];
+    /* this cycle's bounds on the solved variable (qdot, or qdd in the acceleration scheme):
+     * the joints', and the inequality rows' on a_i x */
+    double xlo[NQ + 1], xhi[NQ + 1], rlo[NY + 1], rhi[NY + 1];
+    /* the acceleration scheme: measured qdot, d/dt (A qdot - B chi_u_dot), M, h */
+    double qd_in[NQ + 1], adq[NY + 1], Mq[NQ * NQ + 1], hq[NQ + 1];
+    double wrench[NKL / 2 + 1];  /* on the task's links, body frame: tau -= J_b' wrench */
     /* the last cycle, for diagnostics */
     ITASCC_DIAGNOSTICS_T d;
     int lev_eff[NY + 1];
@@ -223,7 +231,11 @@ static inline int* itascc_qp_iwork(itascc_controller* c) {
 
 double itascc_scalar(const itascc_controller* c, int k);
 void itascc_profile_eval(const itascc_controller* c, int i, double t, double* v, double* dv);
+void itascc_profile_eval2(const itascc_controller* c, int i, double t, double* v, double* dv,
+                          double* ddv);
 void itascc_setpoints(itascc_controller* c, double t);
+void itascc_setpoints_acc(itascc_controller* c, double t);
+void itascc_limit_accel(itascc_controller* c);
 void itascc_limit_velocity(itascc_controller* c);
 int itascc_solve_qp(itascc_controller* c);
 

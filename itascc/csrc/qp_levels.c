@@ -6,20 +6,36 @@
  *   s.t. a_j x = a_j x_prev for the (weighted) equality rows of the levels above,
  *        K (lower - y) + ff <= a_i x <= K (upper - y) + ff for inequality rows up to l,
  *        max(-v_max, K_lim (q_lo - q)) <= x <= min(v_max, K_lim (q_hi - q)).
+ * (The acceleration scheme solves the same levels over qdd, with the bounds of
+ * itascc_setpoints_acc in rlo, rhi, xlo, xhi.)
  * Work per level: O(n^2 m) to form it, then at most qp_max_iter active-set changes of
  * O(n^2) each after one O(n^3) Cholesky.
  */
 #include "itascc_rt.h"
 
-/* Joint j's rate bounds: its velocity limit and its position limits as K_lim (q_lim - q). */
-static void joint_bounds(const itascc_controller* c, int j, double* lo_out, double* hi_out) {
-    double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
-    double hi = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
-    if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
-    if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
-    if (lo > hi) lo = hi = 0.5 * (lo + hi);
-    *lo_out = lo;
-    *hi_out = hi;
+/* The velocity scheme's bounds: each joint's rate within its velocity limit and its position
+ * limits as K_lim (q_lim - q); each inequality row's a_i x within K (bound - y) + ff, the
+ * feed-forward only resisting the environment pushing y through the bound. */
+static void velocity_bounds(itascc_controller* c) {
+    for (int j = 0; j < NQ; ++j) {
+        double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
+        double hi = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
+        if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
+        if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
+        if (lo > hi) lo = hi = 0.5 * (lo + hi);
+        c->xlo[j] = lo;
+        c->xhi[j] = hi;
+    }
+    for (int r = 0; r < NY; ++r) {
+        if (c->kind[r] != ITASCC_ROW_INEQUALITY) continue;
+        double ff = 0.0;
+        for (int j = 0; j < NU; ++j) ff += c->d.B[r + (size_t)j * NY] * c->chi_u_dot[j];
+        int on = c->weight[r] > 0.0;
+        c->rlo[r] = (on && isfinite(c->lower[r]))
+                        ? c->gain[r] * (c->lower[r] - c->d.y[r]) + fmax(ff, 0.0) : -INFINITY;
+        c->rhi[r] = (on && isfinite(c->upper[r]))
+                        ? c->gain[r] * (c->upper[r] - c->d.y[r]) + fmin(ff, 0.0) : INFINITY;
+    }
 }
 
 /* Level l of block k (joints qj[0..nq), rows yi[0..ny)) over its joint rates x. */
@@ -78,13 +94,8 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
             if (c->d.weight_used[r] > 0.0) { c->qlo[i] = ax; c->qhi[i] = ax; }
             else { c->qlo[i] = -INFINITY; c->qhi[i] = INFINITY; }
         } else {
-            double ff = 0.0;
-            for (int j = 0; j < NU; ++j) ff += c->d.B[r + (size_t)j * NY] * c->chi_u_dot[j];
-            int on = c->weight[r] > 0.0;
-            c->qlo[i] = (on && isfinite(c->lower[r]))
-                            ? c->gain[r] * (c->lower[r] - c->d.y[r]) + fmax(ff, 0.0) : -INFINITY;
-            c->qhi[i] = (on && isfinite(c->upper[r]))
-                            ? c->gain[r] * (c->upper[r] - c->d.y[r]) + fmin(ff, 0.0) : INFINITY;
+            c->qlo[i] = c->rlo[r];
+            c->qhi[i] = c->rhi[r];
         }
     }
     /* nothing left to this level: the held rows of the levels above fix every joint of the
@@ -109,7 +120,7 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
             }
         }
     }
-    for (int t = 0; t < n; ++t) joint_bounds(c, qj[t], &c->qxlo[t], &c->qxhi[t]);
+    for (int t = 0; t < n; ++t) { c->qxlo[t] = c->xlo[qj[t]]; c->qxhi[t] = c->xhi[qj[t]]; }
     /* warm start: the active set this block's level ended with last cycle, if its rows are
      * the same (qhint_m: their count then; -1 none) */
     int* hint = c->qhint + (size_t)(blk * NLEV + l) * (QP_MAXM + BLK_MAXQ);
@@ -131,10 +142,7 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
  * its level's residual. */
 static void finish_row(itascc_controller* c, int i, double ax) {
     if (c->kind[i] == ITASCC_ROW_INEQUALITY) {
-        double ff = 0.0;
-        for (int j = 0; j < NU; ++j) ff += c->d.B[i + (size_t)j * NY] * c->chi_u_dot[j];
-        double lo = c->gain[i] * (c->lower[i] - c->d.y[i]) + fmax(ff, 0.0);
-        double hi = c->gain[i] * (c->upper[i] - c->d.y[i]) + fmin(ff, 0.0);
+        double lo = c->rlo[i], hi = c->rhi[i];
         double tol = 1e-6 * (1.0 + fabs(ax));
         c->d.active[i] = !(c->weight[i] > 0.0) ? 0
                          : (isfinite(c->lower[i]) && ax <= lo + tol) ? -1
@@ -162,6 +170,7 @@ int itascc_solve_qp(itascc_controller* c) {
         nsolved[l] = 0;
     }
     c->d.qp_failed_level = -1;
+    if (!ITASCC_SCHEME_ACC) velocity_bounds(c);
     for (int j = 0; j < NQ; ++j) c->d.qdot[j] = 0.0;  /* joints that no row moves */
     for (int k = 0; k < NBLK; ++k) {
         const itascc_block bk = itascc_block_of(k);
@@ -190,8 +199,7 @@ int itascc_solve_qp(itascc_controller* c) {
     for (int t = 0; t < T->blk_q0[NBLK]; ++t) in_block[T->blk_q[t]] = 1;
     for (int j = 0; j < NQ; ++j) {
         if (in_block[j]) continue;
-        double lo, hi;
-        joint_bounds(c, j, &lo, &hi);
+        double lo = c->xlo[j], hi = c->xhi[j];
         c->d.qdot[j] = lo > 0.0 ? lo : hi < 0.0 ? hi : 0.0;
     }
     for (int l = 0; l < NLEV; ++l) {

@@ -4,7 +4,15 @@
 #include "itascc_rt.h"
 
 void itascc_profile_eval(const itascc_controller* c, int i, double t, double* v, double* dv) {
+    double ddv;
+    itascc_profile_eval2(c, i, t, v, dv, &ddv);
+}
+
+/* The profile's value, rate and second derivative (a table's is 0 between its points). */
+void itascc_profile_eval2(const itascc_controller* c, int i, double t, double* v, double* dv,
+                          double* ddv) {
     const double* pp = c->prof_par + 4 * i;
+    *ddv = 0.0;
     switch (c->prof[i]) {
     case ITASCC_PROFILE_RAMP:
         *v = pp[0] + pp[1] * t; *dv = pp[1];
@@ -13,6 +21,7 @@ void itascc_profile_eval(const itascc_controller* c, int i, double t, double* v,
         double om = 2.0 * M_PI * pp[2];
         *v = pp[0] + pp[1] * sin(om * t + pp[3]);
         *dv = pp[1] * om * cos(om * t + pp[3]);
+        *ddv = -om * om * (*v - pp[0]);
         break;
     }
     case ITASCC_PROFILE_TABLE: {
@@ -100,4 +109,111 @@ void itascc_limit_velocity(itascc_controller* c) {
     c->d.velocity_scaled = s > 1.0;
     c->d.velocity_scale = 1.0 / s;
     if (s > 1.0) for (int j = 0; j < NQ; ++j) c->d.qdot[j] /= s;
+}
+
+/* The acceleration scheme's right-hand sides: with ydot = A qdot - B chi_u_dot (the velocity
+ * loop closure at the measured qdot) and ydd = A qdd + adq, per row
+ *     equal:      A_i qdd = ydd_d + kd (ydot_d - ydot) + kp (y_d - y) - adq_i
+ *                 (kp (y_d - y) + kd (...) as kd times a rate bounded by the row's max_rate)
+ *     rate:       A_i qdd = d/dt ydot_d + kd (ydot_d - ydot) - adq_i
+ *     inequality: switched on where y is beyond its bound or will be within the braking time
+ *                 kd / kp (y + ydot kd / kp), held there by the same PD on the bound with
+ *                 ydot_d = 0; off again past the hysteresis band and moving away.
+ * The QP's inequality rows bound A_i qdd between the PD of each bound: kp (lower - y) -
+ * kd ydot - adq_i <= A_i qdd <= kp (upper - y) - kd ydot - adq_i. The joints' bounds on qdd
+ * come from their acceleration limits, their velocity limits (reached in one limit_gain
+ * time constant) and their position limits (a PD with the braking time of the velocity
+ * limit). */
+/* Row i's PD on the error e and the rate error de: kp e + kd de, written kd ((kp / kd) e + de)
+ * with the rate (kp / kd) e bounded by the row's max_rate (a sudden error, the closest person
+ * switched, is closed at a bounded rate, as in the velocity scheme). */
+static double pd(const itascc_controller* c, int i, double e, double de) {
+    double kp = c->kp[i], kd = c->kd[i];
+    if (!(kd > 0.0)) return kp * e;
+    double r = kp / kd * e;
+    if (c->max_rate[i] > 0.0) r = fmax(-c->max_rate[i], fmin(c->max_rate[i], r));
+    return kd * (r + de);
+}
+
+void itascc_setpoints_acc(itascc_controller* c, double t) {
+    for (int i = 0; i < NY; ++i) {
+        double yd = 0.0;
+        for (int j = 0; j < NQ; ++j) yd += c->d.A[i + (size_t)j * NY] * c->qd_in[j];
+        for (int j = 0; j < NU; ++j) yd -= c->d.B[i + (size_t)j * NY] * c->chi_u_dot[j];
+        double y = c->d.y[i], v, dv, ddv, kp = c->kp[i], kd = c->kd[i];
+        c->lev_eff[i] = c->level[i];
+        c->d.weight_used[i] = c->weight[i];
+        c->d.y_d[i] = NAN;
+        c->d.ydot_d[i] = NAN;
+        c->rlo[i] = -INFINITY;
+        c->rhi[i] = INFINITY;
+        switch (c->kind[i]) {
+        case ITASCC_ROW_EQUAL: {
+            itascc_profile_eval2(c, i, t, &v, &dv, &ddv);
+            c->d.y_d[i] = v; c->d.ydot_d[i] = dv;
+            c->d.b[i] = ddv + pd(c, i, v - y, dv - yd) - c->adq[i];
+            break;
+        }
+        case ITASCC_ROW_RATE:
+            itascc_profile_eval2(c, i, t, &v, &dv, &ddv);
+            c->d.ydot_d[i] = v;
+            c->d.b[i] = dv + kd * (v - yd) - c->adq[i];
+            break;
+        case ITASCC_ROW_INEQUALITY: {
+            int a = c->d.active[i];
+            double lo = c->lower[i], hi = c->upper[i];
+            double tb = kp > 0.0 ? kd / kp : 0.0;  /* the PD's braking time */
+            double yb = y + yd * tb;
+            if (isfinite(lo) && (y < lo || (yd < 0.0 && yb < lo))) a = -1;
+            else if (isfinite(hi) && (y > hi || (yd > 0.0 && yb > hi))) a = 1;
+            else if (a == -1 && y > lo + c->band[i] && yd >= 0.0) a = 0;
+            else if (a == 1 && y < hi - c->band[i] && yd <= 0.0) a = 0;
+            if (!(c->weight[i] > 0.0)) a = 0;
+            c->d.active[i] = a;
+            double target = a < 0 ? lo : hi;
+            c->d.b[i] = a != 0 ? pd(c, i, target - y, -yd) - c->adq[i] : 0.0;
+            c->d.y_d[i] = a != 0 ? target : NAN;
+            int on = c->weight[i] > 0.0;
+            if (on && isfinite(lo)) c->rlo[i] = pd(c, i, lo - y, -yd) - c->adq[i];
+            if (on && isfinite(hi)) c->rhi[i] = pd(c, i, hi - y, -yd) - c->adq[i];
+            if (c->solver == ITASCC_SOLVER_PINV && a == 0) c->d.weight_used[i] = 0.0;
+            break;
+        }
+        default:
+            c->d.b[i] = 0.0;
+            c->d.weight_used[i] = 0.0;
+            c->lev_eff[i] = -1;
+        }
+    }
+    for (int j = 0; j < NQ; ++j) {
+        double qd = c->qd_in[j], k = c->limit_gain;
+        double lo = c->a_max[j] > 0.0 ? -c->a_max[j] : -INFINITY;
+        double hi = c->a_max[j] > 0.0 ? c->a_max[j] : INFINITY;
+        if (c->v_max[j] > 0.0) {
+            lo = fmax(lo, k * (-c->v_max[j] - qd));
+            hi = fmin(hi, k * (c->v_max[j] - qd));
+        }
+        /* position limits: a critically damped approach at gain k (rate k (q_lim - q) at most) */
+        if (isfinite(c->q_lo[j])) lo = fmax(lo, k * k * (c->q_lo[j] - c->m.q[j]) - 2.0 * k * qd);
+        if (isfinite(c->q_hi[j])) hi = fmin(hi, k * k * (c->q_hi[j] - c->m.q[j]) - 2.0 * k * qd);
+        if (lo > hi) lo = hi = 0.5 * (lo + hi);
+        c->xlo[j] = lo;
+        c->xhi[j] = hi;
+    }
+}
+
+/* The pinv solution within the joints' qdd bounds: scaled uniformly where the bounds hold 0
+ * (the direction of the task's acceleration kept), clipped where a bound excludes 0 (a joint
+ * past its limit is driven back). */
+void itascc_limit_accel(itascc_controller* c) {
+    double s = 1.0;
+    for (int j = 0; j < NQ; ++j) {
+        double x = c->d.qdot[j];
+        if (x > c->xhi[j] && c->xhi[j] > 0.0) s = fmax(s, x / c->xhi[j]);
+        if (x < c->xlo[j] && c->xlo[j] < 0.0) s = fmax(s, x / c->xlo[j]);
+    }
+    c->d.velocity_scaled = s > 1.0;
+    c->d.velocity_scale = 1.0 / s;
+    for (int j = 0; j < NQ; ++j)
+        c->d.qdot[j] = fmin(c->xhi[j], fmax(c->xlo[j], c->d.qdot[j] / s));
 }

@@ -17,8 +17,10 @@ from pathlib import Path
 from typing import Any
 
 SPEC = Path("task_specs/contour_following.yaml")
+# the acceleration scheme's variant (the _acceleration scenarios run it)
+SPEC_ACCELERATION = Path("task_specs/contour_following_acceleration.yaml")
 DEFAULT = ("experiment1", "experiment2", "experiment1_feedforward", "experiment2_feedforward",
-           "experiment1_faults")
+           "experiment1_faults", "experiment1_acceleration", "experiment2_acceleration")
 COLUMNS = (("force_rms_error_N", "force N", 2), ("y3_rms_error_mm", "y3 mm", 3),
            ("y4_rms_deg", "y4 deg", 2), ("tangential_speed_rms_error_mps", "speed mm/s", 2),
            ("contour_rms_error_m", "contour mm", 2), ("contact_lost_s", "lost s", 2),
@@ -26,7 +28,8 @@ COLUMNS = (("force_rms_error_N", "force N", 2), ("y3_rms_error_mm", "y3 mm", 3),
            ("person_distance_violation_s", "viol s", 2),
            ("closest_person_rms_error_m", "person m", 3),
            ("vision_tangent_rms_error_deg", "vision deg", 2),
-           ("realtime_factor", "x realtime", 2))
+           ("contact_bounces", "bounces", 0), ("peak_torque_fraction", "tau/limit", 2),
+           ("cycle_us_median", "cycle us", 1), ("realtime_factor", "x realtime", 2))
 SCALE = {"tangential_speed_rms_error_mps": 1e3, "contour_rms_error_m": 1e3}
 # tasks other than the paper's, on the plant built from their specs (itascc.sim.generic)
 GENERIC = (("task_specs/laser_tracing.yaml", None), ("task_specs/panda_figure.yaml", "trace"),
@@ -97,13 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     import itascc
 
-    gen = Path("generated") / itascc.parse_spec(SPEC).name
-    try:  # compiled and built once, before the workers start
-        itascc.load(gen, spec=SPEC)
-    except itascc.ItasccError:
-        itascc.compile(SPEC, gen.parent)
     generic = () if args.no_generic else GENERIC
-    for spec, _ in generic:  # the same for the other tasks
+    # every task compiled and built once, before the workers start
+    for spec in (SPEC, SPEC_ACCELERATION, *(sp for sp, _ in generic)):
         g = Path("generated") / itascc.parse_spec(spec).name
         try:
             itascc.load(g, spec=spec)

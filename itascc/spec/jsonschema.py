@@ -97,8 +97,7 @@ def _pose(what: str) -> dict[str, Any]:
 def sections() -> dict[str, dict[str, Any]]:
     """Each section's object schema, by the name of the parser's key constant."""
     pose = _pose("a constant offset")
-    return {
-        "TOP_KEYS": _obj({
+    top = _obj({
             "task": {**NAME, "maxLength": 40, "description": "the task's name, a C identifier "
                      "prefix of the generated code"},
             "description": {"type": "string"},
@@ -125,7 +124,15 @@ def sections() -> dict[str, dict[str, Any]]:
             "package_path": {"type": "array", "items": {"type": "string"},
                              "description": "folders (relative to the spec) where package:// "
                              "URIs resolve"},
-        }, ("task", "robots", "loops", "outputs", "constraints"), "an iTASC task spec"),
+            "extends": {"type": "string", "description": "another spec (relative to this "
+                        "one) whose sections this one replaces where it has them (control "
+                        "merged key by key)"},
+        }, ("task",), "an iTASC task spec")
+    # a spec that extends another may give only what it changes
+    top["anyOf"] = [{"required": ["extends"]},
+                    {"required": ["robots", "loops", "outputs", "constraints"]}]
+    return {
+        "TOP_KEYS": top,
         "POSE_KEYS": pose,
         "ROBOT_KEYS": _obj({
             "urdf": {"type": "string", "description": "a URDF file relative to the spec, or "
@@ -183,6 +190,11 @@ def sections() -> dict[str, dict[str, Any]]:
                       "description": "priority: primary, secondary or 1, 2, 3, ..."},
             "band": _nonneg("hysteresis of an inequality (output units)"),
             "max_rate": _positive("bound on the feedback term K (y_d - y)"),
+            "kp": _nonneg("acceleration scheme: position gain (1/s^2)"),
+            "kd": _nonneg("acceleration scheme: velocity gain (1/s)"),
+            "bandwidth": _positive("acceleration scheme: natural frequency (rad/s): kp = w^2, "
+                                   "kd = 2 zeta w"),
+            "damping_ratio": _positive("acceleration scheme: zeta (default 1)"),
         }, ("output",)),
         "MEASUREMENT_KEYS": _obj({
             "expr": EXPR, "sigma": _positive("noise standard deviation"),
@@ -198,6 +210,15 @@ def sections() -> dict[str, dict[str, Any]]:
             "qp_eps": _positive("the OSQP reference's tolerance"),
             "qp_max_iter": {"type": "integer", "minimum": 1},
             "safe_command": {"enum": ["zero", "last"]},
+            "scheme": {"enum": ["velocity", "acceleration"],
+                       "description": "velocity: qdot commands; acceleration: qdd solved, "
+                       "torques tau = M qdd + h commanded"},
+            "acceleration_limit": _positive("rad/s^2 (m/s^2), every joint"),
+            "torque_scale": {"type": "number", "exclusiveMinimum": 0, "maximum": 1,
+                             "description": "fraction of the URDF effort limits used"},
+            "bandwidth": _positive("acceleration scheme: default natural frequency of the "
+                                   "rows (rad/s)"),
+            "rotor_inertia": _nonneg("kg m^2 added to M's diagonal"),
         }),
         "ESTIMATION_KEYS": _obj({
             "regain_after": {"type": "integer", "minimum": 0,

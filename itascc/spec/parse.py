@@ -45,7 +45,8 @@ C_KEYWORDS = frozenset(
     "_Generic _Noreturn _Static_assert _Thread_local casadi PyInit NULL".split())
 RESERVED = frozenset(set(ex.FUNCTIONS) | set(ex.BUILTIN_CONSTANTS) | {"q", "world", "nominal"})
 TOP_KEYS = ("task", "description", "robots", "constants", "frames", "uncertainty", "loops",
-            "outputs", "constraints", "measurements", "control", "estimation", "package_path")
+            "outputs", "constraints", "measurements", "control", "estimation", "package_path",
+            "extends")
 # the keys each section allows, as module constants: the JSON Schema's test
 # (tests/test_schema.py) checks that itascc/spec/jsonschema.py names the same
 POSE_KEYS = ("xyz", "rpy")
@@ -59,9 +60,11 @@ CONTOUR_KEYS = ("contour", "start", "feedforward")
 RAMP_KEYS = ("start", "rate")
 SINE_KEYS = ("offset", "amplitude", "frequency", "phase")
 CONTROL_KEYS = ("joint_weights", "damping", "sigma_threshold", "limit_gain", "velocity_scale",
-                "qp_regularization", "qp_eps", "qp_max_iter", "safe_command")
+                "qp_regularization", "qp_eps", "qp_max_iter", "safe_command", "scheme",
+                "acceleration_limit", "torque_scale", "bandwidth", "rotor_inertia")
 CONSTRAINT_KEYS = ("output", "equal", "at_least", "at_most", "rate", "gain", "weight", "level",
-                   "band", "max_rate")
+                   "band", "max_rate",
+                   "kp", "kd", "bandwidth", "damping_ratio")
 MEASUREMENT_KEYS = ("expr", "sigma", "gate")
 ESTIMATION_KEYS = ("regain_after",)
 WORLD = "world"
@@ -426,7 +429,47 @@ def _control(node: YNode | None) -> ControlSpec:
             raise sc.error(f"control.safe_command: unknown '{sc.as_str()}'", value=sc.as_str(),
                            choices=("zero", "last"))
         kw["safe_command"] = sc.as_str()
+    if "scheme" in m:
+        sn = m.req("scheme")
+        if sn.as_str() not in SCHEMES:
+            raise sn.error(f"control.scheme: unknown '{sn.as_str()}'", value=sn.as_str(),
+                           choices=SCHEMES)
+        kw["scheme"] = sn.as_str()
+    if "acceleration_limit" in m:
+        kw["acceleration_limit"] = _positive(m.req("acceleration_limit"), "acceleration_limit")
+    if "bandwidth" in m:
+        kw["bandwidth"] = _positive(m.req("bandwidth"), "bandwidth")
+    if "rotor_inertia" in m:
+        kw["rotor_inertia"] = _positive(m.req("rotor_inertia"), "rotor_inertia", allow_zero=True)
+    if "torque_scale" in m:
+        v = _positive(m.req("torque_scale"), "torque_scale")
+        if v > 1.0:
+            raise m.req("torque_scale").error("control.torque_scale: at most 1 (a fraction of "
+                                              "the URDF effort limits)", value=v)
+        kw["torque_scale"] = v
     return ControlSpec(**kw)  # type: ignore[arg-type]
+
+
+SCHEMES = ("velocity", "acceleration")
+
+
+def _pd_gains(c: YMap, gain: float) -> tuple[float | None, float | None]:
+    """The acceleration scheme's (kp, kd) as a constraint writes them: kp and kd, or a
+    bandwidth (rad/s) and damping ratio (default 1): kp = w^2, kd = 2 zeta w; None: unset."""
+    has = [k for k in ("kp", "kd", "bandwidth", "damping_ratio") if k in c]
+    if not has:
+        return None, None
+    if ("kp" in c or "kd" in c) and ("bandwidth" in c or "damping_ratio" in c):
+        raise c.key_node(has[-1]).error(f"{c.path}: give kp and kd, or bandwidth (and "
+                                        "damping_ratio), not both")
+    if "bandwidth" in c or "damping_ratio" in c:
+        w = _positive(c.req("bandwidth"), "a bandwidth") if "bandwidth" in c else gain
+        zeta = (_positive(c.req("damping_ratio"), "a damping ratio")
+                if "damping_ratio" in c else 1.0)
+        return w * w, 2.0 * zeta * w
+    kp = _positive(c.req("kp"), "kp", allow_zero=True) if "kp" in c else gain * gain
+    kd = _positive(c.req("kd"), "kd", allow_zero=True) if "kd" in c else 2.0 * math.sqrt(kp)
+    return kp, kd
 
 
 def _constraints(node: YNode) -> list[tuple[Constraint, YMap]]:
@@ -486,8 +529,9 @@ def _constraints(node: YNode) -> list[tuple[Constraint, YMap]]:
                                                "inequality (at_least / at_most)")
             band = _positive(c.req("band"), "a hysteresis band", allow_zero=True)
         max_rate = _positive(c.req("max_rate"), "max_rate") if "max_rate" in c else None
+        kp, kd = _pd_gains(c, gain)
         out.append((Constraint(c.req("output").as_str(), kind, target, lower, upper, gain,
-                               weight, level, c.loc, band, max_rate), c))
+                               weight, level, c.loc, band, max_rate, kp, kd), c))
     return out
 
 
@@ -564,7 +608,7 @@ def _package_path(spec_path: Path, node: YNode | None) -> tuple[Path, ...]:
     dirs: list[Path] = []
     if node is not None:
         for item in node.as_seq():
-            d = (spec_path.parent / item.as_str()).resolve()
+            d = (Path(item.loc.file).parent / item.as_str()).resolve()
             if not d.is_dir():
                 raise item.error(f"{item.path}: no such folder: {d}", value=item.as_str())
             dirs.append(d)
@@ -604,8 +648,8 @@ def _urdf_path(spec_path: Path, urdf: str, node: YNode, search: tuple[Path, ...]
                              f"({', '.join(map(str, search)) or 'empty'}; set package_path in "
                              "the spec or $ITASCC_PACKAGE_PATH)", value=urdf)
         urdf = str(found)
-    try:
-        p = (spec_path.parent / urdf).resolve()
+    try:  # relative to the file that names it (a spec it extends may sit elsewhere)
+        p = (Path(node.loc.file).parent / urdf).resolve()
         ok = p.is_file()
     except (OSError, ValueError) as e:  # a NUL byte, a name too long, a loop of links
         raise node.error(f"{node.path}: not a usable file name: {e}", value=str(urdf)) from None
@@ -614,10 +658,37 @@ def _urdf_path(spec_path: Path, urdf: str, node: YNode, search: tuple[Path, ...]
     return p
 
 
+def _load_root(path: Path, seen: frozenset[Path]) -> tuple[YMap, list[Path]]:
+    """The spec's top-level mapping, with ``extends: OTHER.yaml`` resolved: the other spec's
+    sections, each replaced by this file's where it has one (``control`` merged key by key),
+    every node keeping the file and line it came from. And the files read."""
+    root = load_yaml(path).as_map()
+    files = [path.resolve()]
+    if "extends" not in root:
+        return root, files
+    en = root.req("extends")
+    parent_path = (path.parent / en.as_str()).resolve()
+    if not parent_path.is_file():
+        raise en.error(f"extends: no spec file {parent_path}", value=en.as_str())
+    if parent_path in seen or parent_path == path.resolve():
+        raise en.error("extends: the specs extend each other", value=en.as_str())
+    parent, parent_files = _load_root(parent_path, seen | {path.resolve()})
+    entries = dict(parent.entries)
+    for k, (kn, vn) in root.entries.items():
+        if k == "extends":
+            continue
+        old = entries.get(k)
+        if k == "control" and old is not None and isinstance(vn, YMap) \
+                and isinstance(old[1], YMap):
+            vn = YMap(vn.loc, vn.path, {**old[1].entries, **vn.entries})
+        entries[k] = (kn, vn)
+    return YMap(root.loc, root.path, entries), files + parent_files
+
+
 def parse_spec(path: Path | str) -> TaskSpec:
     """Read and validate a task file."""
     path = Path(path)
-    root = load_yaml(path).as_map()
+    root, spec_files = _load_root(path, frozenset())
     root.check_keys(TOP_KEYS, required=("task", "robots", "loops", "outputs", "constraints"))
     tn = root.req("task")
     task = tn.as_str()
@@ -762,7 +833,7 @@ def parse_spec(path: Path | str) -> TaskSpec:
                     expanded.append(Output(oname, jexpr, onode.loc, joint=jname))
                     constraints.append(Constraint(oname, c.kind, c.target, c.lower, c.upper,
                                                   c.gain, c.weight, c.level, c.loc, c.band,
-                                                  c.max_rate))
+                                                  c.max_rate, c.kp, c.kd))
             continue
         if c.output not in names_out:
             raise onode.error(f"{cnode.path}: unknown output '{c.output}'", value=c.output,
@@ -772,7 +843,7 @@ def parse_spec(path: Path | str) -> TaskSpec:
                               value=c.output)
         seen_out.add(c.output)
         constraints.append(c)
-    sources = [path.resolve()]
+    sources = list(spec_files)
     resolved_robots = []
     robots_node = root.req("robots").as_map()
     search = _package_path(path, root.get("package_path"))
@@ -782,6 +853,13 @@ def parse_spec(path: Path | str) -> TaskSpec:
         resolved_robots.append(Robot(r.name, urdf, r.base, r.joints, r.q_nominal, r.loc))
         sources.append(urdf)
     control = _control(root.get("control"))
+    if control.scheme == "velocity":
+        for c in constraints:
+            if c.kp is not None:
+                raise SpecError(f"constraint on {c.output}: kp, kd, bandwidth and damping_ratio "
+                                "are gains of the acceleration scheme (control: {scheme: "
+                                "acceleration}); the velocity scheme has gain", location=c.loc,
+                                value=c.output)
     regain = 25
     if "estimation" in root:
         em = root.req("estimation").as_map()

@@ -154,6 +154,11 @@ class Constraint:
     loc: Location
     band: float = 0.02  # hysteresis of an inequality row (pinv solver), in output units
     max_rate: float | None = None  # bound on the feedback term K (y_d - y), output units per s
+    # the acceleration scheme's gains (1/s^2, 1/s): kp (y_d - y) + kd (ydot_d - ydot); None:
+    # from kp, kd, or a bandwidth and damping ratio as written, else kp = gain^2, kd = 2 gain
+    # (critically damped at the velocity scheme's bandwidth)
+    kp: float | None = None
+    kd: float | None = None
 
 
 @dataclass(frozen=True)
@@ -169,6 +174,15 @@ class ControlSpec:
     qp_eps: float = 1e-5  # OSQP absolute and relative tolerance
     qp_max_iter: int = 1000
     safe_command: str = "zero"  # on a failed cycle: "zero" or "last" (last good command)
+    # "velocity": qdot commands; "acceleration": qdd solved from the task at acceleration level
+    # and the torque tau = M(q) qdd + h(q, qdot) commanded
+    scheme: str = "velocity"
+    acceleration_limit: float = 10.0  # rad/s^2 (m/s^2), every joint (acceleration scheme)
+    torque_scale: float = 1.0  # fraction of the URDF effort limits used (acceleration scheme)
+    # the acceleration scheme's default bandwidth (rad/s) of every row without kp, kd or a
+    # bandwidth of its own: kp = w^2, kd = 2 w; None: each row's velocity gain
+    bandwidth: float | None = None
+    rotor_inertia: float = 0.0  # kg m^2 at every joint, added to M's diagonal (reflected rotors)
 
 
 @dataclass(frozen=True)

@@ -24,12 +24,15 @@ __all__ = ["Simulation", "simulate", "summarize", "write_outputs"]
 def simulate(spec_path: str | Path, scenario: str, out_dir: str | Path,
              generated: str | Path | None = None, progress: bool = False,
              frames: int = 120) -> dict[str, Any]:
-    spec_path = Path(spec_path)
+    sc = load_scenario(Path(spec_path), scenario)
+    spec_path = sc.task_spec or Path(spec_path)  # the scenario's variant of the task, if any
     spec = itascc.parse_spec(spec_path)
     gen = Path(generated) if generated else Path("generated") / spec.name
-    if not (gen / "manifest.json").exists():
+    try:  # compiled, and from this spec (a stale build is rebuilt)
+        itascc.load(gen, spec=spec_path)
+    except itascc.ItasccError:
         itascc.compile(spec_path, gen.parent)
-    sim = Simulation(spec_path, load_scenario(spec_path, scenario), gen)
+    sim = Simulation(spec_path, sc, gen)
     out = sim.run(progress=progress, frames=frames)
     summary = summarize(sim, out)
     summary["files"] = [str(p) for p in write_outputs(sim, out, summary, Path(out_dir))]

@@ -32,6 +32,26 @@ LOG_EVERY = 5  # log at 100 Hz
 SCAN_EVERY = 20  # laser scanner sweeps at 25 Hz
 VISION_EVERY = 20  # camera 2 frames at 25 Hz
 PRELOAD_S = 0.3  # before t = 0 the servos hold q_nominal: the probe's mount settles into contact
+PRELOAD_KP, PRELOAD_KD = 4000.0, 200.0  # torque mode: the joints' hold before t = 0
+
+
+def _contact_point(o: np.ndarray, F: np.ndarray, T: np.ndarray, tip: np.ndarray,
+                   axis: np.ndarray, min_force: float = 2.0) -> np.ndarray:
+    """Where the contact force acts on the probe, from the F/T reading alone (intrinsic
+    contact sensing, Bicchi et al. 1993): the force F's line of action (T = (r - o) x F about
+    the sensor at o) meets the probe's axis (through tip, along axis) at the point of the axis
+    nearest to it. Below min_force, the tip."""
+    f2 = float(F @ F)
+    if f2 < min_force ** 2:
+        return tip
+    p0 = o + np.cross(F, T) / f2  # a point of the line of action; its direction is F
+    u, v, w0 = axis, F / np.sqrt(f2), tip - p0
+    b = float(u @ v)
+    den = 1.0 - b * b
+    if den < 1e-9:  # the force along the axis: no unique point
+        return tip
+    sa = (b * float(v @ w0) - float(u @ w0)) / den
+    return tip + sa * u
 
 
 class Simulation:
@@ -44,11 +64,13 @@ class Simulation:
         self.faults = FaultInjector(scenario.faults, CONTROL_DT,
                                     np.random.default_rng(scenario.seed + 2))
         n_persons = len(scenario.persons) + self.faults.n_persons()
-        config = config or SceneConfig()
+        self.task = itascc.load(generated, spec=spec_path)
+        # the acceleration scheme: torques from q and qdot, on motors
+        self.acceleration = self.task.manifest["control"].get("scheme") == "acceleration"
+        config = config or SceneConfig(actuation="torque" if self.acceleration else "velocity")
         if config.n_persons < n_persons:
             config = replace(config, n_persons=n_persons)
         self.scene = build_scene(self.spec, config)
-        self.task = itascc.load(generated, spec=spec_path)
         self.ctrl = self.task.controller(scenario.solver)
         for name, w in scenario.weights.items():
             self.ctrl.set_weight(name, w)
@@ -96,6 +118,9 @@ class Simulation:
                   if self.scenario.person_source == "tracker" else GroundTruthPersons(self))
         vision = VisionContour(self) if self.scenario.vision else None
         for _ in range(int(PRELOAD_S / m.opt.timestep)):  # contact established, as the paper
+            if self.acceleration:  # the motors hold q_nominal (the brakes, on a real arm)
+                d.ctrl[sc.actuators] = (d.qfrc_bias[sc.qvel_adr] + PRELOAD_KP * (
+                    q0 - d.qpos[sc.qpos_adr]) - PRELOAD_KD * d.qvel[sc.qvel_adr])
             mujoco.mj_step(m, d)
         d.time = 0.0
         ctrl.reset(d.qpos[sc.qpos_adr].copy())
@@ -105,7 +130,7 @@ class Simulation:
         rec: dict[str, list] = {k: [] for k in (
             "t", "q", "qdot", "y", "y_d", "z", "chi_u", "P_diag", "force_true", "contact_xy",
             "contact_s", "y4_true", "persons", "closest", "dist_true", "dists", "y7_weight",
-            "arc")}
+            "arc", "tau")}
         renderer = None
         images = []
         scans, scan_t, scan_persons = [], [], []
@@ -119,6 +144,7 @@ class Simulation:
         # where the curvature fed forward comes from (None: no feed-forward)
         ff = self.scenario.curvature_source if self.scenario.curvature_feedforward else None
         skipped = 0
+        cycle_s: list[float] = []
         t_wall = time.perf_counter()
         for k in range(n):
             t = k * CONTROL_DT
@@ -165,8 +191,16 @@ class Simulation:
             if self.faults.any("cycle_skip", t):
                 qd = d.ctrl[sc.actuators].copy()  # missed deadline: the drives keep the last
                 skipped += 1
+            elif self.acceleration:  # qd: the torques
+                self._feed_wrenches()
+                qdot = d.qvel[sc.qvel_adr].copy()
+                t0 = time.perf_counter()
+                qd = ctrl.step_acc(q, qdot, z, t)
+                cycle_s.append(time.perf_counter() - t0)
             else:
+                t0 = time.perf_counter()
                 qd = ctrl.step(q, z, t)
+                cycle_s.append(time.perf_counter() - t0)
             d.ctrl[sc.actuators] = qd
             for _ in range(sub):
                 mujoco.mj_step(m, d)
@@ -192,6 +226,7 @@ class Simulation:
                         "persons_true": np.array(scan_persons)}
         out["faults"] = self.faults.report()
         out["cycles_skipped"] = skipped
+        out["cycle_s"] = np.array(cycle_s)  # the controller's step, from Python
         out["vision"] = None
         if vision is not None:
             vision.close()
@@ -231,6 +266,43 @@ class Simulation:
                 state["person_dist_ok"] = dist[closest] >= self.distance_bound - 0.05
         self.faults.follow(t, state)
 
+    def _feed_wrenches(self) -> None:
+        """The acceleration scheme: the contact wrench that the F/T sensor measures, fed to
+        the torques of both arms (the controller's tau = M qdd + h - J_b' w). MuJoCo's force
+        sensor gives what the parent (robot 2's flange) exerts on the probe mount: the
+        environment's wrench on the flange is its opposite, less the tools' weight. Robot 1's
+        plate takes the reaction (Newton's third law through the contact; the cell has one
+        F/T sensor) where the force's line of action meets the probe's axis."""
+        sc, d, m, ctrl = self.scene, self.data, self.scene.model, self.ctrl
+        f, tq = sc.read(d, "ft_force"), sc.read(d, "ft_torque")
+        site = m.site("ft").id
+        R_s = d.site_xmat[site].reshape(3, 3)
+        holder, prober = (f"{sc.config.holder}/{self._link(sc.config.workpiece)}",
+                          f"{sc.config.prober}/{self._link(sc.config.probe)}")
+        b2 = m.body(prober).id
+        R2 = d.xmat[b2].reshape(3, 3)
+        # on the mount from the flange, in the world, without the tools' weight (the
+        # tool-weight compensation of every F/T readout; here also the payload's, which the
+        # plant compensates)
+        mount = m.body("probe_mount").id
+        W = m.body_subtreemass[mount] * -m.opt.gravity
+        F_w = R_s @ f - W
+        T_w = R_s @ tq - np.cross(d.subtree_com[mount] - d.site_xpos[site], W)
+        r = d.site_xpos[site] - d.xpos[b2]
+        ctrl.set_wrench(prober, np.r_[R2.T @ -F_w, R2.T @ (-T_w + np.cross(r, -F_w))])
+        b1 = m.body(holder).id
+        R1 = d.xmat[b1].reshape(3, 3)
+        p_c = _contact_point(d.site_xpos[site], F_w, T_w, d.site_xpos[m.site("probe_tip").id],
+                             d.site_xmat[m.site("probe_tip").id].reshape(3, 3)[:, 2])
+        ctrl.set_wrench(holder, np.r_[R1.T @ F_w, R1.T @ np.cross(p_c - d.xpos[b1], F_w)])
+
+    def _link(self, frame: str) -> str:
+        """The robot link (without the robot's name) that a spec frame is fixed to."""
+        f = next(f for f in self.spec.frames if f.name == frame)
+        while "/" not in f.parent:
+            f = next(g for g in self.spec.frames if g.name == f.parent)
+        return f.parent.split("/", 1)[1]
+
     def _record(self, rec, t, q, qd, z, persons, closest, dist, i7) -> None:
         sc, d, ctrl = self.scene, self.data, self.ctrl
         diag = ctrl.diagnostics()
@@ -239,7 +311,9 @@ class Simulation:
         y4 = self.truth.y4(sc, d, i, R)  # y4's true value
         rec["t"].append(t)
         rec["q"].append(q)
-        rec["qdot"].append(qd)
+        # the acceleration scheme commands torques (qd): the joint rates are measured
+        rec["qdot"].append(d.qvel[sc.qvel_adr].copy() if self.acceleration else qd)
+        rec["tau"].append(qd if self.acceleration else np.full(len(qd), np.nan))
         rec["y"].append(diag["y"])
         rec["y_d"].append(diag["y_d"])
         rec["z"].append(z)

@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from itascc.errors import LoopClosureError
+
 if TYPE_CHECKING:
     from itascc.sim.paper.loop import Simulation
 
@@ -80,7 +82,11 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
     u_true = task.chi_u0.copy()
     for j in range(0, len(t), 10):
         u_true[ix:ix + 2] = closest_xy[j]
-        y = task.outputs(out["q"][j], u_true)
+        try:
+            y = task.outputs(out["q"][j], u_true)
+        except LoopClosureError:  # too far from the last solution (the closest switched):
+            task.chi_f = task.manifest["chi_f_nominal"]  # again from the nominal guess
+            y = task.outputs(out["q"][j], u_true)
         centering.append(np.hypot(y[task.index("y", "y8")], y[task.index("y", "y9")]))
     lost, bounces = _separations(out["contact_1khz"], out["physics_dt"])
     K = float(sim.spec.constants.get("K", 5000.0))
@@ -122,6 +128,11 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
                                   if sim.scenario.curvature_feedforward else False),
         "faults": out.get("faults", []),
         "cycles_skipped": out.get("cycles_skipped", 0),
+        "scheme": sim.task.manifest["control"].get("scheme", "velocity"),
+        # the controller's step (EKF, model update, control) from Python, in the loop
+        "cycle_us_median": float(np.median(out["cycle_s"]) * 1e6) if len(out.get("cycle_s", []))
+        else None,
+        **_torque_summary(sim, out),
         "realtime_factor": float(sim.scenario.duration / out["wall_s"]),
         "max_abs_qdot": float(np.max(np.abs(out["qdot"]))),
         "max_qdot_over_limit": float(np.max(np.abs(out["qdot"]) / sim.ctrl.v_max)),
@@ -129,6 +140,18 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         **_tracker_summary(sim, out),
         **_vision_summary(out),
     }
+
+
+def _torque_summary(sim: Any, out: dict[str, Any]) -> dict[str, Any]:
+    """The acceleration scheme's torques: the peak of each joint, and its fraction of the
+    joint's limit (the URDF's effort)."""
+    tau = out.get("tau")
+    if tau is None or not len(tau) or not np.any(np.isfinite(tau)):
+        return {}
+    peak = np.max(np.abs(tau), axis=0)
+    lim = sim.ctrl.tau_max
+    return {"peak_torque_Nm": [round(float(v), 2) for v in peak],
+            "peak_torque_fraction": float(np.max(peak / lim))}
 
 
 def _vision_summary(out: dict[str, Any]) -> dict[str, Any]:

@@ -49,6 +49,9 @@ class Scenario:
     curvature_source: str = "vision"
     faults: tuple[Fault, ...] = ()
     cell: str = "contour_plate"
+    # the task spec that runs (a variant of the one beside the scenarios, e.g. the
+    # acceleration scheme's, which extends it); None: that one
+    task_spec: Path | None = None
 
 
 def scenario_file(spec_path: Path) -> Path:
@@ -74,7 +77,7 @@ def _resolve(table: YMap, name: str, seen: set[str]) -> Scenario:
     node = table.req(name).as_map()
     node.check_keys(("cell", "description", "extends", "duration", "solver", "person_source",
                      "seed", "weights", "persons", "tracker_filter", "vision",
-                     "curvature_feedforward", "curvature_source", "faults"))
+                     "curvature_feedforward", "curvature_source", "faults", "task_spec"))
     base = None
     if "extends" in node:
         parent = node.req("extends").as_str()
@@ -87,6 +90,12 @@ def _resolve(table: YMap, name: str, seen: set[str]) -> Scenario:
     kw.setdefault("description", "")
     if "description" in node:
         kw["description"] = node.req("description").as_str()
+    if "task_spec" in node:
+        tn = node.req("task_spec")
+        p = (Path(tn.loc.file).parent / tn.as_str()).resolve()
+        if not p.is_file():
+            raise tn.error(f"task_spec: no spec file {p}", value=tn.as_str())
+        kw["task_spec"] = p
     if "duration" in node:
         kw["duration"] = node.req("duration").as_float()
         if kw["duration"] <= 0:

@@ -45,6 +45,11 @@ class SceneConfig:
     # from there: the collision cylinder is that much thinner, so the probe acts with radius R
     contact_margin: float = 0.002
     friction: float = 0.05
+    # "velocity": the joints behind integrated-velocity servos (the velocity scheme's
+    # industrial interface); "torque": motors at the joints, torques limited to the URDF's
+    # effort (the UR5 datasheet's 150 / 150 / 150 / 28 / 28 / 28 N m), no gravity
+    # compensation in the arms (the acceleration scheme's controller holds them through h)
+    actuation: str = "velocity"
     # the probe mount's stiffness in the plant (N/m); None: the spec's K (the model's)
     mount_stiffness: float | None = None
     # frame roles: names of the spec's frames
@@ -207,8 +212,9 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
         root = arm.worldbody.first_body()
         frame.attach_body(root, f"{r.name}/", "")
     for b in s.bodies:
-        if "/" in b.name:
+        if "/" in b.name and cfg.actuation == "velocity":
             b.gravcomp = 1.0
+    payload = []  # torque mode: the tools' weight compensated, as a payload setting does
     for g in s.geoms:  # the arms do not collide (the task keeps them apart)
         if "/" in g.name or g.name == "":
             g.contype = 0
@@ -223,6 +229,7 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     T_plate = T_lw @ T_err
     holder = s.body(parent)
     plate = holder.add_body(name="plate", pos=T_plate[:3, 3], quat=_quat(T_plate[:3, :3]))
+    payload.append(plate)
     verts = plate_mesh(cfg.contour, cfg.thickness)
     s.add_mesh(name="plate_mesh", uservert=verts)
     plate.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="plate_mesh",
@@ -241,6 +248,10 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     mount.add_site(name="ft", pos=[0, 0, 0])
     c = 2.0 * np.sqrt(K * cfg.probe_mass)  # critical damping
     probe = mount.add_body(name="probe", pos=[0, 0, 0])
+    payload += [mount, probe]
+    if cfg.actuation == "torque":
+        for b in payload:
+            b.gravcomp = 1.0
     for axis, jn in ((T_lp[:3, 0], "probe_x"), (T_lp[:3, 1], "probe_y")):
         jnt = probe.add_joint(name=jn, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
                               range=[-0.03, 0.03])
@@ -293,13 +304,22 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     w.add_camera(name="overview", pos=[1.9, -1.7, 1.5], fovy=60.0,
                  mode=mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY, targetbody="world")
 
-    # velocity servos on the task's joints
+    # velocity servos (or motors) on the task's joints
     q_names = [(r.name, j) for r in spec.robots for j in r.joints or ()]
+    r_urdf = {r.name: r.urdf for r in spec.robots}
     for rname, j in q_names:
         jt = s.joint(f"{rname}/{j}")
         jt.armature = cfg.armature
         act = s.add_actuator(name=f"{rname}/{j}", target=f"{rname}/{j}",
                              trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        if cfg.actuation == "torque":  # a motor: force = ctrl, within the joint's effort
+            act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+            act.gainprm[0] = 1.0
+            act.biastype = mujoco.mjtBias.mjBIAS_NONE
+            effort = _effort(r_urdf[rname], j)
+            act.ctrllimited = True
+            act.ctrlrange = [-effort, effort]
+            continue
         act.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR  # act = q_ref, d/dt q_ref = ctrl
         act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
         act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
@@ -324,6 +344,17 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     sensors = {model.sensor(i).name: (int(model.sensor_adr[i]), int(model.sensor_dim[i]))
                for i in range(model.nsensor)}
     return Scene(model, spec, cfg, qpos, qvel, acts, sensors)
+
+
+def _effort(urdf, joint: str) -> float:
+    """The URDF's effort limit of a joint (N m or N)."""
+    import xml.etree.ElementTree as ET
+
+    for jt in ET.parse(urdf).getroot().findall("joint"):
+        lim = jt.find("limit")
+        if jt.get("name") == joint and lim is not None and lim.get("effort"):
+            return float(lim.get("effort"))
+    raise ValueError(f"{urdf}: joint {joint} has no effort limit (a torque-mode plant needs it)")
 
 
 def scan_angles(cfg: SceneConfig) -> np.ndarray:
@@ -365,7 +396,9 @@ def reset(scene: Scene, data: mujoco.MjData, q: np.ndarray) -> None:
     """Joints at q, their servos holding q."""
     mujoco.mj_resetData(scene.model, data)
     data.qpos[scene.qpos_adr] = q
-    data.act[scene.model.actuator_actadr[scene.actuators]] = q
+    adr = scene.model.actuator_actadr[scene.actuators]
+    if np.all(adr >= 0):  # servos: their references hold q (motors have no state)
+        data.act[adr] = q
     mujoco.mj_forward(scene.model, data)
 
 

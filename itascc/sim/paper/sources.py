@@ -114,8 +114,10 @@ class VisionContour:
         img = self.renderer.capture(d, self.est.roi())
         T, p, R = camera_geometry(sim.scene.model, d, self.rig)
         t0 = time.perf_counter()
-        res = self.est.process(img, T, p, R,
-                               seed_pixel(self.cam, T, p, R) if self.need_seed else None)
+        seed = seed_pixel(self.cam, T, p, R) if self.need_seed else None
+        if seed is not None and not self.cam.inside(np.asarray(seed, dtype=float)):
+            seed = None  # the modelled plate is out of view: no click to make this frame
+        res = self.est.process(img, T, p, R, seed)
         ms = 1e3 * (time.perf_counter() - t0)
         self.need_seed = not res.ok
         if res.ok:
