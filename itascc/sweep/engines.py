@@ -299,7 +299,10 @@ def _ray(jobs: list[dict[str, Any]], workers: int,
             saved = {k: os.environ.get(k) for k in WORKER_ENV}
             os.environ.update(WORKER_ENV)  # the local raylet's workers inherit them
             try:
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                # a Ray of its own even where another runs on this machine (address
+                # "local"; without it, ray.init joins the cluster /tmp/ray names)
+                ray.init(address="local", num_cpus=workers, include_dashboard=False,
+                         log_to_driver=False,
                          object_store_memory=200 * 2 ** 20, configure_logging=False)
             finally:
                 for k, v in saved.items():
