@@ -227,9 +227,23 @@ def sections() -> dict[str, dict[str, Any]]:
     }
 
 
+# the sections of named entries (robots, frames, ...) whose entries' required keys a spec that
+# extends another need not give again (its entries merge into the other spec's)
+_MERGED = {"robots": "ROBOT_KEYS", "frames": "FRAME_KEYS", "uncertainty": "UNCERTAINTY_KEYS",
+           "loops": "LOOP_KEYS", "measurements": "MEASUREMENT_KEYS"}
+
+
 def json_schema() -> dict[str, Any]:
     s = sections()
-    top = s["TOP_KEYS"]
+    top = dict(s["TOP_KEYS"])
+    # required keys of merged entries: only where the spec extends no other
+    full = {}
+    for section, key in _MERGED.items():
+        req = s[key].pop("required", None)
+        if req:
+            full[section] = {"additionalProperties": {"required": req}}
+    top["if"] = {"required": ["extends"]}
+    top["else"] = {"properties": full}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": SCHEMA_ID,

@@ -660,8 +660,9 @@ def _urdf_path(spec_path: Path, urdf: str, node: YNode, search: tuple[Path, ...]
 
 def _load_root(path: Path, seen: frozenset[Path]) -> tuple[YMap, list[Path]]:
     """The spec's top-level mapping, with ``extends: OTHER.yaml`` resolved: the other spec's
-    sections, each replaced by this file's where it has one (``control`` merged key by key),
-    every node keeping the file and line it came from. And the files read."""
+    sections with this file's merged in (mappings key by key, at every depth; a list or a
+    value replaces the other's), every node keeping the file and line it came from. And the
+    files read."""
     root = load_yaml(path).as_map()
     files = [path.resolve()]
     if "extends" not in root:
@@ -673,16 +674,20 @@ def _load_root(path: Path, seen: frozenset[Path]) -> tuple[YMap, list[Path]]:
     if parent_path in seen or parent_path == path.resolve():
         raise en.error("extends: the specs extend each other", value=en.as_str())
     parent, parent_files = _load_root(parent_path, seen | {path.resolve()})
-    entries = dict(parent.entries)
-    for k, (kn, vn) in root.entries.items():
-        if k == "extends":
-            continue
+    merged = _merge(parent, YMap(root.loc, root.path,
+                                 {k: e for k, e in root.entries.items() if k != "extends"}))
+    return merged, files + parent_files
+
+
+def _merge(base: YMap, over: YMap) -> YMap:
+    """base with over's entries: mappings merged key by key, anything else replaced."""
+    entries = dict(base.entries)
+    for k, (kn, vn) in over.entries.items():
         old = entries.get(k)
-        if k == "control" and old is not None and isinstance(vn, YMap) \
-                and isinstance(old[1], YMap):
-            vn = YMap(vn.loc, vn.path, {**old[1].entries, **vn.entries})
+        if old is not None and isinstance(vn, YMap) and isinstance(old[1], YMap):
+            vn = _merge(old[1], vn)
         entries[k] = (kn, vn)
-    return YMap(root.loc, root.path, entries), files + parent_files
+    return YMap(over.loc, over.path, entries)
 
 
 def parse_spec(path: Path | str) -> TaskSpec:
