@@ -155,3 +155,29 @@ def test_paper_cell_in_torque_mode_keeps_the_contact(compiled_acc, tmp_path):
     assert s["peak_torque_fraction"] <= 1.0
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["peak_torque_Nm"] == s["peak_torque_Nm"]
+
+
+def test_a_saturated_joint_hands_its_motion_to_the_others(compiled_acc):
+    """pinv in the acceleration scheme saturates in the null space: a joint held at a tight
+    acceleration bound keeps it, and the other joints still meet the first level (the arm
+    has one redundant joint) where clipping would leave the rows short."""
+    task = itascc.load(compiled_acc["laser_acceleration"].path)
+    c = task.controller("pinv")
+    q, qd = task.q_nominal + 0.005, np.zeros(6)
+    c.step_acc(q, qd, [np.nan], 0.0)
+    free = c.diagnostics()
+    assert np.max(np.abs(free["qdd"])) < 5.0  # well inside the velocity limits' bounds
+    A = free["A"][:5]
+    # the joint whose loss leaves the first level best conditioned (without it the others
+    # can meet the rows exactly; near a singularity they are damped)
+    j = int(np.argmax([np.linalg.svd(np.delete(A, i, axis=1), compute_uv=False).min()
+                       for i in range(6)]))
+    a_max = np.full(6, 1e4)  # only joint j binds
+    a_max[j] = 0.5 * abs(free["qdd"][j])
+    c.reset(q)
+    c._impl._set("a_max", a_max)
+    c.step_acc(q, qd, [np.nan], 0.0)
+    d = c.diagnostics()
+    assert abs(d["qdd"][j]) <= a_max[j] + 1e-9
+    rows = np.arange(5)
+    np.testing.assert_allclose((d["A"] @ d["qdd"])[rows], d["b"][rows], atol=1e-6)

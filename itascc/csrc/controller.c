@@ -153,6 +153,42 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     return 0;
 }
 
+#if ITASCC_SCHEME_ACC
+/* The acceleration scheme's joint bounds in the pinv solution (Flacco, De Luca, Khatib:
+ * saturation in the null space, one joint at a time): the joint furthest beyond its qdd
+ * bound is fixed at the bound, its column's share moved into the right-hand sides, and the
+ * levels solved again over the other joints, until none is beyond its bound (at most once
+ * per joint). So a joint at its limit (the probe's wrist at the end of its turn) hands its
+ * motion to the others, where clipping would drop it and break the rows it served. */
+static void saturate_in_null_space(itascc_controller* c, const int* qj, int nq, int ny, int k,
+                                   itascc_level_work* ws) {
+    int sat[BLK_MAXQ + 1];
+    double fixed[BLK_MAXQ + 1];
+    for (int j = 0; j < nq; ++j) sat[j] = 0;
+    for (int it = 0; it < nq; ++it) {
+        int worst = -1;
+        double most = 1e-9;
+        for (int j = 0; j < nq; ++j) {
+            if (sat[j]) continue;
+            double x = c->bx[j], lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
+            double v = x > hi ? x - hi : x < lo ? lo - x : 0.0;
+            if (v > most) { most = v; worst = j; }
+        }
+        if (worst < 0) break;
+        double x = c->bx[worst];
+        fixed[worst] = x > c->xhi[qj[worst]] ? c->xhi[qj[worst]] : c->xlo[qj[worst]];
+        sat[worst] = 1;
+        double* col = c->bA + (size_t)worst * ny;
+        for (int i = 0; i < ny; ++i) { c->bb[i] -= col[i] * fixed[worst]; col[i] = 0.0; }
+        itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq, c->lam_max,
+                            c->eps_sigma, c->bx, c->warm + (size_t)k * NLEV * BLK_MAXQ, c->bdiag,
+                            ws);
+        for (int j = 0; j < nq; ++j)
+            if (sat[j]) c->bx[j] = fixed[j];
+    }
+}
+#endif
+
 /* The pinv levels, block by block (the blocks are independent at every level): each block's
  * rows and joints gathered, solved, its joint rates scattered back; the diagnostics of a
  * level sum its rows and ranks over the blocks, its sigma_min is the smallest of any block
@@ -188,6 +224,9 @@ static void pinv_blocks(itascc_controller* c) {
         itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq, c->lam_max,
                             c->eps_sigma, c->bx, c->warm + (size_t)k * NLEV * BLK_MAXQ, c->bdiag,
                             &ws);
+#if ITASCC_SCHEME_ACC
+        saturate_in_null_space(c, qj, nq, ny, k, &ws);
+#endif
         for (int j = 0; j < nq; ++j) c->d.qdot[qj[j]] = c->bx[j];
         for (int l = 0; l < NLEV; ++l) {
             const itascc_level_diag* b = &c->bdiag[l];
