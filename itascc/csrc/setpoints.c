@@ -47,6 +47,21 @@ void itascc_profile_eval2(const itascc_controller* c, int i, double t, double* v
     }
 }
 
+/* Row i in play at its level and weight, no desired value yet. */
+static void row_start(itascc_controller* c, int i) {
+    c->lev_eff[i] = c->level[i];
+    c->d.weight_used[i] = c->weight[i];
+    c->d.y_d[i] = NAN;
+    c->d.ydot_d[i] = NAN;
+}
+
+/* Row i out of play (no kind). */
+static void row_off(itascc_controller* c, int i) {
+    c->d.b[i] = 0.0;
+    c->d.weight_used[i] = 0.0;
+    c->lev_eff[i] = -1;
+}
+
 /* Right-hand sides b_i and the rows in play this cycle (pinv: inequality rows switched on
  * and off with a hysteresis band, as in the paper). */
 void itascc_setpoints(itascc_controller* c, double t) {
@@ -54,10 +69,7 @@ void itascc_setpoints(itascc_controller* c, double t) {
         double ff = 0.0;  /* (B chi_u_dot)_i */
         for (int j = 0; j < NU; ++j) ff += c->d.B[i + (size_t)j * NY] * c->chi_u_dot[j];
         double y = c->d.y[i], v, dv;
-        c->lev_eff[i] = c->level[i];
-        c->d.weight_used[i] = c->weight[i];
-        c->d.y_d[i] = NAN;
-        c->d.ydot_d[i] = NAN;
+        row_start(c, i);
         switch (c->kind[i]) {
         case ITASCC_ROW_EQUAL: {
             itascc_profile_eval(c, i, t, &v, &dv);
@@ -95,9 +107,7 @@ void itascc_setpoints(itascc_controller* c, double t) {
             break;
         }
         default:
-            c->d.b[i] = 0.0;
-            c->d.weight_used[i] = 0.0;
-            c->lev_eff[i] = -1;
+            row_off(c, i);
         }
     }
 }
@@ -141,10 +151,7 @@ void itascc_setpoints_acc(itascc_controller* c, double t) {
         for (int j = 0; j < NQ; ++j) yd += c->d.A[i + (size_t)j * NY] * c->qd_in[j];
         for (int j = 0; j < NU; ++j) yd -= c->d.B[i + (size_t)j * NY] * c->chi_u_dot[j];
         double y = c->d.y[i], v, dv, ddv, kp = c->kp[i], kd = c->kd[i];
-        c->lev_eff[i] = c->level[i];
-        c->d.weight_used[i] = c->weight[i];
-        c->d.y_d[i] = NAN;
-        c->d.ydot_d[i] = NAN;
+        row_start(c, i);
         c->rlo[i] = -INFINITY;
         c->rhi[i] = INFINITY;
         switch (c->kind[i]) {
@@ -180,9 +187,7 @@ void itascc_setpoints_acc(itascc_controller* c, double t) {
             break;
         }
         default:
-            c->d.b[i] = 0.0;
-            c->d.weight_used[i] = 0.0;
-            c->lev_eff[i] = -1;
+            row_off(c, i);
         }
     }
     for (int j = 0; j < NQ; ++j) {
