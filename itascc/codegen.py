@@ -122,6 +122,8 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
         "module": f"_itascc_{spec.name}",
         "dims": m.dims,
         "links": list(m.link_names),  # the links the task's frames sit on (kin's L, J_b order)
+        # outputs and measurements that are angles: errors and innovations wrap to [-pi, pi]
+        "angles": {"y": [bool(v) for v in m.y_angle], "z": [bool(v) for v in m.z_angle]},
         "names": {"q": m.q_names, "chi_f": m.f_names, "chi_u": m.u_names, "p": m.p_names,
                   "y": m.y_names, "z": m.z_names},
         "q_nominal": [_r(v) for v in m.q_nominal],
@@ -320,6 +322,7 @@ def emit(lowered: LoweredTask) -> Emitted:
         tab=defaults["tab"],
         joints={k: defaults[k] for k in ("wq", "q_lo", "q_hi", "v_max", "a_max", "tau_max")},
         acceleration=m.spec.control.scheme == "acceleration",
+        y_angle=[int(v) for v in m.y_angle], z_angle=[int(v) for v in m.z_angle],
         est={"mean0": defaults["u_mean0"], "sigma0": defaults["u_sigma0"],
              "qn": defaults["u_qn"], "reset_after": defaults["reset_after"],
              "z_sigma": defaults["z_sigma"], "z_gate": defaults["z_gate"]},

@@ -85,6 +85,10 @@ class TaskModel:
     chi_u0: np.ndarray
     p0: np.ndarray
     limits: list[JointLimits] = field(default_factory=list)
+    # which outputs and measurements are angles (their errors and innovations wrap to
+    # (-pi, pi]): inferred, see angle_flags
+    y_angle: list[bool] = field(default_factory=list)
+    z_angle: list[bool] = field(default_factory=list)
 
     @property
     def dims(self) -> dict[str, int]:
@@ -278,4 +282,35 @@ def build_model(spec: TaskSpec) -> TaskModel:
         link_names=nodes, L=L, eps=eps, link_fk=link_fk, link_q=link_q, residual_L=residual_L,
         q_nominal=np.array(qn, dtype=float),
         chi_f_guess=np.array([g for lp in spec.loops for _, g in lp.features], dtype=float),
-        chi_u0=np.array(groups_mean, dtype=float), p0=np.array(p0, dtype=float), limits=limits)
+        chi_u0=np.array(groups_mean, dtype=float), p0=np.array(p0, dtype=float), limits=limits,
+        **angle_flags(spec, set(f_names) | set(u_names)))
+
+
+def angle_flags(spec: TaskSpec, coords: set[str]) -> dict[str, list[bool]]:
+    """The outputs and measurements that are angles, from the kinds of the coordinates they
+    read: a feature or uncertainty coordinate that is the amount of a rotation (rx, ry, rz;
+    Euler angles and rpy are rotations) is an angle, and so is a sum or difference of angles,
+    an angle's negative and an angle plus a number. Joint coordinates are not: a joint's
+    limits make its angle no modular quantity."""
+    angles = set()
+    chains = [f.motions for f in spec.frames] + [sub.motions for lp in spec.loops
+                                                 for sub in lp.sub]
+    for chain_ in chains:
+        for mo in chain_:
+            if mo.kind in ("rx", "ry", "rz") and isinstance(mo.amount.ast, ex.Name) \
+                    and mo.amount.ast.name in coords:
+                angles.add(mo.amount.ast.name)
+
+    def is_angle(n: ex.Node) -> bool:
+        if isinstance(n, ex.Name):
+            return n.name in angles
+        if isinstance(n, ex.Unary):
+            return n.op == "-" and is_angle(n.arg)
+        if isinstance(n, ex.Binary) and n.op in "+-":
+            a, b = is_angle(n.lhs), is_angle(n.rhs)
+            return (a and b) or (a and isinstance(n.rhs, ex.Num)) or \
+                (b and n.op == "+" and isinstance(n.lhs, ex.Num))
+        return False
+
+    return {"y_angle": [o.joint is None and is_angle(o.expr.ast) for o in spec.outputs],
+            "z_angle": [is_angle(m.expr.ast) for m in spec.measurements]}

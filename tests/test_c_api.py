@@ -53,6 +53,7 @@ ALLOWED_UNDEFINED = {
     "sin", "cos", "sqrt", "fabs", "fmax", "fmin", "atan2", "tan", "asin", "acos", "atan",
     "exp", "log", "pow", "floor", "ceil", "fmod", "sinh", "cosh", "tanh", "hypot", "copysign",
     "sincos",  # gcc fuses sin and cos of one angle
+    "remainder",  # an angle's difference wrapped
     "memcpy", "memset", "memmove", "memcmp", "strcmp",
     "_GLOBAL_OFFSET_TABLE_",  # position-independent code's, resolved by the linker
 }

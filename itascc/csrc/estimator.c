@@ -114,6 +114,7 @@ int itascc_est_correct(itascc_estimator* e, double* chi_u, const double* z, doub
         e->innov[i] = NAN;
         if (isnan(z[i])) { e->used[i] = 0; continue; }
         double nu = z[i] - e->zhat[i];
+        if (itascc_task.z_angle[i]) nu = itascc_wrap(nu);
         double s = e->z_sigma[i] * e->z_sigma[i];
         for (int a = 0; a < NU; ++a)
             for (int b = 0; b < NU; ++b)

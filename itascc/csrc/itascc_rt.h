@@ -26,6 +26,11 @@
 #define M_PI 3.14159265358979323846
 #endif
 
+/* An angle's difference into [-pi, pi] (unchanged where it is there already). */
+static inline double itascc_wrap(double a) {
+    return fabs(a) > M_PI ? remainder(a, 2.0 * M_PI) : a;
+}
+
 /* ------------------------------------------------------------------ the task as data */
 
 typedef struct {
@@ -41,6 +46,7 @@ typedef struct {
     int kind[NY + 1], level[NY + 1], prof[NY + 1], tab_off[NY + 1], tab_len[NY + 1];
     double gain[NY + 1], weight[NY + 1], lower[NY + 1], upper[NY + 1], band[NY + 1];
     double max_rate[NY + 1], prof_par[4 * NY + 4], kp[NY + 1], kd[NY + 1];
+    int y_angle[NY + 1], z_angle[NZ + 1];  /* angles: their errors wrap to (-pi, pi] */
     int tab_n;  /* (t, v) points of the spec's tables */
     double tab[2 * TAB_MAX + 2];
     double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1], a_max[NQ + 1], tau_max[NQ + 1];

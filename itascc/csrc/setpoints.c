@@ -74,7 +74,8 @@ void itascc_setpoints(itascc_controller* c, double t) {
         case ITASCC_ROW_EQUAL: {
             itascc_profile_eval(c, i, t, &v, &dv);
             c->d.y_d[i] = v; c->d.ydot_d[i] = dv;
-            double fb = c->gain[i] * (v - y);
+            double e = itascc_task.y_angle[i] ? itascc_wrap(v - y) : v - y;
+            double fb = c->gain[i] * e;
             /* a sudden error (the closest person switched) is closed at a bounded rate */
             if (c->max_rate[i] > 0.0) fb = fmax(-c->max_rate[i], fmin(c->max_rate[i], fb));
             c->d.b[i] = dv + fb + ff;
@@ -158,7 +159,8 @@ void itascc_setpoints_acc(itascc_controller* c, double t) {
         case ITASCC_ROW_EQUAL: {
             itascc_profile_eval2(c, i, t, &v, &dv, &ddv);
             c->d.y_d[i] = v; c->d.ydot_d[i] = dv;
-            c->d.b[i] = ddv + pd(c, i, v - y, dv - yd) - c->adq[i];
+            double e = itascc_task.y_angle[i] ? itascc_wrap(v - y) : v - y;
+            c->d.b[i] = ddv + pd(c, i, e, dv - yd) - c->adq[i];
             break;
         }
         case ITASCC_ROW_RATE:
