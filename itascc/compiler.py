@@ -33,6 +33,20 @@ def analyse(spec_path: str | Path, *, strict: bool = True) -> LoweredTask:
     return lower(build_model(parse_spec(spec_path)), strict=strict)
 
 
+def ensure_compiled(spec_path: str | Path, generated: str | Path | None = None) -> Path:
+    """The compiled task of a spec (``generated``, default ``generated/<task>``), compiled and
+    built again where it is missing or was compiled from another version of the spec."""
+    from itascc.errors import ItasccError
+    from itascc.runtime import load
+
+    gen = Path(generated) if generated else Path("generated") / parse_spec(spec_path).name
+    try:
+        load(gen, spec=spec_path)
+    except ItasccError:
+        compile_task(spec_path, gen.parent)
+    return gen
+
+
 def compile_task(spec_path: str | Path, out_dir: str | Path = "generated", *,
                  build: bool = True) -> CompileResult:
     """Compile a task spec into ``out_dir/<task>/`` (sources, manifest and, with ``build``,

@@ -7,7 +7,6 @@ plant)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,6 @@ def simulate(spec_path: str | Path, scenario: str | None, out_dir: str | Path,
              seed: int | None = None) -> dict[str, Any]:
     spec_path = Path(spec_path)
     spec = itascc.parse_spec(spec_path)
-    gen = Path(generated) if generated else Path("generated") / spec.name
     if scenario is not None and scenario_cell(spec_path, scenario) == "contour_plate":
         if (duration, solver, seed) != (None, None, None):
             from itascc.errors import SpecError
@@ -34,13 +32,8 @@ def simulate(spec_path: str | Path, scenario: str | None, out_dir: str | Path,
                               frames=frames)
     sc = default_scenario(spec) if scenario is None else load_generic(spec_path, spec, scenario)
     sc = with_options(sc, duration, solver, seed)
-    try:  # compiled, and from this spec (a stale build is rebuilt)
-        itascc.load(gen, spec=spec_path)
-    except itascc.ItasccError:
-        itascc.compile(spec_path, gen.parent)
+    from itascc.compiler import ensure_compiled
     from itascc.sim.generic import simulate_generic
 
-    summary = simulate_generic(spec_path, sc, Path(out_dir), gen, progress=progress,
-                               frames=frames)
-    (Path(out_dir) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+    gen = ensure_compiled(spec_path, generated)
+    return simulate_generic(spec_path, sc, Path(out_dir), gen, progress=progress, frames=frames)

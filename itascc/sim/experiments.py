@@ -98,16 +98,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--no-generic", action="store_true", help="the paper's experiments only")
     args = ap.parse_args(argv)
-    import itascc
+    from itascc.compiler import ensure_compiled
 
     generic = () if args.no_generic else GENERIC
     # every task compiled and built once, before the workers start
     for spec in (SPEC, SPEC_ACCELERATION, *(sp for sp, _ in generic)):
-        g = Path("generated") / itascc.parse_spec(spec).name
-        try:
-            itascc.load(g, spec=spec)
-        except itascc.ItasccError:
-            itascc.compile(spec, g.parent)
+        ensure_compiled(spec)
     results: dict[str, dict[str, Any]] = {}
     others: dict[str, dict[str, Any]] = {}
     with ProcessPoolExecutor(max_workers=max(args.jobs, 1)) as pool:

@@ -135,5 +135,5 @@ def simulate_generic(spec_path: Path, scenario: GenericScenario, out_dir: Path,
     sim = GenericSimulation(spec_path, scenario, generated)
     out = sim.run(progress=progress, frames=frames)
     summary = summarize(sim, out)
-    summary["files"] = [str(p) for p in write_outputs(sim, out, summary, Path(out_dir))]
+    write_outputs(sim, out, summary, Path(out_dir))  # summary.json too, with its "files"
     return summary

@@ -113,6 +113,7 @@ def summarize(sim: Any, out: dict[str, Any]) -> dict[str, Any]:
 
 def write_outputs(sim: Any, out: dict[str, Any], summary: dict[str, Any],
                   out_dir: Path) -> list[Path]:
+    """The run's files, summary.json last (summary's "files" set to them)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     task = sim.task
     cols, blocks = ["t"], [out["t"][:, None]]
@@ -132,8 +133,6 @@ def write_outputs(sim: Any, out: dict[str, Any], summary: dict[str, Any],
     files = [out_dir / "log.csv", out_dir / "summary.json"]
     np.savetxt(files[0], np.hstack(blocks), delimiter=",", header=",".join(cols), comments="",
                fmt="%.9g")
-    files[1].write_text(json.dumps({**summary, "files": [str(f) for f in files]}, indent=2)
-                        + "\n")
     files += _plots(sim, out, out_dir)
     if out["images"]:
         from PIL import Image

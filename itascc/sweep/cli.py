@@ -46,10 +46,9 @@ def sweep_main(args) -> int:
     out = Path(args.out or f"out/{spec.name}/sweeps/{sweep.name}")
     gen = Path(args.generated) if args.generated else Path("generated") / spec.name
     if not args.report_only:
-        try:  # compiled once here, not by each worker
-            itascc.load(gen, spec=spec_path)
-        except itascc.ItasccError:
-            itascc.compile(spec_path, gen.parent)
+        from itascc.compiler import ensure_compiled
+
+        ensure_compiled(spec_path, gen)  # once here, not by each worker
         counts = run_sweep(spec_path, sweep, out, gen, engine=args.engine,
                            workers=args.workers, address=args.address, limit=args.limit,
                            retry_failed=args.retry_failed, progress=True)

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-import itascc
+from itascc.compiler import ensure_compiled
 from itascc.sim.paper.files import write_outputs
 from itascc.sim.paper.loop import Simulation
 from itascc.sim.paper.metrics import summarize
@@ -26,13 +26,7 @@ def simulate(spec_path: str | Path, scenario: str, out_dir: str | Path,
              frames: int = 120) -> dict[str, Any]:
     sc = load_scenario(Path(spec_path), scenario)
     spec_path = sc.task_spec or Path(spec_path)  # the scenario's variant of the task, if any
-    spec = itascc.parse_spec(spec_path)
-    gen = Path(generated) if generated else Path("generated") / spec.name
-    try:  # compiled, and from this spec (a stale build is rebuilt)
-        itascc.load(gen, spec=spec_path)
-    except itascc.ItasccError:
-        itascc.compile(spec_path, gen.parent)
-    sim = Simulation(spec_path, sc, gen)
+    sim = Simulation(spec_path, sc, ensure_compiled(spec_path, generated))
     out = sim.run(progress=progress, frames=frames)
     summary = summarize(sim, out)
     summary["files"] = [str(p) for p in write_outputs(sim, out, summary, Path(out_dir))]
