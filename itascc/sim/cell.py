@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+from itascc.contract import SOLVERS
 from itascc.errors import SpecError
 from itascc.spec.schema import TaskSpec
 from itascc.spec.yamlsrc import YMap, YNode, load_yaml
 
-SOLVERS = ("pinv", "qp")
 CELLS = ("generic", "contour_plate")  # contour_plate: the paper's cell (itascc.sim.paper)
 OBJECT_TYPES = ("box", "sphere", "cylinder", "capsule", "plane")
 SENSORS = ("rangefinder", "force", "torque", "frame_position", "frame_orientation",
@@ -125,7 +125,7 @@ def scenario_file(spec_path: Path) -> Path:
 def scenario_cell(spec_path: Path, name: str) -> str:
     """The cell a scenario of the file runs on ("generic" or "contour_plate"), following
     ``extends``."""
-    table = _table(spec_path)
+    table = scenario_table(spec_path)
     seen: set[str] = set()
     while True:
         if name not in table:
@@ -142,7 +142,8 @@ def scenario_cell(spec_path: Path, name: str) -> str:
         name = node.req("extends").as_str()
 
 
-def _table(spec_path: Path) -> YMap:
+def scenario_table(spec_path: Path) -> YMap:
+    """The ``scenarios`` mapping of the spec's scenario file (located YAML)."""
     path = scenario_file(spec_path)
     if not path.exists():
         raise SpecError(f"no scenarios for {spec_path}: expected {path}", value=str(path))
@@ -156,7 +157,7 @@ SCENARIO_KEYS = ("description", "extends", "cell", "duration", "solver", "seed",
 
 
 def load_generic(spec_path: Path, spec: TaskSpec, name: str) -> GenericScenario:
-    table = _table(spec_path)
+    table = scenario_table(spec_path)
     if name not in table:
         raise table.error(f"unknown scenario '{name}'", value=name, choices=table.keys())
     return replace(_resolve(table, name, spec, set()), file=scenario_file(spec_path))

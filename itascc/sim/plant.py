@@ -21,13 +21,13 @@ import numpy as np
 
 from itascc import se3
 from itascc.sim.cell import GenericScenario
-from itascc.sim.truth import WORLD, TruthModel
+from itascc.sim.truth import WORLD, TruthModel, body_pose
 from itascc.sim.urdf import mujoco_urdf
 from itascc.spec.schema import TaskSpec
 
-SERVO_KP = 20000.0  # N m / rad per unit of the joint's armature-scaled inertia (see below)
-SERVO_KV = 400.0
-ARMATURE = 0.05
+SERVO_KP = 20000.0  # N m / rad, the velocity servos' position gain
+SERVO_KV = 400.0  # N m s / rad
+ARMATURE = 0.05  # kg m^2, rotor inertia at each joint
 TRIAD = 0.04  # m, the length of a frame's drawn axes
 GEOM_TYPES = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
               "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -60,7 +60,7 @@ class Plant:
         data.act[m.actuator_actadr[self.actuators]] = q
         mujoco.mj_kinematics(m, data)
         for wd in self.welds:
-            T = _body_pose(m, data, wd.body) @ wd.T
+            T = body_pose(m, data, wd.body) @ wd.T
             adr = m.jnt_qposadr[m.joint(f"object:{wd.name}").id]
             data.qpos[adr:adr + 3] = T[:3, 3]
             data.qpos[adr + 3:adr + 7] = quat(T[:3, :3])
@@ -68,8 +68,8 @@ class Plant:
         for wd in self.welds:
             for eq_name in wd.equalities:
                 e = m.equality(eq_name).id
-                T1 = _body_pose(m, data, m.body(m.eq_obj1id[e]).name)
-                T2 = _body_pose(m, data, m.body(m.eq_obj2id[e]).name)
+                T1 = body_pose(m, data, m.body(m.eq_obj1id[e]).name)
+                T2 = body_pose(m, data, m.body(m.eq_obj2id[e]).name)
                 rel = np.linalg.solve(T1, T2)  # body2 in body1's frame
                 m.eq_data[e, 0:3] = 0.0
                 m.eq_data[e, 3:6] = rel[:3, 3]
@@ -83,14 +83,6 @@ class Weld:
     body: str  # the body of its first frame
     T: np.ndarray  # the object's pose on that body
     equalities: tuple[str, ...]
-
-
-def _body_pose(m: mujoco.MjModel, data: mujoco.MjData, body: str) -> np.ndarray:
-    b = m.body(body).id
-    T = np.eye(4)
-    T[:3, :3] = data.xmat[b].reshape(3, 3)
-    T[:3, 3] = data.xpos[b]
-    return T
 
 
 def _site_name(frame: str) -> str:
@@ -116,8 +108,7 @@ def build_plant(spec: TaskSpec, scenario: GenericScenario, truth: TruthModel,
     s.option.timestep = scenario.timestep
     sub = control_dt / scenario.timestep
     if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
-        node = None
-        raise _error(node, f"timestep {scenario.timestep} s does not divide the control period "
+        raise _error(None, f"timestep {scenario.timestep} s does not divide the control period "
                      f"{control_dt} s")
     s.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     s.visual.global_.offwidth = 640
@@ -189,17 +180,8 @@ def build_plant(spec: TaskSpec, scenario: GenericScenario, truth: TruthModel,
     q_names = [(r.name, j) for r in spec.robots for j in r.joints or ()]
     task_joints = {f"{r}/{j}" for r, j in q_names}
     for rname, j in q_names:
-        jt = s.joint(f"{rname}/{j}")
-        jt.armature = ARMATURE
-        act = s.add_actuator(name=f"{rname}/{j}", target=f"{rname}/{j}",
-                             trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        act.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR  # act = q_ref, d/dt q_ref = ctrl
-        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
-        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-        act.gainprm[0] = SERVO_KP
-        act.biasprm[:3] = [0.0, -SERVO_KP, -SERVO_KV]
-        act.actlimited = True
-        act.actrange = [-4 * np.pi, 4 * np.pi]
+        s.joint(f"{rname}/{j}").armature = ARMATURE
+        add_velocity_servo(s, f"{rname}/{j}", SERVO_KP, SERVO_KV, 4 * np.pi)
     for jt in s.joints:
         if "/" in jt.name and jt.name not in task_joints and jt.type in (
                 mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
@@ -213,6 +195,22 @@ def build_plant(spec: TaskSpec, scenario: GenericScenario, truth: TruthModel,
     plant = Plant(None, spec, scenario, np.zeros(0, int), np.zeros(0, int), np.zeros(0, int),
                   sites, welds)
     return plant, s
+
+
+def add_velocity_servo(s: mujoco.MjSpec, joint: str, kp: float, kv: float,
+                       reference_range: float) -> mujoco.MjsActuator:
+    """An industrial velocity interface on a joint: MuJoCo's integrated-velocity actuator
+    (act = q_ref, d/dt q_ref = ctrl; force = kp (q_ref - q) - kv qdot), its reference within
+    +-reference_range."""
+    act = s.add_actuator(name=joint, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    act.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR
+    act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+    act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+    act.gainprm[0] = kp
+    act.biasprm[:3] = [0.0, -kp, -kv]
+    act.actlimited = True
+    act.actrange = [-reference_range, reference_range]
+    return act
 
 
 def compile_plant(plant: Plant, s: mujoco.MjSpec) -> Plant:

@@ -39,6 +39,15 @@ class Anchor:
     T: np.ndarray  # (4, 4)
 
 
+def body_pose(m: mujoco.MjModel, data: mujoco.MjData, body: str) -> np.ndarray:
+    """A MuJoCo body's pose in the world (4 x 4), as the last kinematics left it."""
+    b = m.body(body).id
+    T = np.eye(4)
+    T[:3, :3] = data.xmat[b].reshape(3, 3)
+    T[:3, 3] = data.xpos[b]
+    return T
+
+
 def _numeric(T: ca.SX) -> np.ndarray:
     return np.array(ca.evalf(T), dtype=float)
 
@@ -65,11 +74,7 @@ class TruthModel:
         out = []
         for node in self.link_names:
             robot = node.split("/", 1)[0]
-            b = mjm.body(node).id
-            T = np.eye(4)
-            T[:3, :3] = data.xmat[b].reshape(3, 3)
-            T[:3, 3] = data.xpos[b]
-            Tb = np.linalg.solve(self.bases[robot], T)
+            Tb = np.linalg.solve(self.bases[robot], body_pose(mjm, data, node))
             out.append(Tb[:3, :4].ravel(order="F"))
         return np.concatenate(out) if out else np.zeros(0)
 

@@ -19,7 +19,7 @@ from itascc.errors import SpecError
 from itascc.sim.paper.faults import FaultInjector
 from itascc.sim.paper.metrics import targets
 from itascc.sim.paper.scenario import Scenario
-from itascc.sim.paper.scene import SceneConfig, build_scene, reset, scan, scan_angles
+from itascc.sim.paper.scene import SceneConfig, build_scene, const_pose, reset, scan, scan_angles
 from itascc.sim.paper.sensors import SensorNoise, measure, role_index
 from itascc.sim.paper.sources import GroundTruthPersons, TrackerPersons, VisionContour
 from itascc.sim.paper.truth import Truth, contact_force, plate_frame
@@ -71,6 +71,9 @@ class Simulation:
         if config.n_persons < n_persons:
             config = replace(config, n_persons=n_persons)
         self.scene = build_scene(self.spec, config)
+        # the acceleration scheme's wrenches act on the links of the plate and the probe
+        self.wrench_links = (const_pose(self.spec, config.workpiece)[0],
+                             const_pose(self.spec, config.probe)[0])
         self.ctrl = self.task.controller(scenario.solver)
         for name, w in scenario.weights.items():
             self.ctrl.set_weight(name, w)
@@ -277,8 +280,7 @@ class Simulation:
         f, tq = sc.read(d, "ft_force"), sc.read(d, "ft_torque")
         site = m.site("ft").id
         R_s = d.site_xmat[site].reshape(3, 3)
-        holder, prober = (f"{sc.config.holder}/{self._link(sc.config.workpiece)}",
-                          f"{sc.config.prober}/{self._link(sc.config.probe)}")
+        holder, prober = self.wrench_links
         b2 = m.body(prober).id
         R2 = d.xmat[b2].reshape(3, 3)
         # on the mount from the flange, in the world, without the tools' weight (the
@@ -295,13 +297,6 @@ class Simulation:
         p_c = _contact_point(d.site_xpos[site], F_w, T_w, d.site_xpos[m.site("probe_tip").id],
                              d.site_xmat[m.site("probe_tip").id].reshape(3, 3)[:, 2])
         ctrl.set_wrench(holder, np.r_[R1.T @ F_w, R1.T @ np.cross(p_c - d.xpos[b1], F_w)])
-
-    def _link(self, frame: str) -> str:
-        """The robot link (without the robot's name) that a spec frame is fixed to."""
-        f = next(f for f in self.spec.frames if f.name == frame)
-        while "/" not in f.parent:
-            f = next(g for g in self.spec.frames if g.name == f.parent)
-        return f.parent.split("/", 1)[1]
 
     def _record(self, rec, t, q, qd, z, persons, closest, dist, i7) -> None:
         sc, d, ctrl = self.scene, self.data, self.ctrl

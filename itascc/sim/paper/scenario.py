@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from itascc.errors import SpecError
+from itascc.sim.cell import scenario_table
 from itascc.sim.paper.faults import Fault, parse_faults
 from itascc.sim.paper.sensors import PERSON_SOURCES
-from itascc.spec.yamlsrc import YMap, load_yaml
+from itascc.spec.yamlsrc import YMap
 
 SOLVERS = ("pinv", "qp")
 TRACKER_FILTERS = ("jpdaf", "sjpdaf")
@@ -54,18 +54,8 @@ class Scenario:
     task_spec: Path | None = None
 
 
-def scenario_file(spec_path: Path) -> Path:
-    spec_path = Path(spec_path)
-    return spec_path.with_name(spec_path.stem + ".scenarios.yaml")
-
-
 def load_scenario(spec_path: Path, name: str) -> Scenario:
-    path = scenario_file(spec_path)
-    if not path.exists():
-        raise SpecError(f"no scenarios for {spec_path}: expected {path}", value=str(path))
-    root = load_yaml(path).as_map()
-    root.check_keys(("scenarios",), required=("scenarios",))
-    table = root.req("scenarios").as_map()
+    table = scenario_table(spec_path)
     if name not in table:
         raise table.error(f"unknown scenario '{name}'", value=name, choices=table.keys())
     return _resolve(table, name, set())

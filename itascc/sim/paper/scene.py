@@ -24,6 +24,7 @@ import numpy as np
 
 from itascc import se3
 from itascc.sim.paper.contour import Contour, default_contour
+from itascc.sim.plant import add_velocity_servo
 from itascc.spec.schema import TaskSpec
 from itascc.vision.geometry import CameraRig
 
@@ -97,7 +98,7 @@ def _frame(spec: TaskSpec, name: str):
     raise KeyError(f"the task has no frame {name!r}")
 
 
-def _const_pose(spec: TaskSpec, name: str) -> tuple[str, np.ndarray]:
+def const_pose(spec: TaskSpec, name: str) -> tuple[str, np.ndarray]:
     """(robot/link parent, T_link_frame) of a frame fixed to a robot link by constants."""
     f = _frame(spec, name)
     T = se3.pose_matrix(f.offset.xyz, f.offset.rpy)
@@ -105,7 +106,7 @@ def _const_pose(spec: TaskSpec, name: str) -> tuple[str, np.ndarray]:
         raise ValueError(f"frame {name} moves with uncertainty coordinates; the scene places "
                          "only constant frames")
     if "/" not in f.parent:
-        parent, T_pp = _const_pose(spec, f.parent)
+        parent, T_pp = const_pose(spec, f.parent)
         return parent, T_pp @ T
     return f.parent, T
 
@@ -222,7 +223,7 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     _paint_robots(s, [r.name for r in spec.robots])
 
     # the workpiece on robot 1, with its front-plane error
-    parent, T_lw = _const_pose(spec, cfg.workpiece)
+    parent, T_lw = const_pose(spec, cfg.workpiece)
     dz, ax, ay = cfg.front_plane_error
     T_err = se3.pose_matrix((0, 0, dz), (0, 0, 0))
     T_err[:3, :3] = se3.rpy_matrix((ax, 0, 0)) @ se3.rpy_matrix((0, ay, 0))
@@ -242,7 +243,7 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     if cfg.mount_stiffness is not None:
         K = float(cfg.mount_stiffness)
     R = float(spec.constants.get("R", 0.01))
-    parent, T_lp = _const_pose(spec, cfg.probe)
+    parent, T_lp = const_pose(spec, cfg.probe)
     flange = s.body(parent)
     mount = flange.add_body(name="probe_mount", pos=[0, 0, 0])
     mount.add_site(name="ft", pos=[0, 0, 0])
@@ -269,14 +270,14 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
 
     # laser distance sensor: MuJoCo's rangefinder looks along its site's +z (the task's laser
     # frame has z back along the beam)
-    parent, T_ll = _const_pose(spec, cfg.laser)
+    parent, T_ll = const_pose(spec, cfg.laser)
     T_beam = T_ll @ se3.pose_matrix((0, 0, 0), (np.pi, 0, 0))
     s.body(parent).add_site(name="laser", pos=T_beam[:3, 3], quat=_quat(T_beam[:3, :3]))
 
     # cameras: the task's camera frames have z along the ray and x up in the image; MuJoCo's
     # look along -z with y up
     for name in (cfg.camera1, cfg.camera2):
-        parent, T_lc = _const_pose(spec, name)
+        parent, T_lc = const_pose(spec, name)
         Rm = np.column_stack([T_lc[:3, 1], T_lc[:3, 0], -T_lc[:3, 2]])
         s.body(parent).add_camera(name=name, pos=T_lc[:3, 3], quat=_quat(Rm), fovy=50.0)
 
@@ -306,27 +307,24 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
 
     # velocity servos (or motors) on the task's joints
     q_names = [(r.name, j) for r in spec.robots for j in r.joints or ()]
-    r_urdf = {r.name: r.urdf for r in spec.robots}
+    efforts = {r.name: _efforts(r.urdf) for r in spec.robots} if cfg.actuation == "torque" \
+        else {}
     for rname, j in q_names:
         jt = s.joint(f"{rname}/{j}")
         jt.armature = cfg.armature
-        act = s.add_actuator(name=f"{rname}/{j}", target=f"{rname}/{j}",
-                             trntype=mujoco.mjtTrn.mjTRN_JOINT)
         if cfg.actuation == "torque":  # a motor: force = ctrl, within the joint's effort
+            act = s.add_actuator(name=f"{rname}/{j}", target=f"{rname}/{j}",
+                                 trntype=mujoco.mjtTrn.mjTRN_JOINT)
             act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
             act.gainprm[0] = 1.0
             act.biastype = mujoco.mjtBias.mjBIAS_NONE
-            effort = _effort(r_urdf[rname], j)
+            if j not in efforts[rname]:
+                raise ValueError(f"robot {rname}: joint {j} has no effort limit in its URDF "
+                                 "(a torque-mode plant needs it)")
             act.ctrllimited = True
-            act.ctrlrange = [-effort, effort]
+            act.ctrlrange = [-efforts[rname][j], efforts[rname][j]]
             continue
-        act.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR  # act = q_ref, d/dt q_ref = ctrl
-        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
-        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-        act.gainprm[0] = cfg.servo_kp
-        act.biasprm[:3] = [0.0, -cfg.servo_kp, -cfg.servo_kv]
-        act.actlimited = True
-        act.actrange = [-2 * np.pi, 2 * np.pi]
+        act = add_velocity_servo(s, f"{rname}/{j}", cfg.servo_kp, cfg.servo_kv, 2 * np.pi)
         act.forcelimited = True
         act.forcerange = [-600.0, 600.0]
 
@@ -346,15 +344,16 @@ def build_scene(spec: TaskSpec, config: SceneConfig | None = None) -> Scene:
     return Scene(model, spec, cfg, qpos, qvel, acts, sensors)
 
 
-def _effort(urdf, joint: str) -> float:
-    """The URDF's effort limit of a joint (N m or N)."""
+def _efforts(urdf) -> dict[str, float]:
+    """The URDF's effort limits (N m or N), by joint."""
     import xml.etree.ElementTree as ET
 
+    out = {}
     for jt in ET.parse(urdf).getroot().findall("joint"):
         lim = jt.find("limit")
-        if jt.get("name") == joint and lim is not None and lim.get("effort"):
-            return float(lim.get("effort"))
-    raise ValueError(f"{urdf}: joint {joint} has no effort limit (a torque-mode plant needs it)")
+        if lim is not None and lim.get("effort"):
+            out[jt.get("name")] = float(lim.get("effort"))
+    return out
 
 
 def scan_angles(cfg: SceneConfig) -> np.ndarray:
@@ -407,7 +406,7 @@ def camera_rig(scene: Scene) -> CameraRig:
     pose on its robot link (not the plate body, which carries the front-plane error), camera
     2, the probe's site and the spec's probe radius R."""
     cfg = scene.config
-    parent, T_link_wp = _const_pose(scene.spec, cfg.workpiece)
+    parent, T_link_wp = const_pose(scene.spec, cfg.workpiece)
     return CameraRig(plane_body=parent, T_body_plane=T_link_wp, camera=cfg.camera2,
                      probe_site="probe_tip",
                      probe_radius=float(scene.spec.constants.get("R", 0.01)))
