@@ -277,6 +277,7 @@ static void solve_levels(itascc_controller* c) {
         if (!isfinite(c->d.qdot[j])) { c->d.status = ITASCC_CYCLE_SOLVER_FAILED; break; }
 }
 
+#if !ITASCC_SCHEME_ACC
 static int controller_cycle(itascc_controller* c, double t) {
     int err = outputs_and_jacobians(c);
     if (err != 0) return err;
@@ -292,6 +293,7 @@ static int controller_cycle(itascc_controller* c, double t) {
     c->d.steps++;
     return 0;
 }
+#endif
 
 #if ITASCC_SCHEME_ACC
 /* tau = M qdd + h, with qdd scaled back (by the largest s in [0, 1]) where a torque limit
@@ -492,6 +494,35 @@ static void publish(itascc_controller* c) {
     d->gn_residual = c->m.gn_residual;
 }
 
+/* One cycle at c->m.q (and c->qd_in): predict chi_f, estimate, control. A cycle that cannot
+ * close the loops commands the safe command: the velocity scheme's (zero or the last good
+ * qdot), or the acceleration scheme's brake, qdd = -limit_gain qdot with gravity held by the
+ * last M and h. Returns the cycle's status, or a C API error (< 0). */
+static int run_cycle(itascc_controller* c, const double* z, double t) {
+    predict_features(c);
+    int err = estimate_cycle(c, z, t);
+#if ITASCC_SCHEME_ACC
+    if (err == 0) err = controller_cycle_acc(c, t);
+#else
+    if (err == 0) err = controller_cycle(c, t);
+#endif
+    if (err != 0) {
+        if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);  /* last solution */
+        c->m.solved = 0;
+        c->have_pred = 0;
+        if (err != ITASCC_E_CLOSURE) { publish(c); return err; }
+        c->d.status = ITASCC_CYCLE_CLOSURE_FAILED;
+#if ITASCC_SCHEME_ACC
+        for (int j = 0; j < NQ; ++j) c->d.qdd[j] = -c->limit_gain * c->qd_in[j];
+        torques(c);
+#else
+        for (int j = 0; j < NQ; ++j) c->d.qdot[j] = c->safe_last ? c->qdot_good[j] : 0.0;
+#endif
+    }
+    publish(c);
+    return c->d.status;
+}
+
 int ITASCC_API(step)(ITASCC_CONTROLLER_T* c, const double* q, const double* z, double t,
                      double* qdot) {
     if (ITASCC_SCHEME_ACC) return ITASCC_E_UNSUPPORTED;  /* step_acc: from q and qdot */
@@ -501,26 +532,14 @@ int ITASCC_API(step)(ITASCC_CONTROLLER_T* c, const double* q, const double* z, d
         || !(fabs(t) <= ITASCC_MAX_INPUT))
         return ITASCC_E_ARGUMENT;
     memcpy(c->m.q, q, sizeof(double) * NQ);
-    predict_features(c);
-    int err = estimate_cycle(c, z, t);
-    if (err == 0) err = controller_cycle(c, t);
-    if (err != 0) {
-        if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);  /* last solution */
-        c->m.solved = 0;
-        c->have_pred = 0;
-        if (err != ITASCC_E_CLOSURE) { publish(c); return err; }
-        /* a cycle that cannot close the loops commands the safe velocity */
-        c->d.status = ITASCC_CYCLE_CLOSURE_FAILED;
-        for (int j = 0; j < NQ; ++j) c->d.qdot[j] = c->safe_last ? c->qdot_good[j] : 0.0;
-    }
-    publish(c);
-    memcpy(qdot, c->d.qdot, sizeof(double) * NQ);
-    return c->d.status;
+    int r = run_cycle(c, z, t);
+    if (r >= 0) memcpy(qdot, c->d.qdot, sizeof(double) * NQ);
+    return r;
 }
 
 int ITASCC_API(step_acc)(ITASCC_CONTROLLER_T* c, const double* q, const double* qdot,
                          const double* z, double t, double* tau) {
-#if ITASCC_SCHEME_ACC
+    if (!ITASCC_SCHEME_ACC) return ITASCC_E_UNSUPPORTED;  /* step: from q alone */
     if (!valid(c) || q == NULL || qdot == NULL || tau == NULL || (NZ > 0 && z == NULL))
         return ITASCC_E_ARGUMENT;
     if (itascc_check_vec(q, NQ, 0) >= 0 || itascc_check_vec(qdot, NQ, 0) >= 0
@@ -528,26 +547,9 @@ int ITASCC_API(step_acc)(ITASCC_CONTROLLER_T* c, const double* q, const double* 
         return ITASCC_E_ARGUMENT;
     memcpy(c->m.q, q, sizeof(double) * NQ);
     memcpy(c->qd_in, qdot, sizeof(double) * NQ);
-    predict_features(c);
-    int err = estimate_cycle(c, z, t);
-    if (err == 0) err = controller_cycle_acc(c, t);
-    if (err != 0) {
-        if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);
-        c->m.solved = 0;
-        c->have_pred = 0;
-        if (err != ITASCC_E_CLOSURE) { publish(c); return err; }
-        /* the loops cannot be closed: brake, holding gravity with the last M and h */
-        c->d.status = ITASCC_CYCLE_CLOSURE_FAILED;
-        for (int j = 0; j < NQ; ++j) c->d.qdd[j] = -c->limit_gain * qdot[j];
-        torques(c);
-    }
-    publish(c);
-    memcpy(tau, c->d.tau, sizeof(double) * NQ);
-    return c->d.status;
-#else
-    (void)c; (void)q; (void)qdot; (void)z; (void)t; (void)tau;
-    return ITASCC_E_UNSUPPORTED;
-#endif
+    int r = run_cycle(c, z, t);
+    if (r >= 0) memcpy(tau, c->d.tau, sizeof(double) * NQ);
+    return r;
 }
 
 /* ------------------------------------------------------------------ settings */
