@@ -34,14 +34,16 @@ def test_stretching_into_the_elbow_singularity(tasks):
         assert _bounded(ctrl, qd), k
         d = ctrl.diagnostics()
         log.append((d["level_sigma_min"][0], d["level_damping"][0], d["level_residual"][0],
-                    d["level_met"][0], q[2]))
+                    d["level_met"][0], d["velocity_scaled"], q[2]))
         q = q + DT * qd
-    sig, damp, res, met, elbow = (np.array(c) for c in zip(*log))
+    sig, damp, res, met, limited, elbow = (np.array(c) for c in zip(*log))
     assert abs(elbow[-1]) < 1e-2  # the elbow is straight
     assert sig[-1] < 1e-3 * sig[0]  # the smallest singular value collapses ...
     assert damp[0] == 0.0 and damp[-1] > 0.99 * lam  # ... and the damping rises to lam_max
     assert np.all(np.isfinite(res)) and res[-1] > 0.1  # the target is out of reach: reported
-    assert met[0] and not met[-1]
+    # at the start the velocity limits bind (the level not met, and reported so: the
+    # residual is the command's); at the end the target is out of reach
+    assert limited[0] and not met[0] and not met[-1]
     assert t.outputs(q, t.chi_u0)[2] == pytest.approx(0.85, abs=0.02)  # as far as it goes
 
 

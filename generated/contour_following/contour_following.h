@@ -163,8 +163,12 @@ typedef struct {
     int level_rank[CONTOUR_FOLLOWING_NLEV], level_rows[CONTOUR_FOLLOWING_NLEV], level_iterations[CONTOUR_FOLLOWING_NLEV];
     int qp_status[CONTOUR_FOLLOWING_NLEV], qp_iterations[CONTOUR_FOLLOWING_NLEV], qp_failed_level;
     int status;                  /* enum itascc_cycle_status */
+    /* the command limited by the joint bounds (the pinv: the lowest level giving way first);
+     * per level the share of its motion kept (1 whole, 0 given way), joints held at a bound */
     int velocity_scaled;
     double velocity_scale;
+    double level_scale[CONTOUR_FOLLOWING_NLEV];
+    int joints_saturated;
     int steps, gn_iterations;
     double gn_residual;
     double A[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY * CONTOUR_FOLLOWING_NQ)], B[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NY * CONTOUR_FOLLOWING_NU)];

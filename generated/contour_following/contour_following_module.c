@@ -27,7 +27,7 @@
 #define MAX_INPUT 1000000000000.0
 #define MAX_INPUT_TEXT "1e+12"
 
-static const char SPEC_HASH[] = "0719ea480dbd7b45e3862afa69cc0a7eaae6db4dabdf1019a251ae76a7b3b7b9";
+static const char SPEC_HASH[] = "3b50be90e0a07dee24e1119c25fe7c53164e392c83b352ed5a26e224c3b4d69c";
 static const char ITASCC_VERSION[] = "0.1.0";
 
 static PyObject* InputError = NULL;        /* itascc.errors.InputError */
@@ -583,6 +583,8 @@ static PyObject* Controller_raw_diagnostics(ControllerObject* self, PyObject* Py
         {"status", PyLong_FromLong(g->status)},
         {"velocity_scaled", PyBool_FromLong(g->velocity_scaled)},
         {"velocity_scale", PyFloat_FromDouble(g->velocity_scale)},
+        {"level_scale", get_vec(g->level_scale, NLEV)},
+        {"joints_saturated", PyLong_FromLong(g->joints_saturated)},
         {"steps", PyLong_FromLong(g->steps)},
         {"gn_iterations", PyLong_FromLong(g->gn_iterations)},
         {"gn_residual", PyFloat_FromDouble(g->gn_residual)},

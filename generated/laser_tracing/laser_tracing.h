@@ -163,8 +163,12 @@ typedef struct {
     int level_rank[LASER_TRACING_NLEV], level_rows[LASER_TRACING_NLEV], level_iterations[LASER_TRACING_NLEV];
     int qp_status[LASER_TRACING_NLEV], qp_iterations[LASER_TRACING_NLEV], qp_failed_level;
     int status;                  /* enum itascc_cycle_status */
+    /* the command limited by the joint bounds (the pinv: the lowest level giving way first);
+     * per level the share of its motion kept (1 whole, 0 given way), joints held at a bound */
     int velocity_scaled;
     double velocity_scale;
+    double level_scale[LASER_TRACING_NLEV];
+    int joints_saturated;
     int steps, gn_iterations;
     double gn_residual;
     double A[LASER_TRACING_DIM(LASER_TRACING_NY * LASER_TRACING_NQ)], B[LASER_TRACING_DIM(LASER_TRACING_NY * LASER_TRACING_NU)];

@@ -583,6 +583,8 @@ static PyObject* Controller_raw_diagnostics(ControllerObject* self, PyObject* Py
         {"status", PyLong_FromLong(g->status)},
         {"velocity_scaled", PyBool_FromLong(g->velocity_scaled)},
         {"velocity_scale", PyFloat_FromDouble(g->velocity_scale)},
+        {"level_scale", get_vec(g->level_scale, NLEV)},
+        {"joints_saturated", PyLong_FromLong(g->joints_saturated)},
         {"steps", PyLong_FromLong(g->steps)},
         {"gn_iterations", PyLong_FromLong(g->gn_iterations)},
         {"gn_residual", PyFloat_FromDouble(g->gn_residual)},

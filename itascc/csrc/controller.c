@@ -189,6 +189,160 @@ static void saturate_in_null_space(itascc_controller* c, const int* qj, int nq, 
 }
 #endif
 
+#if !ITASCC_SCHEME_ACC
+/* The velocity pinv within the joints' bounds, the lowest level giving way first (issue 18):
+ * saturation in the null space after Flacco, De Luca and Khatib (ICRA 2012, IJRR 2015),
+ * level by level, only when the unbounded solution leaves a bound. Per level l, from the
+ * highest, with H the joints held at a bound so far (their motion moved into the right-hand
+ * sides):
+ *   x1 = the levels 1..l solved over the joints not held, x0 = the levels 1..l-1 so. If x1 is
+ *   within the bounds, level l is kept whole. Else, while level l is still met over the
+ *   joints not held as it is without bounds and the levels above as they were: the largest
+ *   s in [0, 1] with x0 + s (x1 - x0) within the bounds is a candidate, and the joint of x1
+ *   furthest beyond its bound is held there (H grows) and x0, x1 solved again. A held set
+ *   with x1 within the bounds keeps level l whole (its motion moved to the other joints);
+ *   else the best candidate is taken: level l executed exactly in direction, at the share s
+ *   of its motion, and the levels below give way entirely (scale 0).
+ * A joint whose bounds exclude 0 (past a position limit) is held at the bound nearest 0 from
+ * the start. The levels above a level that gives way keep their rows, where uniform scaling
+ * gave up every level at once. The cost: at most two solves of the block per held joint and
+ * level, in the cycles where a bound binds. */
+static int within_bounds(const itascc_controller* c, const int* qj, int nq, const double* x) {
+    for (int j = 0; j < nq; ++j) {
+        double lo = c->xlo[qj[j]], hi = c->xhi[qj[j]], tol = 1e-12 * (1.0 + fabs(x[j]));
+        if (!(x[j] >= lo - tol && x[j] <= hi + tol)) return 0;
+    }
+    return 1;
+}
+
+/* Level l's weighted residual at x on the block's problem (bA, bb as gathered). */
+static double block_residual(const itascc_controller* c, int ny, int nq, int l, const double* x) {
+    double r2 = 0.0;
+    for (int i = 0; i < ny; ++i) {
+        if (c->blev[i] != l || !(c->bw[i] > 0.0)) continue;
+        double e = -c->bb[i];
+        for (int j = 0; j < nq; ++j) e += c->bA[i + (size_t)j * ny] * x[j];
+        r2 += c->bw[i] * e * e;
+    }
+    return sqrt(r2);
+}
+
+/* The levels 0..l of block k solved into x with the joints in sat held at fixed, starting
+ * sigma_min's estimates from the block's vectors (left as they are). */
+static void solve_held(itascc_controller* c, int ny, int nq, int k, int l, const int* sat,
+                       const double* fixed, double* x, itascc_level_work* ws) {
+    memcpy(c->sA, c->bA, sizeof(double) * (size_t)ny * nq);
+    memcpy(c->sb, c->bb, sizeof(double) * ny);
+    for (int j = 0; j < nq; ++j) {
+        if (!sat[j]) continue;
+        double* col = c->sA + (size_t)j * ny;
+        for (int i = 0; i < ny; ++i) { c->sb[i] -= col[i] * fixed[j]; col[i] = 0.0; }
+    }
+    for (int i = 0; i < ny; ++i) c->slev[i] = c->blev[i] <= l ? c->blev[i] : -1;
+    memcpy(c->swarm, c->warm + (size_t)k * NLEV * BLK_MAXQ, sizeof(double) * NLEV * BLK_MAXQ);
+    itascc_solve_levels(c->sA, ny, ny, nq, c->sb, c->slev, c->bw, NLEV, c->bwq, c->lam_max,
+                        c->eps_sigma, x, c->swarm, c->sdiag, ws);
+    for (int j = 0; j < nq; ++j)
+        if (sat[j]) x[j] = fixed[j];
+}
+
+/* s in [0, 1], the largest with x0 + s (x1 - x0) within the bounds; -1 if x0 is not. */
+static double largest_share(const itascc_controller* c, const int* qj, int nq, const double* x0,
+                            const double* x1) {
+    if (!within_bounds(c, qj, nq, x0)) return -1.0;
+    double s = 1.0;
+    for (int j = 0; j < nq; ++j) {
+        double d = x1[j] - x0[j], lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
+        if (d > 0.0 && x0[j] + s * d > hi) s = fmax(0.0, (hi - x0[j]) / d);
+        if (d < 0.0 && x0[j] + s * d < lo) s = fmax(0.0, (lo - x0[j]) / d);
+    }
+    return s;
+}
+
+static int no_worse(double r, double before) { return r <= before + 1e-9 * (1.0 + before); }
+
+static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int ny, int k,
+                               itascc_level_work* ws) {
+    int sat[BLK_MAXQ + 1], held[BLK_MAXQ + 1], best_held[BLK_MAXQ + 1];
+    double fixed[BLK_MAXQ + 1], fixedh[BLK_MAXQ + 1], best_fixed[BLK_MAXQ + 1];
+    double met[NLEV + 1], x0[BLK_MAXQ + 1], best0[BLK_MAXQ + 1], best1[BLK_MAXQ + 1];
+    double *x1 = c->sx, *xacc = c->sxacc;
+    int top = -1;
+    for (int i = 0; i < ny; ++i)
+        if (c->blev[i] >= 0 && c->blev[i] < NLEV && c->bw[i] > 0.0 && c->blev[i] > top)
+            top = c->blev[i];
+    for (int j = 0; j < nq; ++j) {
+        double lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
+        sat[j] = lo > 0.0 || hi < 0.0;
+        fixed[j] = lo > 0.0 ? lo : hi < 0.0 ? hi : 0.0;
+        xacc[j] = fixed[j];
+    }
+    for (int l = 0; l < NLEV; ++l) met[l] = 0.0;
+    for (int l = 0; l <= top; ++l) {
+        solve_held(c, ny, nq, k, l, sat, fixed, x1, ws);
+        if (within_bounds(c, qj, nq, x1)) { memcpy(xacc, x1, sizeof(double) * nq); continue; }
+        for (int m = 0; m < l; ++m) met[m] = block_residual(c, ny, nq, m, xacc);
+        double free_res = block_residual(c, ny, nq, l, x1);  /* level l without its bounds */
+        memcpy(held, sat, sizeof held);
+        memcpy(fixedh, fixed, sizeof fixedh);
+        memcpy(x0, xacc, sizeof(double) * nq);
+        double best = -1.0;
+        int whole = 0;
+        for (int it = 0; it <= nq; ++it) {
+            int exact = no_worse(block_residual(c, ny, nq, l, x1), free_res);
+            for (int m = 0; m < l && exact; ++m)
+                exact = no_worse(block_residual(c, ny, nq, m, x0), met[m]);
+            if (!exact) break;
+            if (within_bounds(c, qj, nq, x1)) { whole = 1; break; }
+            double s = largest_share(c, qj, nq, x0, x1);
+            if (s > best) {
+                best = s;
+                memcpy(best_held, held, sizeof held);
+                memcpy(best_fixed, fixedh, sizeof fixedh);
+                memcpy(best0, x0, sizeof(double) * nq);
+                memcpy(best1, x1, sizeof(double) * nq);
+            }
+            int worst = -1;
+            double most = 0.0;
+            for (int j = 0; j < nq; ++j) {
+                if (held[j]) continue;
+                double lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
+                double v = x1[j] > hi ? x1[j] - hi : x1[j] < lo ? lo - x1[j] : 0.0;
+                if (v > most) { most = v; worst = j; }
+            }
+            if (worst < 0) break;
+            held[worst] = 1;
+            fixedh[worst] = x1[worst] > c->xhi[qj[worst]] ? c->xhi[qj[worst]] : c->xlo[qj[worst]];
+            solve_held(c, ny, nq, k, l, held, fixedh, x1, ws);
+            if (l > 0) solve_held(c, ny, nq, k, l - 1, held, fixedh, x0, ws);
+            else for (int j = 0; j < nq; ++j) x0[j] = held[j] ? fixedh[j] : 0.0;
+        }
+        if (whole) {  /* level l whole, its motion moved off the held joints */
+            memcpy(sat, held, sizeof sat);
+            memcpy(fixed, fixedh, sizeof fixed);
+            memcpy(xacc, x1, sizeof(double) * nq);
+            continue;
+        }
+        double s = best;
+        if (best >= 0.0) {
+            memcpy(sat, best_held, sizeof sat);
+            for (int j = 0; j < nq; ++j) xacc[j] = best0[j] + s * (best1[j] - best0[j]);
+        } else {  /* no held set kept the levels exact: level l scaled on the levels above */
+            solve_held(c, ny, nq, k, l, sat, fixed, x1, ws);
+            s = fmax(0.0, largest_share(c, qj, nq, xacc, x1));
+            for (int j = 0; j < nq; ++j) xacc[j] += s * (x1[j] - xacc[j]);
+        }
+        c->level_scale[l] = fmin(c->level_scale[l], s);
+        for (int m = l + 1; m <= top; ++m) c->level_scale[m] = 0.0;
+        break;
+    }
+    for (int j = 0; j < nq; ++j) {
+        c->n_saturated += sat[j];
+        c->bx[j] = xacc[j];
+    }
+}
+#endif
+
 /* The pinv levels, block by block (the blocks are independent at every level): each block's
  * rows and joints gathered, solved, its joint rates scattered back; the diagnostics of a
  * level sum its rows and ranks over the blocks, its sigma_min is the smallest of any block
@@ -226,6 +380,12 @@ static void pinv_blocks(itascc_controller* c) {
                             &ws);
 #if ITASCC_SCHEME_ACC
         saturate_in_null_space(c, qj, nq, ny, k, &ws);
+#else
+        if (!within_bounds(c, qj, nq, c->bx)) {
+            limits_in_priority(c, qj, nq, ny, k, &ws);
+            for (int l = 0; l < NLEV; ++l)  /* the residuals of the command given */
+                c->bdiag[l].residual = block_residual(c, ny, nq, l, c->bx);
+        }
 #endif
         for (int j = 0; j < nq; ++j) c->d.qdot[qj[j]] = c->bx[j];
         for (int l = 0; l < NLEV; ++l) {
@@ -268,7 +428,10 @@ static int outputs_and_jacobians(itascc_controller* c) {
  * the solution is usable. */
 static void solve_levels(itascc_controller* c) {
     c->d.status = ITASCC_CYCLE_OK;
+    for (int l = 0; l < NLEV; ++l) c->level_scale[l] = 1.0;
+    c->n_saturated = 0;
     if (c->solver == ITASCC_SOLVER_PINV) {
+        if (!ITASCC_SCHEME_ACC) itascc_velocity_bounds(c);
         pinv_blocks(c);
     } else if (itascc_solve_qp(c) < 0) {
         c->d.status = ITASCC_CYCLE_SOLVER_FAILED;
@@ -287,7 +450,11 @@ static int controller_cycle(itascc_controller* c, double t) {
     if (c->d.status != ITASCC_CYCLE_OK) {
         for (int j = 0; j < NQ; ++j) c->d.qdot[j] = c->safe_last ? c->qdot_good[j] : 0.0;
     } else {
-        itascc_limit_velocity(c);
+        itascc_limit_velocity(c);  /* a safety net: the pinv's limits in priority leave none */
+        double keep = 1.0;
+        for (int l = 0; l < NLEV; ++l) keep = fmin(keep, c->level_scale[l]);
+        c->d.velocity_scaled = c->d.velocity_scaled || keep < 1.0 || c->n_saturated > 0;
+        c->d.velocity_scale *= keep;
         memcpy(c->qdot_good, c->d.qdot, sizeof(double) * NQ);
     }
     c->d.steps++;
@@ -489,7 +656,9 @@ static void publish(itascc_controller* c) {
         d->level_rank[l] = c->diag[l].rank;
         d->level_rows[l] = c->diag[l].rows;
         d->level_iterations[l] = c->diag[l].iterations;
+        d->level_scale[l] = c->level_scale[l];
     }
+    d->joints_saturated = c->n_saturated;
     d->gn_iterations = c->m.gn_iterations;
     d->gn_residual = c->m.gn_residual;
 }

@@ -215,6 +215,14 @@ struct ITASCC_CONTROLLER_STRUCT {
     itascc_level_diag bdiag[NLEV + 1];
     double warm[NBLK * NLEV * BLK_MAXQ + 1];  /* per block and level: sigma_min's vector */
     double lw[ITASCC_LEVEL_WORK(BLK_MAXY, BLK_MAXQ)];
+    /* the velocity pinv's limits in priority: a block's problem with joints held at their
+     * bounds and levels left out, the sigma_min vectors it starts from, its solutions */
+    double sA[BLK_MAXY * BLK_MAXQ + 1], sb[BLK_MAXY + 1], swarm[NLEV * BLK_MAXQ + 1];
+    double sx[BLK_MAXQ + 1], sxacc[BLK_MAXQ + 1];
+    int slev[BLK_MAXY + 1];
+    itascc_level_diag sdiag[NLEV + 1];
+    double level_scale[NLEV + 1];  /* per level: the share of its motion kept (smallest block) */
+    int n_saturated;               /* joints held at a bound by the limits in priority */
     double qH[BLK_MAXQ * BLK_MAXQ + 1], qg[BLK_MAXQ + 1], qC[(QP_MAXM + 1) * BLK_MAXQ],
         qlo[QP_MAXM + 1], qhi[QP_MAXM + 1], qxlo[BLK_MAXQ + 1], qxhi[BLK_MAXQ + 1];
     int qactive[QP_MAXM + BLK_MAXQ + 1];
@@ -243,6 +251,7 @@ void itascc_setpoints(itascc_controller* c, double t);
 void itascc_setpoints_acc(itascc_controller* c, double t);
 void itascc_limit_accel(itascc_controller* c);
 void itascc_limit_velocity(itascc_controller* c);
+void itascc_velocity_bounds(itascc_controller* c);
 int itascc_solve_qp(itascc_controller* c);
 
 #endif

@@ -113,6 +113,32 @@ void itascc_setpoints(itascc_controller* c, double t) {
     }
 }
 
+/* The velocity scheme's bounds (the QP's, and the pinv's in pinv_blocks): each joint's rate
+ * within its velocity limit and its position limits as K_lim (q_lim - q); each inequality
+ * row's a_i x within K (bound - y) + ff, the feed-forward only resisting the environment
+ * pushing y through the bound. */
+void itascc_velocity_bounds(itascc_controller* c) {
+    for (int j = 0; j < NQ; ++j) {
+        double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
+        double hi = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
+        if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
+        if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
+        if (lo > hi) lo = hi = 0.5 * (lo + hi);
+        c->xlo[j] = lo;
+        c->xhi[j] = hi;
+    }
+    for (int r = 0; r < NY; ++r) {
+        if (c->kind[r] != ITASCC_ROW_INEQUALITY) continue;
+        double ff = 0.0;
+        for (int j = 0; j < NU; ++j) ff += c->d.B[r + (size_t)j * NY] * c->chi_u_dot[j];
+        int on = c->weight[r] > 0.0;
+        c->rlo[r] = (on && isfinite(c->lower[r]))
+                        ? c->gain[r] * (c->lower[r] - c->d.y[r]) + fmax(ff, 0.0) : -INFINITY;
+        c->rhi[r] = (on && isfinite(c->upper[r]))
+                        ? c->gain[r] * (c->upper[r] - c->d.y[r]) + fmin(ff, 0.0) : INFINITY;
+    }
+}
+
 void itascc_limit_velocity(itascc_controller* c) {
     double s = 1.0;
     for (int j = 0; j < NQ; ++j)
