@@ -88,3 +88,14 @@ scenarios:
     description: A few seconds of the acceleration scheme, for the tests.
     extends: experiment1_acceleration
     duration: 3.0
+  # The priorities (issue 18): experiment1_faults on the same task with its constraints at
+  # four levels, safety (y7) above the contact above camera 1 above the posture, and with the
+  # contact above safety (the paper's task has them all at one level above the posture).
+  experiment1_faults_safety_first:
+    description: experiment1_faults, safety above contact above camera above posture.
+    extends: experiment1_faults
+    task_spec: contour_following_safety_first.yaml
+  experiment1_faults_contact_first:
+    description: experiment1_faults, contact above safety above camera above posture.
+    extends: experiment1_faults
+    task_spec: contour_following_contact_first.yaml

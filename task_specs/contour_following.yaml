@@ -28,7 +28,10 @@ robots:
     base: {xyz: [1.3, 0, 0], rpy: [0, 0, pi]}
     joints: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint,
              wrist_1_joint, wrist_2_joint, wrist_3_joint]
-    q_nominal: [-0.4808, -1.4902, 1.4191, 0.0711, 1.09, 0.0]
+    # the probe turns once about its axis in a lap (the four corners all turn it the same
+    # way): wrist 3 starts at its lower limit (-2 pi), so that the lap ends near 0 and not
+    # at the upper limit, where the joint limits would stop the probe's turn
+    q_nominal: [-0.4808, -1.4902, 1.4191, 0.0711, 1.09, -2 * pi]
 
 constants:
   R: 0.01          # probe radius, m

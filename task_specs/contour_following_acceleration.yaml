@@ -9,14 +9,6 @@ task: contour_following_acceleration
 extends: contour_following.yaml
 description: The paper's contour following in the acceleration scheme, torque commands.
 
-robots:
-  robot2:
-    # the probe turns once about its axis in a lap (the four corners, all turning it the
-    # same way): robot 2's wrist 3 starts a full turn below the velocity task's nominal, at
-    # its lower limit (-2 pi), so that the lap ends near 0 and not at the upper limit, where
-    # the acceleration scheme's limit bounds would stop the probe's turn in the last corner
-    q_nominal: [-0.4808, -1.4902, 1.4191, 0.0711, 1.09, -2 * pi]
-
 control:
   scheme: acceleration
   acceleration_limit: 20.0   # rad/s^2 per joint

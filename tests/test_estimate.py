@@ -16,6 +16,17 @@ from itascc.errors import InputError
 DT = 0.002
 
 
+
+def wrist_free(ctrl):
+    """Robot 2's wrist 3 starts at its lower limit in the paper's task (-2 pi, so that the
+    plate's lap, which turns it one way, ends near 0); the tests here turn the probe the
+    other way too and are about the estimator, not the limits (tests/test_limits_priority.py):
+    its range a turn wider."""
+    lo = ctrl.q_lower.copy()
+    lo[11] -= 2 * np.pi
+    ctrl.set_joint_limits(lower=lo)
+    return ctrl
+
 def compile_variant(tmp_path, text: str, name: str = "variant"):
     (tmp_path / "robots").mkdir(exist_ok=True)
     (tmp_path / "robots" / "ur5.urdf").write_text((SPECS / "robots" / "ur5.urdf").read_text())
@@ -301,7 +312,7 @@ def test_contour_frame_reproduces_a_known_contour(tasks, case):
         shape = circle(0.0, -0.1 + rho, rho)
     else:  # a straight edge 2 mm off and turned by 0.05 rad from the modelled start
         shape = line(-0.098, -0.05)
-    ctrl = t.controller("pinv")
+    ctrl = wrist_free(t.controller("pinv"))
     ctrl.set_gain("y3", 8.0)
     q = t.q_nominal.copy()
     ctrl.reset(q)
@@ -409,7 +420,7 @@ def test_task_without_uncertainty_or_measurements(tmp_path):
 
 def test_contour_trail_going_back(tasks):
     t = tasks["contour_following"]
-    ctrl = t.controller("pinv")
+    ctrl = wrist_free(t.controller("pinv"))
     q = t.q_nominal.copy()
     for rate, n in ((0.01, 400), (-0.01, 400)):
         ctrl.set_target("y2", rate)
@@ -463,7 +474,7 @@ def test_curvature_feedforward_removes_the_tangent_lag(tasks):
     shape = circle(0.0, -0.1 + rho, rho)
     lag = {}
     for kappa in (None, -1.0 / rho):
-        ctrl = t.controller("pinv")
+        ctrl = wrist_free(t.controller("pinv"))
         ctrl.set_gain("y3", 8.0)
         q = t.q_nominal.copy()
         ctrl.reset(q)

@@ -51,6 +51,7 @@ def test_robots_come_from_the_task_urdfs(spec, scene):
 def test_velocity_servos_track(spec, scene):
     m, d = scene.model, mujoco.MjData(scene.model)
     q0 = np.r_[spec.robots[0].q_nominal, spec.robots[1].q_nominal]
+    q0[11] += np.pi  # off robot 2's wrist-3 limit (-2 pi), where it starts in the task
     reset(scene, d, q0)
     qd = 0.05 * np.sin(np.arange(12))
     n = int(0.5 / m.opt.timestep)
