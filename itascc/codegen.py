@@ -164,8 +164,8 @@ def manifest_of(lowered: LoweredTask, shash: str, opt: str) -> dict:
                     "torque_scale": ctl.torque_scale, "bandwidth": ctl.bandwidth,
                     "rotor_inertia": ctl.rotor_inertia,
                     "table_capacity": table_capacity(spec)},
-        "measurements": [{"name": z.name, "sigma": z.sigma, "gate": z.gate}
-                         for z in spec.measurements],
+        "measurements": [{"name": z.name, "sigma": z.sigma, "gate": z.gate,
+                          "regain_after": z.regain_after} for z in spec.measurements],
         "functions": {k: {"c_name": f.name(), "n_instructions": f.n_instructions()}
                       for k, f in lowered.c_functions.items()},
         "gauss_newton": {"tol": GN_TOL, "floor": GN_FLOOR, "accept": GN_ACCEPT,
@@ -325,7 +325,10 @@ def emit(lowered: LoweredTask) -> Emitted:
         y_angle=[int(v) for v in m.y_angle], z_angle=[int(v) for v in m.z_angle],
         est={"mean0": defaults["u_mean0"], "sigma0": defaults["u_sigma0"],
              "qn": defaults["u_qn"], "reset_after": defaults["reset_after"],
-             "z_sigma": defaults["z_sigma"], "z_gate": defaults["z_gate"]},
+             "z_sigma": defaults["z_sigma"], "z_gate": defaults["z_gate"],
+             # per measurement (-1: the scalar regain_after, settable at run time)
+             "z_regain": [-1 if z.get("regain_after") is None else int(z["regain_after"])
+                          for z in manifest["measurements"]]},
         scalars=defaults["scalars"], vel_index=est["vel_index"], group_of=est["group_of"],
         contours=est["contours"], qp_neq=[lv.n_eq for lv in qp] or [0],
         qp_nineq=[lv.n_ineq for lv in qp] or [0], qp_max_iter=m.spec.control.qp_max_iter,

@@ -178,6 +178,7 @@ typedef struct {
     double innovation[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NZ)], S[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NZ * CONTOUR_FOLLOWING_NZ)], nis;
     int used[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NZ)];   /* 0 absent, 1 used, 2 gated */
     int n_used, resets, undone;
+    int reacquired, refused;  /* re-acquisitions after a gated run: taken, refused (check) */
     double s_total[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NCONT)], curvature[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NCONT)];
     double s_rate[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NCONT)], p[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NP)];
     int enabled;

@@ -605,6 +605,8 @@ static PyObject* Controller_raw_estimate(ControllerObject* self, PyObject* Py_UN
         {"S", get_mat(e.S, m, m)}, {"nis", PyFloat_FromDouble(e.nis)},
         {"used", ivec(e.used, NZ)}, {"n_used", PyLong_FromLong(e.n_used)},
         {"resets", PyLong_FromLong(e.resets)}, {"undone", PyLong_FromLong(e.undone)},
+        {"reacquired", PyLong_FromLong(e.reacquired)},
+        {"refused", PyLong_FromLong(e.refused)},
         {"s_total", get_vec(e.s_total, NCONT)}, {"curvature", get_vec(e.curvature, NCONT)},
         {"s_rate", get_vec(e.s_rate, NCONT)}, {"p", get_vec(e.p, NP)},
         {"enabled", PyBool_FromLong(e.enabled)},

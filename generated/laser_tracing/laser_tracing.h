@@ -178,6 +178,7 @@ typedef struct {
     double innovation[LASER_TRACING_DIM(LASER_TRACING_NZ)], S[LASER_TRACING_DIM(LASER_TRACING_NZ * LASER_TRACING_NZ)], nis;
     int used[LASER_TRACING_DIM(LASER_TRACING_NZ)];   /* 0 absent, 1 used, 2 gated */
     int n_used, resets, undone;
+    int reacquired, refused;  /* re-acquisitions after a gated run: taken, refused (check) */
     double s_total[LASER_TRACING_DIM(LASER_TRACING_NCONT)], curvature[LASER_TRACING_DIM(LASER_TRACING_NCONT)];
     double s_rate[LASER_TRACING_DIM(LASER_TRACING_NCONT)], p[LASER_TRACING_DIM(LASER_TRACING_NP)];
     int enabled;

@@ -49,6 +49,7 @@ const itascc_task_desc itascc_task = {
     .reset_after = { 0.0 },
     .z_sigma = { 0.0005 },
     .z_gate = { 3.5 },
+    .z_regain = { -1 },
     .scalars = { 0.05, 0.02, 5.0, 1e-06, 0.0, 1.0, 0.001, 25.0 },
     .vel_index = { -1, -1, -1 },
     .group_of = { 0, 0, 0 },

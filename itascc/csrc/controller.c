@@ -470,6 +470,8 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     e->n_used = 0;
     e->resets = 0;
     e->undone = 0;
+    e->reacquired = 0;
+    e->refused = 0;
     e->nis = 0.0;
     e->trail_n = 0;
     for (int k = 0; k < NCONT + 1; ++k) e->s_total[k] = 0.0;
@@ -851,6 +853,8 @@ int ITASCC_API(estimate)(const ITASCC_CONTROLLER_T* c, ITASCC_ESTIMATE_T* out) {
     out->n_used = e->n_used;
     out->resets = e->resets;
     out->undone = e->undone;
+    out->reacquired = e->reacquired;
+    out->refused = e->refused;
     memcpy(out->s_total, e->s_total, sizeof(double) * NCONT);
     memcpy(out->curvature, c->curv, sizeof(double) * NCONT);
     memcpy(out->s_rate, c->s_rate, sizeof(double) * NCONT);

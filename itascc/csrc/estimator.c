@@ -4,7 +4,9 @@
  *             chi_u_dot a random walk), P <- F P F' + Q;
  *   correct   with the measurements present this cycle (NaN: no row), z_hat = h(q, chi_f, chi_u)
  *             and H_u = dh/dchi_u - dh/dchi_f J_f^-1 J_u from the generated functions; rows whose
- *             innovation exceeds their Mahalanobis gate are rejected; Joseph-form update.
+ *             innovation exceeds their Mahalanobis gate are rejected; Joseph-form update;
+ *             a row gated for its regain_after cycles is re-acquired if it agrees with the
+ *             cycle's other rows (itascc_est_correct).
  * (The re-closure of the loops and the contour frames' absorption are in controller.c.)
  * A group that no used measurement informed for reset_after seconds returns to its prior.
  * Work: O(NX^3 + NX^2 NZ) flops a correction, no iteration.
@@ -99,37 +101,121 @@ static void chol_solve(const double* L, int m, double* x) {
     }
 }
 
-/* The correction with the rows of z that are present and pass their gate. e->zhat and e->H
- * hold h and H_u at the predicted state. Returns -1 if S is not positive definite. */
-int itascc_est_correct(itascc_estimator* e, double* chi_u, const double* z, double t) {
-    int rows[NZ + 1];
-    int m = 0;
-    e->nis = 0.0;
-    for (int i = 0; i < NZ; ++i) {  /* re-acquisition after a run of gated cycles */
-        if (isnan(z[i]) || e->regain <= 0 || e->gated_run[i] < e->regain) continue;
+/* The innovation variance of row i at the current P: H_i P H_i' + R_i. */
+static double row_var(const itascc_estimator* e, int i) {
+    double s = e->z_sigma[i] * e->z_sigma[i];
+    for (int a = 0; a < NU; ++a)
         for (int b = 0; b < NU; ++b)
-            if (e->H[i + (size_t)b * NZ] != 0.0) itascc_est_inflate(e, itascc_task.group_of[b]);
+            s += e->H[i + (size_t)a * NZ] * e->P[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
+    return s;
+}
+
+/* Whether rows i and j inform a common group (nonzero H_u columns of the same group). */
+static int share_group(const itascc_estimator* e, int i, int j) {
+    for (int a = 0; a < NU; ++a) {
+        if (e->H[i + (size_t)a * NZ] == 0.0) continue;
+        for (int b = 0; b < NU; ++b)
+            if (e->H[j + (size_t)b * NZ] != 0.0
+                && itascc_task.group_of[a] == itascc_task.group_of[b]) return 1;
     }
+    return 0;
+}
+
+static void inflate_row_groups(itascc_estimator* e, int i) {
+    for (int b = 0; b < NU; ++b)
+        if (e->H[i + (size_t)b * NZ] != 0.0) itascc_est_inflate(e, itascc_task.group_of[b]);
+}
+
+static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int m, double t);
+
+/* The correction with the rows of z that are present and pass their gate. e->zhat and e->H
+ * hold h and H_u at the predicted state. Returns -1 if S is not positive definite.
+ *
+ * Re-acquisition: a row gated for its regain_after consecutive cycles (the measurement's own,
+ * else the task's) is a candidate: a persistent innovation may mean the world moved (the
+ * closest person switched) or that the sensor is wrong (a drifting bias). A candidate that
+ * shares no uncertainty group with this cycle's used rows has nothing to be checked against
+ * and is taken, its groups' covariance restarted (the world jumped: the new value as it is,
+ * not read as a velocity). One that shares a group with used rows is checked against them:
+ * its groups restarted, the used rows correct the state, and the candidate's innovation
+ * against that state (linearised: nu - H_i dchi) must be within its gate under the corrected
+ * covariance. Taken: the cycle's correction is the used rows with the candidate, from the
+ * predicted state with its groups restarted. Refused: the candidate stays gated (its run
+ * goes on, it is checked again next cycle) and the state is corrected by the used rows
+ * alone, as if it had not been a candidate. */
+int itascc_est_correct(itascc_estimator* e, double* chi_u, const double* z, double t) {
+    int rows[NZ + 1], cand[NZ + 1];
+    int m = 0, nc = 0;
+    e->nis = 0.0;
     for (int i = 0; i < NZ; ++i) {
         e->innov[i] = NAN;
         if (isnan(z[i])) { e->used[i] = 0; continue; }
         double nu = z[i] - e->zhat[i];
         if (itascc_task.z_angle[i]) nu = itascc_wrap(nu);
-        double s = e->z_sigma[i] * e->z_sigma[i];
-        for (int a = 0; a < NU; ++a)
-            for (int b = 0; b < NU; ++b)
-                s += e->H[i + (size_t)a * NZ] * e->P[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
+        double s = row_var(e, i);
         e->innov[i] = nu;
-        if (nu * nu > e->z_gate[i] * e->z_gate[i] * s
-            && (e->regain <= 0 || e->gated_run[i] < e->regain)) {
+        if (nu * nu > e->z_gate[i] * e->z_gate[i] * s) {
+            int regain = itascc_task.z_regain[i] >= 0 ? itascc_task.z_regain[i] : e->regain;
             e->used[i] = 2;
-            e->gated_run[i]++;
+            if (regain > 0 && e->gated_run[i] >= regain) cand[nc++] = i;
+            else e->gated_run[i]++;
             continue;
         }
         e->gated_run[i] = 0;
         e->used[i] = 1;
         rows[m++] = i;
     }
+    if (nc > 0) {
+        int take[NZ + 1], nt = 0, checked[NZ + 1], nk = 0;
+        for (int c = 0; c < nc; ++c) {
+            int i = cand[c], shared = 0;
+            for (int k = 0; k < m && !shared; ++k) shared = share_group(e, i, rows[k]);
+            if (shared) checked[nk++] = i;
+            else take[nt++] = i;
+        }
+        if (nk > 0) {  /* the check: the used rows from the state with its groups restarted */
+            double u0[NU + 1], xv0[NU + 1], P0[NX * NX + 1], last0[NGROUPS + 1];
+            int used0[NZ + 1];
+            memcpy(used0, e->used, sizeof(int) * NZ);
+            memcpy(u0, chi_u, sizeof(double) * NU);
+            memcpy(xv0, e->xv, sizeof(double) * NU);
+            memcpy(P0, e->P, sizeof(double) * NX * NX);
+            memcpy(last0, e->last_info, sizeof(double) * NGROUPS);
+            for (int c = 0; c < nk; ++c) inflate_row_groups(e, checked[c]);
+            int ok = update_rows(e, chi_u, rows, m, t) == 0;
+            for (int c = 0; c < nk; ++c) {
+                int i = checked[c];
+                double nu = e->innov[i];
+                for (int a = 0; a < NU; ++a) nu -= e->H[i + (size_t)a * NZ] * (chi_u[a] - u0[a]);
+                if (itascc_task.z_angle[i]) nu = itascc_wrap(nu);
+                if (ok && nu * nu <= e->z_gate[i] * e->z_gate[i] * row_var(e, i)) take[nt++] = i;
+                else { e->gated_run[i]++; e->refused++; }
+            }
+            memcpy(chi_u, u0, sizeof(double) * NU);
+            memcpy(e->xv, xv0, sizeof(double) * NU);
+            memcpy(e->P, P0, sizeof(double) * NX * NX);
+            memcpy(e->last_info, last0, sizeof(double) * NGROUPS);
+            memcpy(e->used, used0, sizeof(int) * NZ);
+            e->nis = 0.0;
+        }
+        for (int c = 0; c < nt; ++c) {
+            int i = take[c];
+            inflate_row_groups(e, i);
+            e->gated_run[i] = 0;
+            e->used[i] = 1;
+            e->reacquired++;
+        }
+        /* the rows in z's order again, the re-acquired among them */
+        m = 0;
+        for (int i = 0; i < NZ; ++i) if (e->used[i] == 1) rows[m++] = i;
+        /* the innovations of the re-acquired rows are unchanged (h, H at the prediction) */
+    }
+    return update_rows(e, chi_u, rows, m, t);
+}
+
+/* The Kalman update with the given rows (innovations in e->innov). */
+static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int m, double t) {
+    if (m <= 0 || m > NZ) m = 0;
     e->n_used = m;
     if (m == 0) return 0;
     /* PHt = P H_m' (NX x m); S = H_m P H_m' + R */

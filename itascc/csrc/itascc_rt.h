@@ -52,6 +52,7 @@ typedef struct {
     double wq[NQ + 1], q_lo[NQ + 1], q_hi[NQ + 1], v_max[NQ + 1], a_max[NQ + 1], tau_max[NQ + 1];
     double u_mean0[NU + 1], u_sigma0[NU + 1], u_qn[NU + 1], reset_after[NGROUPS + 1];
     double z_sigma[NZ + 1], z_gate[NZ + 1];
+    int z_regain[NZ + 1];  /* each measurement's regain_after; -1: the scalar's */
     double scalars[ITASCC_N_SCALARS];
     /* estimator layout: chi_u coordinate -> index of its rate in the state (NU + k) or -1;
      * its group */
@@ -152,7 +153,9 @@ typedef struct {
     double mean0[NU + 1], sigma0[NU + 1], qn[NU + 1], reset_after[NGROUPS + 1];
     double z_sigma[NZ + 1], z_gate[NZ + 1];
     int gated_run[NZ + 1];  /* consecutive cycles each row was gated */
-    int regain;             /* after this many, a gated row is taken again (the world moved) */
+    int regain;             /* after this many, a gated row is taken again (the world moved);
+                             * a measurement's own regain_after (itascc_task.z_regain) wins */
+    int reacquired, refused; /* re-acquisitions taken, and refused by the consistency check */
     double last_info[NGROUPS + 1];
     double t_prev;
     int have_t;

@@ -199,6 +199,9 @@ def sections() -> dict[str, dict[str, Any]]:
         "MEASUREMENT_KEYS": _obj({
             "expr": EXPR, "sigma": _positive("noise standard deviation"),
             "gate": _positive("Mahalanobis gate in standard deviations (default 3.5)"),
+            "regain_after": {"type": "integer", "minimum": 0, "maximum": 1_000_000_000,
+                             "description": "cycles this measurement may stay gated before "
+                             "it is re-acquired (default: estimation.regain_after)"},
         }, ("expr", "sigma")),
         "CONTROL_KEYS": _obj({
             "joint_weights": {"type": "array", "items": _positive("W_q entry")},
@@ -221,8 +224,9 @@ def sections() -> dict[str, dict[str, Any]]:
             "rotor_inertia": _nonneg("kg m^2 added to M's diagonal"),
         }),
         "ESTIMATION_KEYS": _obj({
-            "regain_after": {"type": "integer", "minimum": 0,
-                             "description": "cycles a measurement may stay gated"},
+            "regain_after": {"type": "integer", "minimum": 0, "maximum": 1_000_000_000,
+                             "description": "cycles a measurement may stay gated (the "
+                             "default of each measurement's regain_after)"},
         }),
     }
 

@@ -65,8 +65,9 @@ CONTROL_KEYS = ("joint_weights", "damping", "sigma_threshold", "limit_gain", "ve
 CONSTRAINT_KEYS = ("output", "equal", "at_least", "at_most", "rate", "gain", "weight", "level",
                    "band", "max_rate",
                    "kp", "kd", "bandwidth", "damping_ratio")
-MEASUREMENT_KEYS = ("expr", "sigma", "gate")
+MEASUREMENT_KEYS = ("expr", "sigma", "gate", "regain_after")
 ESTIMATION_KEYS = ("regain_after",)
+REGAIN_MAX = 1_000_000_000  # cycles
 WORLD = "world"
 CONTOUR_FEEDFORWARD = ("curvature",)
 
@@ -548,8 +549,11 @@ def _measurements(node: YNode | None) -> list[Measurement]:
         sigma = _positive(mm.req("sigma"), "a noise level")
         if sigma * sigma < 1e-300:  # its variance would be 0: a singular innovation covariance
             raise mm.req("sigma").error(f"{mm.path}.sigma: too small ({sigma:g})", value=sigma)
+        # cycles gated before a re-acquisition (0: gated for ever); absent: the task's
+        regain = (mm.req("regain_after").as_scalar().as_int_in(0, REGAIN_MAX)
+                  if "regain_after" in mm else None)
         out.append(Measurement(name, _expr(mm.req("expr"), f"measurement {name}"),
-                               sigma, mm.loc, gate))
+                               sigma, mm.loc, gate, regain))
     return out
 
 
@@ -871,7 +875,7 @@ def parse_spec(path: Path | str) -> TaskSpec:
         em.check_keys(ESTIMATION_KEYS)
         if "regain_after" in em:
             # cycles (0: a gated measurement stays gated)
-            regain = em.req("regain_after").as_scalar().as_int_in(0, 1_000_000_000)
+            regain = em.req("regain_after").as_scalar().as_int_in(0, REGAIN_MAX)
     nq = sum(len(r.joints or ()) for r in robots)
     if control.joint_weights is not None and len(control.joint_weights) != nq:
         raise root.req("control").as_map().req("joint_weights").error(

@@ -192,6 +192,9 @@ class Measurement:
     sigma: float
     loc: Location
     gate: float = 3.5  # Mahalanobis gate in standard deviations of the innovation
+    # cycles this measurement may stay gated before it is a candidate for re-acquisition;
+    # None: the task's estimation.regain_after
+    regain_after: int | None = None
 
 
 @dataclass(frozen=True)
