@@ -40,7 +40,9 @@ scenarios:
     curvature_feedforward: true
   experiment1_faults:
     description: Experiment 1 with every fault on - F/T spikes, laser dropouts, the scanner
-      partly blocked, a person appearing too close, camera frames lost, missed control cycles.
+      partly blocked, a person appearing too close, camera frames lost, missed control cycles,
+      a drifting F/T bias, camera frames 40 ms late, a stuck joint, 14-bit encoders, the
+      closest person hidden, bursts of missed cycles.
     extends: experiment1
     faults:
       - {kind: ft_spike, at: [8.3, 33.1, 71.7], duration: 0.004, magnitude: 150}
@@ -49,6 +51,16 @@ scenarios:
       - {kind: person_appears, at: [100.0], duration: 12.0, xy: [-2.6, -0.6]}   # 3.3 m away
       - {kind: camera_lost, at: [42.0, 90.0], duration: 1.0}
       - {kind: cycle_skip, at: [20.0, 55.0, 110.0], duration: 0.01}
+      - {kind: encoder_quantisation, at: [3.0], duration: 4.0, counts_per_rev: 16384}
+      # 40 ms late (two frames) through the first corner (0.16-0.21 m of arc)
+      - {kind: camera_delay, at: [16.5], duration: 3.0, delay: 0.04}
+      # a gauge warming up: 0.2 N/s for 8 s (1.6 N), then re-zeroed
+      - {kind: ft_drift, at: [44.0], duration: 8.0, rate: 0.2}
+      - {kind: joint_stuck, at: [66.0], duration: 0.5, joint: robot2.shoulder_lift_joint}
+      # the walker (the closest person from 50 s to 90 s) behind someone for 4 s
+      - {kind: person_hidden, at: [74.0], duration: 4.0, person: walker}
+      - {kind: cycle_burst, at: [85.0], duration: 0.1, missed: 1.0}      # 50 cycles in a row
+      - {kind: cycle_burst, at: [95.0], duration: 0.5, missed: 0.3}      # an overloaded CPU
   short_faults:
     description: A few seconds with faults, for the tests.
     extends: short
@@ -88,3 +100,16 @@ scenarios:
     description: A few seconds of the acceleration scheme, for the tests.
     extends: experiment1_acceleration
     duration: 3.0
+  short_faults_more:
+    description: The faults of issue 18 with the parameters of the tests (tests/test_faults.py
+      runs them one at a time on short, where they would otherwise overlap) - a drifting F/T
+      bias, camera frames 40 ms late, a stuck joint, 14-bit encoders, a hidden person, a
+      burst of missed cycles.
+    extends: short
+    faults:
+      - {kind: ft_drift, at: [0.5], duration: 1.5, rate: 1.0}
+      - {kind: camera_delay, at: [0.4], duration: 2.0, delay: 0.04}
+      - {kind: joint_stuck, at: [1.0], duration: 0.5, joint: robot2.shoulder_lift_joint}
+      - {kind: encoder_quantisation, at: [0.3], duration: 2.5, counts_per_rev: 16384}
+      - {kind: person_hidden, at: [0.6], duration: 1.5, person: standing}
+      - {kind: cycle_burst, at: [2.2], duration: 0.1, missed: 1.0}

@@ -20,7 +20,7 @@ from itascc.sim.paper.faults import FaultInjector
 from itascc.sim.paper.metrics import targets
 from itascc.sim.paper.scenario import Scenario
 from itascc.sim.paper.scene import SceneConfig, build_scene, const_pose, reset, scan, scan_angles
-from itascc.sim.paper.sensors import SensorNoise, measure, role_index
+from itascc.sim.paper.sensors import QuantisedEncoders, SensorNoise, measure, role_index
 from itascc.sim.paper.sources import GroundTruthPersons, TrackerPersons, VisionContour
 from itascc.sim.paper.truth import Truth, contact_force, plate_frame
 from itascc.sim.progress import progress_bar
@@ -96,6 +96,23 @@ class Simulation:
         self.person_names = {"x": self.task.names["z"][self.z_index["person_x"]],
                              "y": self.task.names["z"][self.z_index["person_y"]]} \
             if {"person_x", "person_y"} <= set(self.z_index) else None
+        self._check_faults()
+
+    def _check_faults(self) -> None:
+        """The faults' names against the task and the scenario: the joints that stick, the
+        persons the scanner does not see."""
+        q_names = self.task.names["q"]
+        persons = [p.name for p in self.scenario.persons]
+        for f in self.scenario.faults:
+            if f.kind == "joint_stuck" and f.params["joint"] not in q_names:
+                raise SpecError(f"joint_stuck: unknown joint '{f.params['joint']}'",
+                                location=f.loc, value=f.params["joint"], choices=q_names)
+            if f.kind == "person_hidden" and f.params["person"] not in persons:
+                raise SpecError(f"person_hidden: unknown person '{f.params['person']}'",
+                                location=f.loc, value=f.params["person"], choices=persons)
+            if f.kind == "camera_delay" and not self.scenario.vision:
+                raise SpecError("camera_delay: the scenario has no camera (vision: true)",
+                                location=f.loc)
 
     def persons_at(self, t: float) -> np.ndarray:
         """(k, 2) true positions: the scenario's persons, then those of the faults."""
@@ -148,6 +165,15 @@ class Simulation:
         ff = self.scenario.curvature_source if self.scenario.curvature_feedforward else None
         skipped = 0
         cycle_s: list[float] = []
+        pending: list[tuple[float, int, Any, bool]] = []  # delayed frames: due, k, res, comp
+        zhat3: dict[int, float] = {}  # z3's prediction by cycle (the delay's compensation)
+        i3 = self.z_index.get("tangent_camera")
+        names_q = task.names["q"]
+        person_names = [p.name for p in self.scenario.persons]
+        encoders = QuantisedEncoders()
+        jitter = np.zeros(n)  # |change of the command| per cycle
+        qd_prev: np.ndarray | None = None
+        z3_fresh = False
         t_wall = time.perf_counter()
         for k in range(n):
             t = k * CONTROL_DT
@@ -157,26 +183,45 @@ class Simulation:
             dist = np.linalg.norm(persons - wp, axis=1) if len(persons) else np.zeros(0)
             closest = int(np.argmin(dist)) if len(dist) else -1
             if k % SCAN_EVERY == 0:
+                hidden = self.faults.hidden(t)
+                if hidden:  # the scanner sees nothing of them: out of its sight for the sweep
+                    seen = persons.copy()
+                    for j, name in enumerate(person_names):
+                        if name in hidden:
+                            seen[j] = [-40.0 - j, 0.0]
+                    self._place_persons(seen)
                 mujoco.mj_kinematics(m, d)  # the persons where they are now
                 ranges = scan(sc, d, self.rng, self.noise.scanner_m)
+                if hidden:
+                    self._place_persons(persons)
                 ranges = self.faults.occlude(t, ranges, rel_angles, sc.config.scanner_range)
                 source.on_scan(t, ranges, wp)
                 scans.append(ranges)
                 scan_t.append(t)
                 scan_persons.append(persons.ravel())
             z3 = None
+            z3_fresh = False
             if k % VISION_EVERY == 0:
                 if ff == "ground_truth":
                     ctrl.set_curvature(self.truth.kap[self.truth.contact(sc, d)[0]])  # the oracle
                 if vision is not None:
                     # a lost frame gives no z3 and no curvature to feed
                     res = None if self.faults.any("camera_lost", t) else vision.frame(t)
-                    ok = res is not None and res.ok
-                    if ok:
-                        z3 = res.theta
-                        ctrl.set_measurement_sigma(self.z3_name, float(np.sqrt(res.var)))
-                    if ff == "vision":
-                        ctrl.set_curvature(res.curvature if ok else None)
+                    late = self.faults.camera_delay(t)
+                    pending.append((t + (late[0] if late else 0.0), k, res,
+                                    bool(late and late[1])))
+            while pending and pending[0][0] <= t + 1e-9:  # the frames due now
+                _, kc, res, comp = pending.pop(0)
+                ok = res is not None and res.ok
+                z3_fresh = True
+                if ok:
+                    z3 = res.theta
+                    if comp and kc in zhat3 and k - 1 in zhat3:
+                        # the frame's capture time: what the prediction of z3 did since
+                        z3 = z3 + float(np.angle(np.exp(1j * (zhat3[k - 1] - zhat3[kc]))))
+                    ctrl.set_measurement_sigma(self.z3_name, float(np.sqrt(res.var)))
+                if ff == "vision":
+                    ctrl.set_curvature(res.curvature if ok else None)
             person = source.reading(persons, closest)
             if person is not None and self.person_names is not None:
                 for axis in ("x", "y"):
@@ -187,11 +232,16 @@ class Simulation:
                     source.switched = False
             z = measure(sc, d, None if person is None else person[0], self.rng, self.noise,
                         self.z_index, task.dims["n_z"], force_offset=self.faults.force_offset(t),
-                        tangent_camera=z3)
+                        tangent_camera=z3, force_drift=self.faults.force_drift(t))
             if "laser" in self.z_index and self.faults.any("laser_dropout", t):
                 z[self.z_index["laser"]] = np.nan
             q = d.qpos[sc.qpos_adr].copy()
-            if self.faults.any("cycle_skip", t):
+            quant = self.faults.quantisation(t)
+            if quant is not None:  # the encoders' counts (and the loop's reading of them)
+                q = encoders.read(q, quant[0], quant[1], qd_prev, CONTROL_DT)
+            else:
+                encoders.off()
+            if self.faults.missed(t):
                 qd = d.ctrl[sc.actuators].copy()  # missed deadline: the drives keep the last
                 skipped += 1
             elif self.acceleration:  # qd: the torques
@@ -205,12 +255,25 @@ class Simulation:
                 qd = ctrl.step(q, z, t)
                 cycle_s.append(time.perf_counter() - t0)
             d.ctrl[sc.actuators] = qd
+            if qd_prev is not None:
+                jitter[k] = float(np.linalg.norm(qd - qd_prev))
+            qd_prev = np.array(qd, dtype=float)
+            for name in self.faults.stuck_joints(t):  # its drive holds where it is
+                j = names_q.index(name)
+                if self.acceleration:
+                    d.ctrl[sc.actuators[j]] = d.qfrc_bias[sc.qvel_adr[j]] - PRELOAD_KD * d.qvel[
+                        sc.qvel_adr[j]]
+                else:
+                    d.ctrl[sc.actuators[j]] = 0.0
+            if i3 is not None and self.faults.near("camera_delay", t, 0.5):
+                zhat3[k] = float(ctrl.estimate()["z_hat"][i3])
             for _ in range(sub):
                 mujoco.mj_step(m, d)
                 f_now = contact_force(sc, d)
                 contact_1khz.append(f_now > 1.0)
             if self.faults.watching(t):
-                self._follow_faults(t, z, persons, closest, dist, abs(f_now - force_target))
+                self._follow_faults(t, z, persons, closest, dist, abs(f_now - force_target),
+                                    z3_fresh)
             if k % LOG_EVERY == 0:
                 self._record(rec, t, q, qd, z, persons, closest, dist, i7)
             if renderer is not None and k % max(n // frames, 1) == 0:
@@ -229,6 +292,7 @@ class Simulation:
                         "persons_true": np.array(scan_persons)}
         out["faults"] = self.faults.report()
         out["cycles_skipped"] = skipped
+        out["jitter"] = jitter  # |qd_k - qd_k-1| per control cycle
         out["cycle_s"] = np.array(cycle_s)  # the controller's step, from Python
         out["vision"] = None
         if vision is not None:
@@ -248,7 +312,7 @@ class Simulation:
             renderer.close()
         return out
 
-    def _follow_faults(self, t, z, persons, closest, dist, force_err) -> None:
+    def _follow_faults(self, t, z, persons, closest, dist, force_err, z3_fresh=False) -> None:
         """This cycle's figures for the recovery of the faults (only while one is followed)."""
         est = self.ctrl.estimate()
         zi = self.z_index
@@ -260,6 +324,8 @@ class Simulation:
             state["z1_gated"] = used[zi["force"]] == 2
         if "tangent_camera" in zi:
             state["vision_ok"] = bool(np.isfinite(z[zi["tangent_camera"]]))
+            state["z3_fresh"] = z3_fresh and state["vision_ok"]
+            state["z3_used"] = used[zi["tangent_camera"]] == 1
         if closest >= 0:
             ix = self.task.index("chi_u", "x_p")
             state["person_err"] = float(np.linalg.norm(est["chi_u"][ix:ix + 2]

@@ -126,7 +126,7 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         "y3_rms_error_mm": 1e3 * force_rms / K if force_rms is not None else None,
         "curvature_feedforward": (sim.scenario.curvature_source
                                   if sim.scenario.curvature_feedforward else False),
-        "faults": out.get("faults", []),
+        "faults": _fault_windows(sim, out, force_target),
         "cycles_skipped": out.get("cycles_skipped", 0),
         "scheme": sim.task.manifest["control"].get("scheme", "velocity"),
         # the controller's step (EKF, model update, control) from Python, in the loop
@@ -140,6 +140,55 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
         **_tracker_summary(sim, out),
         **_vision_summary(out),
     }
+
+
+def _fault_windows(sim: Simulation, out: dict[str, Any], force_target: float) -> list:
+    """Each fault's report with the run's figures over its window, from its start to
+    WINDOW_AFTER_S after its end: what each fault costs. ``command_jitter_rad_s`` is the RMS
+    of the command's change per control cycle there; ``baseline_jitter_rad_s`` the same over
+    the run's cycles outside every fault window (after SETTLE_S)."""
+    from itascc.sim.paper.faults import WINDOW_AFTER_S
+    from itascc.sim.paper.loop import CONTROL_DT
+
+    faults = [dict(f) for f in out.get("faults", [])]
+    if not faults:
+        return faults
+    t = out["t"]
+    jit = out.get("jitter")
+    tj = np.arange(len(jit)) * CONTROL_DT if jit is not None else None
+    contact = out["contact_1khz"]
+    tc = (np.arange(len(contact)) + 1) * out["physics_dt"]
+    outside = np.ones(len(tj), bool) if tj is not None else None
+    for f in faults:
+        lo, hi = f["t"], f["t"] + f["duration_s"] + WINDOW_AFTER_S
+        w = (t >= lo) & (t < hi)
+        win: dict[str, Any] = {"until_s": round(hi, 4)}
+        if w.any():
+            win["force_rms_error_N"] = round(float(np.sqrt(np.mean(
+                (out["force_true"][w] - force_target) ** 2))), 3)
+            win["max_force_error_N"] = round(float(np.max(np.abs(out["force_true"][w]
+                                                                 - force_target))), 3)
+            win["y4_rms_deg"] = round(float(np.degrees(np.sqrt(np.mean(
+                out["y4_true"][w] ** 2)))), 3)
+            if np.isfinite(out["dist_true"][w]).any():
+                win["min_person_distance_m"] = round(float(np.nanmin(out["dist_true"][w])), 4)
+            win["max_qdot_over_limit"] = round(float(np.max(np.abs(out["qdot"][w])
+                                                            / sim.ctrl.v_max)), 4)
+        wc = (tc >= lo) & (tc < hi)
+        win["contact_lost_s"] = _separations(contact[wc], out["physics_dt"])[0]
+        if tj is not None:
+            wj = (tj >= lo) & (tj < hi)
+            outside &= ~wj
+            if wj.any():
+                win["command_jitter_rad_s"] = round(float(np.sqrt(np.mean(jit[wj] ** 2))), 5)
+        f["window"] = win
+    if tj is not None:
+        base = outside & (tj >= SETTLE_S)
+        if base.any():
+            b = round(float(np.sqrt(np.mean(jit[base] ** 2))), 5)
+            for f in faults:
+                f["window"]["baseline_jitter_rad_s"] = b
+    return faults
 
 
 def _torque_summary(sim: Any, out: dict[str, Any]) -> dict[str, Any]:

@@ -59,6 +59,31 @@ def probe_force(scene: Scene, data: mujoco.MjData) -> np.ndarray:
     return -(R_tip.T @ (R_site @ f_site))
 
 
+class QuantisedEncoders:
+    """Joint encoders that read in steps of ``step`` rad, and the loop's reading of them: with
+    ``observer``, the integral of the commanded rates kept within half a count of the reading
+    (what the count says of q), so that q does not jump by a count from one cycle to the
+    next; without, the count itself."""
+
+    def __init__(self) -> None:
+        self.q_est: np.ndarray | None = None
+
+    def read(self, q: np.ndarray, step: float, observer: bool, qd_last: np.ndarray | None,
+             dt: float) -> np.ndarray:
+        q_meas = np.round(q / step) * step
+        if not observer:
+            self.q_est = None
+            return q_meas
+        if self.q_est is None or qd_last is None:
+            self.q_est = q_meas.copy()
+        else:
+            self.q_est = np.clip(self.q_est + dt * qd_last, q_meas - step / 2, q_meas + step / 2)
+        return self.q_est.copy()
+
+    def off(self) -> None:
+        self.q_est = None
+
+
 def role_index(z_names: list[str], roles: dict[str, str] | None = None) -> dict[str, int]:
     """Position in z of each sensor role (roles absent from the task are not measured)."""
     roles = DEFAULT_ROLES if roles is None else roles
@@ -68,16 +93,24 @@ def role_index(z_names: list[str], roles: dict[str, str] | None = None) -> dict[
 def measure(scene: Scene, data: mujoco.MjData, person_xy: np.ndarray | None,
             rng: np.random.Generator, noise: SensorNoise, index: dict[str, int],
             n_z: int, force_offset: np.ndarray | None = None,
-            tangent_camera: float | None = None) -> np.ndarray:
+            tangent_camera: float | None = None,
+            force_drift: tuple[float, float] | None = None) -> np.ndarray:
     """z (n_z,) in the task's order, NaN where a sensor has no reading this cycle.
     ``person_xy`` is the person source's reading this cycle (None: none), ``force_offset`` a
     fault's extra F/T reading (probe frame, N), ``tangent_camera`` the vision estimate of z3
-    when a new frame was processed this cycle."""
+    when a new frame was processed this cycle, ``force_drift`` a drifting F/T bias (N, and
+    its direction from the measured force, rad)."""
     z = np.full(n_z, np.nan)
     reading: dict[str, float] = {}
     f = probe_force(scene, data)
     if force_offset is not None:
         f = f + force_offset
+    if force_drift is not None:
+        b, ang = force_drift
+        n = float(np.hypot(f[0], f[1]))
+        u = f[:2] / n if n > 1e-9 else np.array([0.0, 1.0])
+        c, s_ = np.cos(ang), np.sin(ang)
+        f = f + b * np.array([c * u[0] - s_ * u[1], s_ * u[0] + c * u[1], 0.0])
     lateral = float(np.hypot(f[0], f[1]))
     # the force is always measured (no contact: about zero, and the estimator learns that the
     # contour is farther than modelled); its direction only in contact
