@@ -137,9 +137,10 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
  * shares no uncertainty group with this cycle's used rows has nothing to be checked against
  * and is taken, its groups' covariance restarted (the world jumped: the new value as it is,
  * not read as a velocity). One that shares a group with used rows is checked against them:
- * its groups restarted, the used rows correct the state, and the candidate's innovation
- * against that state (linearised: nu - H_i dchi) must be within its gate under the corrected
- * covariance. Taken: the cycle's correction is the used rows with the candidate, from the
+ * its groups restarted, the used rows correct the state, and if they determine the
+ * candidate's prediction (its variance H_i P H_i' at least halved by them; else it is taken,
+ * as with nothing to check against) the candidate's innovation against that state
+ * (linearised: nu - H_i dchi) must be within its gate under the corrected covariance. Taken: the cycle's correction is the used rows with the candidate, from the
  * predicted state with its groups restarted. Refused: the candidate stays gated (its run
  * goes on, it is checked again next cycle) and the state is corrected by the used rows
  * alone, as if it had not been a candidate. */
@@ -182,13 +183,17 @@ int itascc_est_correct(itascc_estimator* e, double* chi_u, const double* z, doub
             memcpy(P0, e->P, sizeof(double) * NX * NX);
             memcpy(last0, e->last_info, sizeof(double) * NGROUPS);
             for (int c = 0; c < nk; ++c) inflate_row_groups(e, checked[c]);
+            double prior[NZ + 1];  /* H_i P H_i' with the groups restarted, before the rows */
+            for (int c = 0; c < nk; ++c) prior[c] = row_var(e, checked[c]) - e->z_sigma[checked[c]] * e->z_sigma[checked[c]];
             int ok = update_rows(e, chi_u, rows, m, t) == 0;
             for (int c = 0; c < nk; ++c) {
                 int i = checked[c];
+                double r2 = e->z_sigma[i] * e->z_sigma[i], s = row_var(e, i);
+                if (!(s - r2 < 0.5 * prior[c])) { take[nt++] = i; continue; }  /* not informed */
                 double nu = e->innov[i];
                 for (int a = 0; a < NU; ++a) nu -= e->H[i + (size_t)a * NZ] * (chi_u[a] - u0[a]);
                 if (itascc_task.z_angle[i]) nu = itascc_wrap(nu);
-                if (ok && nu * nu <= e->z_gate[i] * e->z_gate[i] * row_var(e, i)) take[nt++] = i;
+                if (ok && nu * nu <= e->z_gate[i] * e->z_gate[i] * s) take[nt++] = i;
                 else { e->gated_run[i]++; e->refused++; }
             }
             memcpy(chi_u, u0, sizeof(double) * NU);

@@ -54,7 +54,8 @@ Each fault is ``{kind: K, at: [t, ...], duration: d, ...}`` (times in s of simul
 Recovery is looked for during ``RECOVERY_WINDOW_S`` after the fault ends; a fault not
 recovered by then is reported with ``recovered_s: null``. Each fault's report also has the
 run's figures over its window (from its start to ``WINDOW_AFTER_S`` after its end, ``window``:
-force, y4, contact lost, minimum person distance, command jitter; ``metrics.py``).
+force, y4, contact lost and short separations, minimum person distance, command jitter;
+``metrics.py``).
 """
 
 from __future__ import annotations
@@ -273,9 +274,6 @@ class FaultInjector:
             if e.start <= t < e.end:  # during the fault
                 if e.kind == "ft_spike" and state.get("z1_gated"):
                     e.detail["gated"] = True
-                if "force_err" in state:
-                    e.detail["max_force_error_N"] = max(e.detail.get("max_force_error_N", 0.0),
-                                                        state["force_err"])
                 if e.kind in ("person_hidden", "scanner_occlusion") and "person_err" in state:
                     e.detail["max_person_error_m"] = max(e.detail.get("max_person_error_m",
                                                                       0.0), state["person_err"])
@@ -319,7 +317,7 @@ class FaultInjector:
             r = e.report()
             if e.kind == "ft_spike":
                 r.setdefault("gated", False)
-            for key in ("min_distance_m", "max_force_error_N", "max_person_error_m"):
+            for key in ("min_distance_m", "max_person_error_m"):
                 if key in r:
                     r[key] = round(float(r[key]), 4)
             if e.kind == "cycle_burst":

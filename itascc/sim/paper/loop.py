@@ -265,7 +265,7 @@ class Simulation:
                         sc.qvel_adr[j]]
                 else:
                     d.ctrl[sc.actuators[j]] = 0.0
-            if i3 is not None and self.faults.near("camera_delay", t, 0.5):
+            if i3 is not None and self.faults.near("camera_delay", t, 1.1):
                 zhat3[k] = float(ctrl.estimate()["z_hat"][i3])
             for _ in range(sub):
                 mujoco.mj_step(m, d)

@@ -175,7 +175,8 @@ def _fault_windows(sim: Simulation, out: dict[str, Any], force_target: float) ->
             win["max_qdot_over_limit"] = round(float(np.max(np.abs(out["qdot"][w])
                                                             / sim.ctrl.v_max)), 4)
         wc = (tc >= lo) & (tc < hi)
-        win["contact_lost_s"] = _separations(contact[wc], out["physics_dt"])[0]
+        win["contact_lost_s"], win["contact_bounces"] = _separations(contact[wc],
+                                                                     out["physics_dt"])
         if tj is not None:
             wj = (tj >= lo) & (tj < hi)
             outside &= ~wj
