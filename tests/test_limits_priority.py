@@ -38,22 +38,32 @@ def _fresh(task):
     return ctrl
 
 
+def _share(x0, x1, v):
+    """The largest s in [0, 1] with |x0 + s (x1 - x0)| <= v."""
+    s = 1.0
+    for a, d in zip(x0, x1 - x0):
+        if abs(a + s * d) > v:
+            s = min(s, (np.sign(d) * v - a) / d)
+    return s
+
+
 def test_the_lowest_level_gives_way_first(levels):
-    """With the velocity limits binding, the spot keeps its rows exactly, the distance and
-    tilt level is executed in direction at the largest share the limits allow, the posture
-    gives way: the command is the levels-1 solution plus that share of level 2's, each
-    computed without bounds (the reference), and a joint sits at its bound."""
+    """With the velocity limits binding, the spot keeps its rows exactly; the distance and
+    tilt level is met at least as well as by the levels-1 solution plus the largest share of
+    level 2's that fits (the reference: each solved without bounds); the command is within
+    the bounds, with a joint at its bound."""
     q, v = levels.q_nominal, 0.3
     x0, _ = _step(_fresh(levels), q, 1e9, off=("distance", "tilt_x", "tilt_y", "q"))
-    x1, _ = _step(_fresh(levels), q, 1e9, off=("q",))
+    x1, d1 = _step(_fresh(levels), q, 1e9, off=("q",))
     assert np.max(np.abs(x1)) > v > np.max(np.abs(x0))  # level 1 fits, levels 1-2 do not
-    qd, d = _step(_fresh(levels), q, v)
-    s = d["level_scale"][1]
-    assert d["level_scale"][0] == 1.0 and 0.0 < s < 1.0 and d["level_scale"][2] == 0.0
-    assert d["velocity_scaled"] and d["joints_saturated"] == 0
-    np.testing.assert_allclose(qd, x0 + s * (x1 - x0), atol=1e-12)
-    assert np.max(np.abs(qd)) == pytest.approx(v, rel=1e-12)  # the largest share
-    assert d["level_residual"][0] < 1e-12 and d["level_met"][0]
+    ref = x0 + _share(x0, x1, v) * (x1 - x0)
+    ctrl = _fresh(levels)
+    qd, d = _step(ctrl, q, v)
+    A, b = d1["A"], d1["b"]
+    l2 = np.asarray(ctrl._a["level"]) == 1  # the distance and tilt rows
+    assert np.all(np.abs(qd) <= v * (1 + 1e-12)) and np.max(np.abs(qd)) == pytest.approx(v)
+    assert d["velocity_scaled"] and d["level_residual"][0] < 1e-12 and d["level_met"][0]
+    assert np.linalg.norm(A[l2] @ qd - b[l2]) <= np.linalg.norm(A[l2] @ ref - b[l2]) + 1e-12
     assert not d["level_met"][1]
 
 

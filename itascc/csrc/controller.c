@@ -200,9 +200,12 @@ static void saturate_in_null_space(itascc_controller* c, const int* qj, int nq, 
  *   joints not held as it is without bounds and the levels above as they were: the largest
  *   s in [0, 1] with x0 + s (x1 - x0) within the bounds is a candidate, and the joint of x1
  *   furthest beyond its bound is held there (H grows) and x0, x1 solved again. A held set
- *   with x1 within the bounds keeps level l whole (its motion moved to the other joints);
- *   else the best candidate is taken: level l executed exactly in direction, at the share s
- *   of its motion, and the levels below give way entirely (scale 0).
+ *   with x1 within the bounds keeps level l whole (its motion moved to the other joints).
+ *   Else the better for level l (the levels above as met as before) of: the best candidate,
+ *   level l executed exactly in direction at the share s of its motion, the levels below
+ *   giving way entirely (scale 0); or level l in least squares over the joints left when
+ *   those beyond their bounds are held one by one (a joint at a position limit that every
+ *   share needs: s = 0, where the other joints nearly do it), the levels below solved on.
  * A joint whose bounds exclude 0 (past a position limit) is held at the bound nearest 0 from
  * the start. The levels above a level that gives way keep their rows, where uniform scaling
  * gave up every level at once. The cost: at most two solves of the block per held joint and
@@ -259,12 +262,29 @@ static double largest_share(const itascc_controller* c, const int* qj, int nq, c
     return s;
 }
 
+/* The joint of x furthest beyond its bound held there (held, fixed); 0 if none is beyond. */
+static int hold_worst(const itascc_controller* c, const int* qj, int nq, int* held, double* fixed,
+                      const double* x) {
+    int worst = -1;
+    double most = 0.0;
+    for (int j = 0; j < nq; ++j) {
+        if (held[j]) continue;
+        double lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
+        double v = x[j] > hi ? x[j] - hi : x[j] < lo ? lo - x[j] : 0.0;
+        if (v > most) { most = v; worst = j; }
+    }
+    if (worst < 0) return 0;
+    held[worst] = 1;
+    fixed[worst] = x[worst] > c->xhi[qj[worst]] ? c->xhi[qj[worst]] : c->xlo[qj[worst]];
+    return 1;
+}
+
 static int no_worse(double r, double before) { return r <= before + 1e-9 * (1.0 + before); }
 
 static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int ny, int k,
                                itascc_level_work* ws) {
     int sat[BLK_MAXQ + 1], held[BLK_MAXQ + 1], best_held[BLK_MAXQ + 1];
-    double fixed[BLK_MAXQ + 1], fixedh[BLK_MAXQ + 1], best_fixed[BLK_MAXQ + 1];
+    double fixed[BLK_MAXQ + 1], fixedh[BLK_MAXQ + 1];
     double met[NLEV + 1], x0[BLK_MAXQ + 1], best0[BLK_MAXQ + 1], best1[BLK_MAXQ + 1];
     double *x1 = c->sx, *xacc = c->sxacc;
     int top = -1;
@@ -298,21 +318,10 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
             if (s > best) {
                 best = s;
                 memcpy(best_held, held, sizeof held);
-                memcpy(best_fixed, fixedh, sizeof fixedh);
                 memcpy(best0, x0, sizeof(double) * nq);
                 memcpy(best1, x1, sizeof(double) * nq);
             }
-            int worst = -1;
-            double most = 0.0;
-            for (int j = 0; j < nq; ++j) {
-                if (held[j]) continue;
-                double lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
-                double v = x1[j] > hi ? x1[j] - hi : x1[j] < lo ? lo - x1[j] : 0.0;
-                if (v > most) { most = v; worst = j; }
-            }
-            if (worst < 0) break;
-            held[worst] = 1;
-            fixedh[worst] = x1[worst] > c->xhi[qj[worst]] ? c->xhi[qj[worst]] : c->xlo[qj[worst]];
+            if (!hold_worst(c, qj, nq, held, fixedh, x1)) break;
             solve_held(c, ny, nq, k, l, held, fixedh, x1, ws);
             if (l > 0) solve_held(c, ny, nq, k, l - 1, held, fixedh, x0, ws);
             else for (int j = 0; j < nq; ++j) x0[j] = held[j] ? fixedh[j] : 0.0;
@@ -323,15 +332,35 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
             memcpy(xacc, x1, sizeof(double) * nq);
             continue;
         }
-        double s = best;
+        /* the best share of level l exactly in direction (or none: on the levels above) */
+        double s = best, *xs = x0;
         if (best >= 0.0) {
-            memcpy(sat, best_held, sizeof sat);
-            for (int j = 0; j < nq; ++j) xacc[j] = best0[j] + s * (best1[j] - best0[j]);
-        } else {  /* no held set kept the levels exact: level l scaled on the levels above */
+            for (int j = 0; j < nq; ++j) xs[j] = best0[j] + s * (best1[j] - best0[j]);
+        } else {
             solve_held(c, ny, nq, k, l, sat, fixed, x1, ws);
             s = fmax(0.0, largest_share(c, qj, nq, xacc, x1));
-            for (int j = 0; j < nq; ++j) xacc[j] += s * (x1[j] - xacc[j]);
+            for (int j = 0; j < nq; ++j) xs[j] = xacc[j] + s * (x1[j] - xacc[j]);
         }
+        /* against level l in least squares over the joints left when those beyond their
+         * bounds are held (one by one, the furthest first): taken if it meets the level
+         * better and leaves the levels above as met (e.g. a joint at a position limit that
+         * the level's exact direction needs: no share of it fits, the other joints nearly
+         * do it) */
+        memcpy(held, sat, sizeof held);
+        memcpy(fixedh, fixed, sizeof fixedh);
+        solve_held(c, ny, nq, k, l, held, fixedh, x1, ws);
+        for (int it = 0; it < nq && hold_worst(c, qj, nq, held, fixedh, x1); ++it)
+            solve_held(c, ny, nq, k, l, held, fixedh, x1, ws);
+        int ok = within_bounds(c, qj, nq, x1);
+        for (int m = 0; m < l && ok; ++m) ok = no_worse(block_residual(c, ny, nq, m, x1), met[m]);
+        if (ok && block_residual(c, ny, nq, l, x1) < block_residual(c, ny, nq, l, xs)) {
+            memcpy(sat, held, sizeof sat);
+            memcpy(fixed, fixedh, sizeof fixed);
+            memcpy(xacc, x1, sizeof(double) * nq);
+            continue;
+        }
+        memcpy(xacc, xs, sizeof(double) * nq);
+        if (best >= 0.0) memcpy(sat, best_held, sizeof sat);
         c->level_scale[l] = fmin(c->level_scale[l], s);
         for (int m = l + 1; m <= top; ++m) c->level_scale[m] = 0.0;
         break;
@@ -637,6 +666,8 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     e->n_used = 0;
     e->resets = 0;
     e->undone = 0;
+    e->reacquired = 0;
+    e->refused = 0;
     e->nis = 0.0;
     e->trail_n = 0;
     for (int k = 0; k < NCONT + 1; ++k) e->s_total[k] = 0.0;
@@ -1020,6 +1051,8 @@ int ITASCC_API(estimate)(const ITASCC_CONTROLLER_T* c, ITASCC_ESTIMATE_T* out) {
     out->n_used = e->n_used;
     out->resets = e->resets;
     out->undone = e->undone;
+    out->reacquired = e->reacquired;
+    out->refused = e->refused;
     memcpy(out->s_total, e->s_total, sizeof(double) * NCONT);
     memcpy(out->curvature, c->curv, sizeof(double) * NCONT);
     memcpy(out->s_rate, c->s_rate, sizeof(double) * NCONT);
