@@ -280,6 +280,7 @@ def emit(lowered: LoweredTask) -> Emitted:
     work = {"arg": max(f.sz_arg() for f in fs), "res": max(f.sz_res() for f in fs),
             "iw": max(f.sz_iw() for f in fs), "w": max(f.sz_w() for f in fs)}
     loop_rows = [min(lp.features) if lp.features else 0 for lp in m.loops]
+    loop_nf = [len(lp.features) for lp in m.loops]
     lidx = level_index(m.spec)
     rows = [(c.kind, lidx[c.level]) for c in m.spec.constraints]
     qp = levels(rows, len(lidx))
@@ -313,6 +314,7 @@ def emit(lowered: LoweredTask) -> Emitted:
                    "bound": s.bound} for i, s in enumerate(contract.SETTINGS)],
         # the task as data
         loop_names=[lp.name for lp in m.loops], loop_rows=loop_rows,
+        loop_nf=loop_nf, jf_max=max(loop_nf, default=0), n_jfb=sum(k * k for k in loop_nf),
         chi_f_nominal=manifest["chi_f_nominal"], p0=manifest["p0"],
         q_nominal=manifest["q_nominal"],
         names={**manifest["names"], "group": [g.name for g in m.spec.uncertainty]},

@@ -11,6 +11,11 @@ X_q = J_f^-1 J_q and X_u = J_f^-1 J_u (J_f is block diagonal: one 6x6 solve per 
     H_u = D_u - D_f X_u                  (dz/dchi_u along the closure manifold)
     chi_f <- chi_f - J_f^-1 r            (Gauss-Newton re-solve of chi_f from q and chi_u)
 
+The generated C's ``gn`` gives r and each loop's square block of J_f (column-major, in loop
+order); the runtime takes the Newton step by a numeric LU of each block (itascc/csrc/model.c),
+which a symbolic 6x6 solve would make about 40 % of gn's instructions. Python's ``gn`` gives
+(r, chi_f - J_f^-1 r) from the symbolic solve.
+
 where C_* and D_* are the partial derivatives of y and z.
 """
 
@@ -74,6 +79,18 @@ class LoweredTask:
     def n_instructions(self) -> int:
         """Of the generated functions."""
         return sum(f.n_instructions() for f in self.c_functions.values())
+
+
+def jf_blocks(model: TaskModel, J_f: ca.SX) -> ca.SX:
+    """Each loop's block J_f[idx, idx], column-major, stacked in loop order (a loop's features
+    are contiguous chi_f coordinates, as the runtime's loop_row0 / loop_nf read them)."""
+    parts = []
+    for lp in model.loops:
+        idx = list(lp.features)
+        if idx and idx != list(range(idx[0], idx[0] + len(idx))):
+            raise ModelError(f"loop {lp.name}: its features are not contiguous in chi_f")
+        parts.append(ca.vec(J_f[idx, idx]))
+    return ca.vertcat(*parts) if parts else ca.SX(0, 1)
 
 
 def _block_solve(model: TaskModel, J_f: ca.SX, rhs: ca.SX) -> ca.SX:
@@ -163,7 +180,7 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     c_fns = {
         "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],
                            ["L", "J_b"], opts),
-        "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
+        "gn": fn("gn", [r, jf_blocks(model, J_f)], ["r", "J_f_blocks"]),
         "y": fn("y", [y], ["y"]),
         "yAB": fn("yAB", [y, A, B], ["y", "A", "B"]),
         "z": fn("z", [z], ["z"]),
@@ -188,8 +205,11 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     # the same over (q, chi_f, chi_u, p[, qdot, chi_u_dot]): L and J_b from kin
     Lq, Jq = c_fns["kin"](q)
     py_fns = {}
+    gn_step = ca.Function(f"{task}_gn_step", ins, [dense(r), dense(f - dx)], opts)
+    py_fns["gn"] = ca.Function(f"{task}_gn_q", [q, f, u, p], gn_step(q, Lq, Jq, f, u, p),
+                               ["q", "chi_f", "chi_u", "p"], ["r", "chi_f_next"], opts)
     for short, c in c_fns.items():
-        if short == "kin":
+        if short in ("kin", "gn"):
             continue
         if short in ("acc", "dyn"):
             outs = c(q, Lq, Jq, f, u, p, *acc_ins)

@@ -17,6 +17,8 @@
 #define NY 22
 #define NZ 6
 #define NLOOPS 4
+#define NJF_MAX 6           /* features of the largest loop */
+#define NJFB 144              /* the loops' square blocks of J_f, stacked */
 #define NLEV 2
 #define NX 10
 #define NGROUPS 4         /* at least 1 */

@@ -17,6 +17,8 @@
 #define NY 11
 #define NZ 1
 #define NLOOPS 1
+#define NJF_MAX 6           /* features of the largest loop */
+#define NJFB 36              /* the loops' square blocks of J_f, stacked */
 #define NLEV 2
 #define NX 3
 #define NGROUPS 1         /* at least 1 */

@@ -36,6 +36,7 @@ static inline double itascc_wrap(double a) {
 typedef struct {
     const char* loop_names[NLOOPS + 1];
     int loop_row0[NLOOPS + 1];  /* first feature coordinate of each loop */
+    int loop_nf[NLOOPS + 1];    /* its number of features (and of residual rows) */
     double chi_f_nominal[NF + 1], p0[NP + 1], q_nominal[NQ + 1];
     const char* names_q[NQ + 1];
     const char* names_y[NY + 1];
@@ -97,6 +98,7 @@ typedef struct {
     double L[NKL + 1], J_b[NKJ + 1], kin_q[NQ + 1];
     int kin_valid;     /* L and J_b are kin(kin_q) */
     double r[NF + 1], chi_f_next[NF + 1], chi_f_prev[NF + 1];
+    double jfb[NJFB + 1];  /* gn's blocks of J_f: loop by loop, column-major */
     double solved_q[NQ + 1], solved_u[NU + 1], solved_p[NP + 1];
     int solved;        /* chi_f is the closure solution for solved_{q,u,p} */
     int gn_iterations;

@@ -42,6 +42,49 @@ void itascc_model_mark_solved(itascc_model* s) {
     s->solved = 1;
 }
 
+/* The Newton step chi_f_next = chi_f - J_f^-1 r, loop by loop: gn gives each loop's square
+ * block of J_f (s->jfb, column-major, in loop order), solved here by an LU with partial
+ * pivoting. A singular block (a zero or non-finite pivot) makes its loop's chi_f_next NaN:
+ * the closure then fails, as it did with the symbolic solve's division by zero. */
+static void gn_newton_step(itascc_model* s) {
+    const double* J = s->jfb;
+    for (int l = 0; l < NLOOPS; ++l) {
+        const int r0 = itascc_task.loop_row0[l], k = itascc_task.loop_nf[l];
+        double M[NJF_MAX * NJF_MAX + 1], x[NJF_MAX + 1];
+        memcpy(M, J, sizeof(double) * (size_t)(k * k));
+        memcpy(x, s->r + r0, sizeof(double) * (size_t)k);
+        J += k * k;
+        int singular = 0;
+        for (int j = 0; j < k && !singular; ++j) {
+            int piv = j;
+            double big = fabs(M[j + j * k]);
+            for (int i = j + 1; i < k; ++i)
+                if (fabs(M[i + j * k]) > big) { big = fabs(M[i + j * k]); piv = i; }
+            if (!(big > 0.0) || !isfinite(big)) { singular = 1; break; }
+            if (piv != j) {
+                for (int c = j; c < k; ++c) {
+                    double t = M[j + c * k]; M[j + c * k] = M[piv + c * k]; M[piv + c * k] = t;
+                }
+                double t = x[j]; x[j] = x[piv]; x[piv] = t;
+            }
+            const double d = M[j + j * k];
+            for (int i = j + 1; i < k; ++i) {
+                const double f = M[i + j * k] / d;
+                if (f == 0.0) continue;
+                for (int c = j + 1; c < k; ++c) M[i + c * k] -= f * M[j + c * k];
+                x[i] -= f * x[j];
+            }
+        }
+        for (int i = k - 1; i >= 0 && !singular; --i) {
+            double v = x[i];
+            for (int c = i + 1; c < k; ++c) v -= M[i + c * k] * x[c];
+            x[i] = v / M[i + i * k];
+        }
+        for (int i = 0; i < k; ++i)
+            s->chi_f_next[r0 + i] = singular ? NAN : s->chi_f[r0 + i] - x[i];
+    }
+}
+
 /* Gauss-Newton on the position loop closure, warm-started from the last solution:
  * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
  * rounding floor), or, below GN_ACCEPT, after one more step (quadratic convergence puts it on
@@ -62,7 +105,7 @@ int itascc_model_close(itascc_model* s) {
     for (int it = 0; it <= GN_MAX_ITER; ++it) {
         itascc_model_args(s);
         s->res[0] = s->r;
-        s->res[1] = s->chi_f_next;
+        s->res[1] = s->jfb;
         if (ITASCC_FN_GN(s->arg, s->res, s->iw, s->w, 0) != 0) break;
         double m = 0.0;
         for (int i = 0; i < NF; ++i) {
@@ -76,6 +119,7 @@ int itascc_model_close(itascc_model* s) {
             return 0;
         }
         if (!isfinite(m) || it == GN_MAX_ITER) break;
+        gn_newton_step(s);
         memcpy(s->chi_f, s->chi_f_next, sizeof(double) * NF);
         if (m < GN_ACCEPT) {  /* one Newton step from here lands on the rounding floor */
             int finite = 1;
