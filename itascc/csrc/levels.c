@@ -153,8 +153,8 @@ static double sigma_lower_bound(const double* S, const double* d, int k, int low
  * to rounding when sigma_min may be below eps (the damping needs it), and a one-sided Jacobi
  * SVD of S takes over when the iteration is slow there (close singular values).
  * u, col: k doubles of work; Sc: k x k work. */
-static double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double* x,
-                           double* u, double* col, double* Sc, int* iters) {
+static double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double lb,
+                           double* x, double* u, double* col, double* Sc, int* iters) {
     if (k == 1) { x[0] = 1.0; return fabs(S[0]); }
     double nx0 = 0.0;
     if (warm) for (int i = 0; i < k; ++i) nx0 += x[i] * x[i];
@@ -163,7 +163,7 @@ static double sigma_min_of(const double* S, const double* d, int k, int lower, i
         for (int i = 0; i < k; ++i) { x[i] = 1.0 + 0.5 * (double)((i * 5 + 3) % 7) / 7.0; nx0 += x[i] * x[i]; }
     }
     for (int i = 0; i < k; ++i) x[i] /= sqrt(nx0);
-    double lb = sigma_lower_bound(S, d, k, lower, col);
+    if (lb < 0.0) lb = sigma_lower_bound(S, d, k, lower, col);  /* lb < 0: not known yet */
     int exact = !(lb >= eps);  /* the damping may depend on it */
     double rtol = exact ? 1e-14 : 1e-8;
     double mu_prev = 0.0;
@@ -307,6 +307,87 @@ void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n) {
     ws->nz = ws->perm + mr;
 }
 
+/* t (r) = G' x (x: m), G' = GT (r x m, column-major) */
+static void gt_times(const double* GT, int r, int m, const double* x, double* t) {
+    for (int k = 0; k < r; ++k) t[k] = 0.0;
+    for (int i = 0; i < m; ++i) {
+        const double* gi = GT + (size_t)i * r;
+        for (int k = 0; k < r; ++k) t[k] += gi[k] * x[i];
+    }
+}
+
+/* The common level: G (m x r, m <= r; GT = G' as itascc_solve_levels builds it) of full row
+ * rank and well conditioned, with no null space needed after it (m == r, or the last level).
+ * Then G G' = L L' (Cholesky, L lower m x m) gives what the pivoted QR would, for less: the
+ * singular values of L are those of G (G = L Q1', Q1 = G' L^-T with orthonormal columns), so
+ * sigma_min is the same inverse iteration on L, and the solution is x' += Z G' L^-T L^-1 bt
+ * (the least-norm one, in G's row space). Taken only when the lower bound on sigma_min is at
+ * least eps, where no damping applies and the Gram matrix's squared condition costs at most
+ * about 1 / eps^2 rounding units; otherwise (near a singularity, rank deficient) it returns 0
+ * having changed nothing but work, and the QR path solves the level exactly as before. */
+static int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
+                      int m, double eps, double* wl, double* xs, itascc_level_diag* d) {
+    const double* GT = ws->GT;
+    double* L = ws->S;
+    for (int j = 0; j < m; ++j) {  /* L L' = G G', column by column */
+        const double* gj = GT + (size_t)j * r;
+        for (int i = j; i < m; ++i) {
+            const double* gi = GT + (size_t)i * r;
+            double s = 0.0;
+            for (int t = 0; t < r; ++t) s += gi[t] * gj[t];
+            for (int t = 0; t < j; ++t) s -= L[i + (size_t)t * m] * L[j + (size_t)t * m];
+            if (i == j) {
+                if (!(s > 0.0 && s < INFINITY)) return 0;
+                L[j + (size_t)j * m] = sqrt(s);
+            } else {
+                L[i + (size_t)j * m] = s / L[j + (size_t)j * m];
+            }
+        }
+        for (int i = 0; i < j; ++i) L[i + (size_t)j * m] = 0.0;
+    }
+    double* dinv = ws->tau;
+    for (int i = 0; i < m; ++i) dinv[i] = 1.0 / L[i + (size_t)i * m];
+    double* c = ws->v + m;  /* bt, kept: sigma_min_of works in ws->bt */
+    copy(c, ws->bt, m);
+    double lb = sigma_lower_bound(L, dinv, m, 1, ws->v);
+    if (!(lb >= eps)) return 0;
+    double* x1 = ws->xs + 2 * n;
+    double* u1 = x1 + n;
+    double* t = ws->t;
+    int have = 0;
+    if (wl != NULL) {  /* x1 = Q1' Z' warm = L^-1 G (Z' warm) */
+        double nw = 0.0;
+        for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
+        have = nw > 0.5;
+        if (have) {
+            z_project(Z, n, r, z_identity, wl, t, ws->nz);
+            for (int i = 0; i < m; ++i) {
+                const double* gi = GT + (size_t)i * r;
+                double s = 0.0;
+                for (int k = 0; k < r; ++k) s += gi[k] * t[k];
+                x1[i] = s;
+            }
+            trsv(L, dinv, m, 1, 0, x1);
+        }
+    }
+    d->iterations = 0;
+    double smin = sigma_min_of(L, dinv, m, 1, have, eps, lb, x1, u1, ws->bt, ws->Sc,
+                               &d->iterations);
+    if (wl != NULL) {  /* warm <- Z Q1 x1 = Z G' L^-T x1 */
+        trsv(L, dinv, m, 1, 1, x1);
+        gt_times(GT, r, m, x1, t);
+        z_expand(Z, n, r, z_identity, t, wl, 0);
+    }
+    trsv(L, dinv, m, 1, 0, c);  /* c = L^-T L^-1 bt */
+    trsv(L, dinv, m, 1, 1, c);
+    gt_times(GT, r, m, c, t);
+    z_expand(Z, n, r, z_identity, t, xs, 1);
+    d->rank = m;
+    d->sigma_min = smin;
+    d->damping = 0.0;
+    return 1;
+}
+
 /* The prioritised weighted damped least-squares solution (eq. 22 generalised to any number
  * of levels). A: rows x n, column-major with leading dimension lda; lev[i] in [0, nlev) or
  * < 0 (row unused); w[i] >= 0 row weights; wq[j] > 0 joint weights. Level l's rows are solved
@@ -333,6 +414,10 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         /* G' (r x m): column i = Z' (scaled row i); bt = sqrt(w) b - (scaled row) x' */
         double* GT = ws->GT;
         int m = 0;
+        if (r == 0) {  /* no freedom left: the level's rows are only counted */
+            for (int i = 0; i < rows; ++i) d->rows += lev[i] == l && w[i] > 0.0;
+            continue;
+        }
         for (int i = 0; i < rows; ++i) {
             if (lev[i] != l || !(w[i] > 0.0)) continue;
             double sw = sqrt(w[i]);
@@ -345,6 +430,12 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         }
         d->rows = m;
         if (m == 0 || r == 0) continue;
+        if (m <= r && (m == r || l >= last)
+            && gram_level(ws, Z, n, r, z_identity, m, eps, warm != NULL ? warm + (size_t)l * n : NULL,
+                          xs, d)) {
+            r = 0;  /* full row rank: nothing of this level's space is left, or no level after it */
+            continue;
+        }
         /* Householder QR of G' with column (row-of-G) pivoting */
         int* perm = ws->perm;
         const int rank = pivoted_qr(GT, r, m, m < r ? m : r, ws->tau, perm, ws->v);
@@ -396,7 +487,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         }
         double* dinv = ws->tau + rank;  /* reciprocals of S's diagonal */
         for (int i = 0; i < rank; ++i) dinv[i] = 1.0 / S[i + (size_t)i * rank];
-        double smin = sigma_min_of(S, dinv, rank, lower, have, eps, x1, u1, ws->bt, ws->Sc,
+        double smin = sigma_min_of(S, dinv, rank, lower, have, eps, -1.0, x1, u1, ws->bt, ws->Sc,
                                    &d->iterations);
         if (wl != NULL) {  /* warm <- Z Q [x1; 0] */
             double* t = ws->t;
