@@ -163,10 +163,7 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     nq, nu = q.numel(), u.numel()
     X_q, X_u, dx = X[:, :nq], X[:, nq:nq + nu], X[:, nq + nu]
     C_q, C_f, C_u = ca.jacobian(y, q), ca.jacobian(y, f), ca.jacobian(y, u)
-    A = C_q - C_f @ X_q
-    B = C_f @ X_u - C_u
     D_f, D_u = ca.jacobian(z, f), ca.jacobian(z, u)
-    H_u = D_u - D_f @ X_u
 
     opts = {"cse": True}
     dense = ca.densify
@@ -177,14 +174,32 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
         return ca.Function(f"{task}_{short}", ins, [dense(o) for o in outs], C_INPUTS,
                            names_out, opts)
 
+    def fewest(short: str, names_out: list[str], pre: list[ca.SX], P_f: ca.SX,
+               P_q: ca.SX | None, P_u: ca.SX) -> tuple[ca.Function, ca.SX | None]:
+        """The function of ``pre`` plus, for the rows P, (P_q - P_f X_q) (if P_q is given) and
+        P_f X_u - P_u, written with X = J_f^-1 [J_q J_u] (a solve a loop with a column per
+        joint and uncertainty coordinate) or with P_f J_f^-1 (a solve of J_f' a loop with a
+        column per row of P): the one of fewer CasADi instructions (the same values; the
+        latter wins when few rows read the features). Returns it and its A (P_q given)."""
+        W = _block_solve(model, J_f.T, P_f.T).T
+        best = None
+        for K_q, K_u in ((P_f @ X_q, P_f @ X_u), (W @ J_q, W @ J_u)):
+            outs = pre + ([P_q - K_q] if P_q is not None else []) + [K_u - P_u]
+            cand = fn(short, outs, names_out)
+            if best is None or cand.n_instructions() < best[0].n_instructions():
+                best = (cand, outs[len(pre)] if P_q is not None else None)
+        return best
+
+    yAB, A = fewest("yAB", ["y", "A", "B"], [y], C_f, C_q, C_u)
+    Hu, _ = fewest("Hu", ["H_u"], [], -D_f, None, -D_u)
     c_fns = {
         "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],
                            ["L", "J_b"], opts),
         "gn": fn("gn", [r, jf_blocks(model, J_f)], ["r", "J_f_blocks"]),
         "y": fn("y", [y], ["y"]),
-        "yAB": fn("yAB", [y, A, B], ["y", "A", "B"]),
+        "yAB": yAB,
         "z": fn("z", [z], ["z"]),
-        "Hu": fn("Hu", [H_u], ["H_u"]),
+        "Hu": Hu,
         "Jf": fn("Jf", [J_f], ["J_f"]),
     }
     acc_ins = []
