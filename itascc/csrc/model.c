@@ -42,6 +42,37 @@ void itascc_model_mark_solved(itascc_model* s) {
     s->solved = 1;
 }
 
+/* x <- M^-1 x for the k x k M (column-major, destroyed) by an LU with partial pivoting;
+ * returns 0 if a pivot is zero or not finite (M singular). Inlined with k = 6 as well as
+ * generic: a 6-D loop's block then runs with its loops unrolled. */
+static inline int lu_solve(double* M, double* x, int k) {
+    for (int j = 0; j < k; ++j) {
+        int piv = j;
+        double big = fabs(M[j + j * k]);
+        for (int i = j + 1; i < k; ++i)
+            if (fabs(M[i + j * k]) > big) { big = fabs(M[i + j * k]); piv = i; }
+        if (!(big > 0.0) || !isfinite(big)) return 0;
+        if (piv != j) {
+            for (int c = j; c < k; ++c) {
+                double t = M[j + c * k]; M[j + c * k] = M[piv + c * k]; M[piv + c * k] = t;
+            }
+            double t = x[j]; x[j] = x[piv]; x[piv] = t;
+        }
+        const double d = M[j + j * k];
+        for (int i = j + 1; i < k; ++i) {
+            const double f = M[i + j * k] / d;
+            for (int c = j + 1; c < k; ++c) M[i + c * k] -= f * M[j + c * k];
+            x[i] -= f * x[j];
+        }
+    }
+    for (int i = k - 1; i >= 0; --i) {
+        double v = x[i];
+        for (int c = i + 1; c < k; ++c) v -= M[i + c * k] * x[c];
+        x[i] = v / M[i + i * k];
+    }
+    return 1;
+}
+
 /* The Newton step chi_f_next = chi_f - J_f^-1 r, loop by loop: gn gives each loop's square
  * block of J_f (s->jfb, column-major, in loop order), solved here by an LU with partial
  * pivoting. A singular block (a zero or non-finite pivot) makes its loop's chi_f_next NaN:
@@ -54,34 +85,13 @@ static void gn_newton_step(itascc_model* s) {
         memcpy(M, J, sizeof(double) * (size_t)(k * k));
         memcpy(x, s->r + r0, sizeof(double) * (size_t)k);
         J += k * k;
-        int singular = 0;
-        for (int j = 0; j < k && !singular; ++j) {
-            int piv = j;
-            double big = fabs(M[j + j * k]);
-            for (int i = j + 1; i < k; ++i)
-                if (fabs(M[i + j * k]) > big) { big = fabs(M[i + j * k]); piv = i; }
-            if (!(big > 0.0) || !isfinite(big)) { singular = 1; break; }
-            if (piv != j) {
-                for (int c = j; c < k; ++c) {
-                    double t = M[j + c * k]; M[j + c * k] = M[piv + c * k]; M[piv + c * k] = t;
-                }
-                double t = x[j]; x[j] = x[piv]; x[piv] = t;
-            }
-            const double d = M[j + j * k];
-            for (int i = j + 1; i < k; ++i) {
-                const double f = M[i + j * k] / d;
-                if (f == 0.0) continue;
-                for (int c = j + 1; c < k; ++c) M[i + c * k] -= f * M[j + c * k];
-                x[i] -= f * x[j];
-            }
-        }
-        for (int i = k - 1; i >= 0 && !singular; --i) {
-            double v = x[i];
-            for (int c = i + 1; c < k; ++c) v -= M[i + c * k] * x[c];
-            x[i] = v / M[i + i * k];
-        }
+#if NJF_MAX >= 6
+        const int ok = k == 6 ? lu_solve(M, x, 6) : lu_solve(M, x, k);
+#else
+        const int ok = lu_solve(M, x, k);
+#endif
         for (int i = 0; i < k; ++i)
-            s->chi_f_next[r0 + i] = singular ? NAN : s->chi_f[r0 + i] - x[i];
+            s->chi_f_next[r0 + i] = ok ? s->chi_f[r0 + i] - x[i] : NAN;
     }
 }
 
