@@ -46,6 +46,9 @@ void itascc_model_mark_solved(itascc_model* s) {
  * returns 0 if a pivot is zero or not finite (M singular). Inlined with k = 6 as well as
  * generic: a 6-D loop's block then runs with its loops unrolled. */
 static inline int lu_solve(double* M, double* x, int k) {
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC unroll 6
+#endif
     for (int j = 0; j < k; ++j) {
         int piv = j;
         double big = fabs(M[j + j * k]);
@@ -60,6 +63,7 @@ static inline int lu_solve(double* M, double* x, int k) {
         }
         const double d = M[j + j * k];
         for (int i = j + 1; i < k; ++i) {
+            if (M[i + j * k] == 0.0) continue;  /* a loop's J_f is sparse */
             const double f = M[i + j * k] / d;
             for (int c = j + 1; c < k; ++c) M[i + c * k] -= f * M[j + c * k];
             x[i] -= f * x[j];
