@@ -11,6 +11,11 @@ X_q = J_f^-1 J_q and X_u = J_f^-1 J_u (J_f is block diagonal: one 6x6 solve per 
     H_u = D_u - D_f X_u                  (dz/dchi_u along the closure manifold)
     chi_f <- chi_f - J_f^-1 r            (Gauss-Newton re-solve of chi_f from q and chi_u)
 
+The generated C's ``gn`` gives r and each loop's square block of J_f (column-major, in loop
+order); the runtime takes the Newton step by a numeric LU of each block (itascc/csrc/model.c),
+which a symbolic 6x6 solve would make about 40 % of gn's instructions. Python's ``gn`` gives
+(r, chi_f - J_f^-1 r) from the symbolic solve.
+
 where C_* and D_* are the partial derivatives of y and z.
 """
 
@@ -74,6 +79,18 @@ class LoweredTask:
     def n_instructions(self) -> int:
         """Of the generated functions."""
         return sum(f.n_instructions() for f in self.c_functions.values())
+
+
+def jf_blocks(model: TaskModel, J_f: ca.SX) -> ca.SX:
+    """Each loop's block J_f[idx, idx], column-major, stacked in loop order (a loop's features
+    are contiguous chi_f coordinates, as the runtime's loop_row0 / loop_nf read them)."""
+    parts = []
+    for lp in model.loops:
+        idx = list(lp.features)
+        if idx and idx != list(range(idx[0], idx[0] + len(idx))):
+            raise ModelError(f"loop {lp.name}: its features are not contiguous in chi_f")
+        parts.append(ca.vec(J_f[idx, idx]))
+    return ca.vertcat(*parts) if parts else ca.SX(0, 1)
 
 
 def _block_solve(model: TaskModel, J_f: ca.SX, rhs: ca.SX) -> ca.SX:
@@ -146,10 +163,7 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     nq, nu = q.numel(), u.numel()
     X_q, X_u, dx = X[:, :nq], X[:, nq:nq + nu], X[:, nq + nu]
     C_q, C_f, C_u = ca.jacobian(y, q), ca.jacobian(y, f), ca.jacobian(y, u)
-    A = C_q - C_f @ X_q
-    B = C_f @ X_u - C_u
     D_f, D_u = ca.jacobian(z, f), ca.jacobian(z, u)
-    H_u = D_u - D_f @ X_u
 
     opts = {"cse": True}
     dense = ca.densify
@@ -160,14 +174,32 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
         return ca.Function(f"{task}_{short}", ins, [dense(o) for o in outs], C_INPUTS,
                            names_out, opts)
 
+    def fewest(short: str, names_out: list[str], pre: list[ca.SX], P_f: ca.SX,
+               P_q: ca.SX | None, P_u: ca.SX) -> tuple[ca.Function, ca.SX | None]:
+        """The function of ``pre`` plus, for the rows P, (P_q - P_f X_q) (if P_q is given) and
+        P_f X_u - P_u, written with X = J_f^-1 [J_q J_u] (a solve a loop with a column per
+        joint and uncertainty coordinate) or with P_f J_f^-1 (a solve of J_f' a loop with a
+        column per row of P): the one of fewer CasADi instructions (the same values; the
+        latter wins when few rows read the features). Returns it and its A (P_q given)."""
+        W = _block_solve(model, J_f.T, P_f.T).T
+        best = None
+        for K_q, K_u in ((P_f @ X_q, P_f @ X_u), (W @ J_q, W @ J_u)):
+            outs = pre + ([P_q - K_q] if P_q is not None else []) + [K_u - P_u]
+            cand = fn(short, outs, names_out)
+            if best is None or cand.n_instructions() < best[0].n_instructions():
+                best = (cand, outs[len(pre)] if P_q is not None else None)
+        return best
+
+    yAB, A = fewest("yAB", ["y", "A", "B"], [y], C_f, C_q, C_u)
+    Hu, _ = fewest("Hu", ["H_u"], [], -D_f, None, -D_u)
     c_fns = {
         "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],
                            ["L", "J_b"], opts),
-        "gn": fn("gn", [r, f - dx], ["r", "chi_f_next"]),
+        "gn": fn("gn", [r, jf_blocks(model, J_f)], ["r", "J_f_blocks"]),
         "y": fn("y", [y], ["y"]),
-        "yAB": fn("yAB", [y, A, B], ["y", "A", "B"]),
+        "yAB": yAB,
         "z": fn("z", [z], ["z"]),
-        "Hu": fn("Hu", [H_u], ["H_u"]),
+        "Hu": Hu,
         "Jf": fn("Jf", [J_f], ["J_f"]),
     }
     acc_ins = []
@@ -188,8 +220,11 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     # the same over (q, chi_f, chi_u, p[, qdot, chi_u_dot]): L and J_b from kin
     Lq, Jq = c_fns["kin"](q)
     py_fns = {}
+    gn_step = ca.Function(f"{task}_gn_step", ins, [dense(r), dense(f - dx)], opts)
+    py_fns["gn"] = ca.Function(f"{task}_gn_q", [q, f, u, p], gn_step(q, Lq, Jq, f, u, p),
+                               ["q", "chi_f", "chi_u", "p"], ["r", "chi_f_next"], opts)
     for short, c in c_fns.items():
-        if short == "kin":
+        if short in ("kin", "gn"):
             continue
         if short in ("acc", "dyn"):
             outs = c(q, Lq, Jq, f, u, p, *acc_ins)

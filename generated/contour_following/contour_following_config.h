@@ -17,6 +17,8 @@
 #define NY 22
 #define NZ 6
 #define NLOOPS 4
+#define NJF_MAX 6           /* features of the largest loop */
+#define NJFB 144              /* the loops' square blocks of J_f, stacked */
 #define NLEV 2
 #define NX 10
 #define NGROUPS 4         /* at least 1 */
@@ -35,7 +37,7 @@
 #define SZ_ARG 6
 #define SZ_RES 3
 #define SZ_IW 0
-#define SZ_W 305
+#define SZ_W 262
 #define GN_TOL 1e-14
 #define GN_FLOOR 1e-10
 #define GN_ACCEPT 1e-08

@@ -17,6 +17,8 @@
 #define NY 11
 #define NZ 1
 #define NLOOPS 1
+#define NJF_MAX 6           /* features of the largest loop */
+#define NJFB 36              /* the loops' square blocks of J_f, stacked */
 #define NLEV 2
 #define NX 3
 #define NGROUPS 1         /* at least 1 */
@@ -35,7 +37,7 @@
 #define SZ_ARG 6
 #define SZ_RES 3
 #define SZ_IW 0
-#define SZ_W 135
+#define SZ_W 137
 #define GN_TOL 1e-14
 #define GN_FLOOR 1e-10
 #define GN_ACCEPT 1e-08
