@@ -223,7 +223,7 @@ def test_camera_model_projects_onto_the_depth_buffer(cell):
 
 
 def test_the_camera_band_is_all_the_tracker_reads(cell):
-    """While tracking, the camera model runs on the band of the estimator's roi(): there its
+    """While tracking, the camera model runs on the band of the estimator's roi(T): there its
     blur is the whole frame's bit for bit, and the tracker's result does not change when
     every pixel outside the band is replaced by noise."""
     scene, cam, rend, rep, q0 = cell
@@ -235,7 +235,7 @@ def test_the_camera_band_is_all_the_tracker_reads(cell):
     q[5] += 0.01
     d = rep.set(q)
     T, p, R = camera_geometry(scene.model, d, camera_rig(scene))
-    u0, v0, u1, v1 = roi = est.roi()
+    u0, v0, u1, v1 = roi = est.roi(T)  # around the knots predicted for this frame
     assert 0 <= u0 < u1 <= cam.width and 0 <= v0 < v1 <= cam.height
     assert (u1 - u0) * (v1 - v0) < 0.5 * cam.width * cam.height  # a band, not the frame
     rgb, depth = rend.render(d)

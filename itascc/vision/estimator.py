@@ -32,10 +32,10 @@ import numpy as np
 
 from itascc.errors import InputError
 from itascc.vision.camera import CameraModel
-from itascc.vision.geometry import rays_to_plane
+from itascc.vision.geometry import plane_to_cam, rays_to_plane
 from itascc.vision.segment import Segmentation, SegmentConfig, initialise
 from itascc.vision.spline import EdgeSpline
-from itascc.vision.track import TrackConfig, search_box, track
+from itascc.vision.track import TrackConfig, offsets_to_curve, search_box, track
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,13 @@ class VisionConfig:
     fit_degree: int = 3
     curv_px: float = 30.0  # ... and the curvature's (a quadratic)
     contact_margin: float = 2.0  # px, the contact point's image must be this far inside
+    # the temporal prior: the knots predicted from the plate's motion relative to the camera
+    # (the robots' kinematics), and a memory of the edge on the plate that a knot may not leave
+    predict: bool = True
+    memory: bool = True
+    memory_rate: float = 0.05  # the memory's step towards each frame's edge
+    memory_after: int = 10  # tracked frames before the memory gates the knots
+    memory_step_px: float = 2.0  # px between the memory's points
 
 
 @dataclass
@@ -88,20 +95,73 @@ class VisionContourEstimator:
         self.span = 0.0
         self.lost = False
         self.segmentation: Segmentation | None = None
+        self._forget()
+
+    def _forget(self) -> None:
+        """Drop the temporal prior (a new initialisation starts it again)."""
+        self.T_prev: np.ndarray | None = None  # the plane's pose in the last tracked frame
+        self.memory: np.ndarray | None = None  # (n, 2) the edge on the modelled plane
+        self.n_tracked = 0  # frames tracked since the initialisation
 
     @property
     def tracking(self) -> bool:
         return self.spline is not None and not self.lost
 
-    def roi(self) -> tuple[int, int, int, int] | None:
+    def roi(self, T_cam_plane: np.ndarray | None = None) -> tuple[int, int, int, int] | None:
         """The pixels (u0, v0, u1, v1) that the next frame's tracking reads, while tracking;
         None when the next frame needs the whole image (initialisation). A camera model may
-        process only this band."""
+        process only this band. With the next frame's ``T_cam_plane``, the band of the knots
+        predicted for it (what ``process`` searches with ``predict``)."""
         if not self.tracking:
             return None
-        sp = self.spline
+        sp = self._predicted(T_cam_plane) if T_cam_plane is not None else None
+        sp = sp or self.spline
         return search_box(sp.knots, self.outward * sp.normal(sp.s), self.cfg.track,
                           self.cam.width, self.cam.height)
+
+    def _to_image(self, T: np.ndarray, xy: np.ndarray) -> np.ndarray | None:
+        """Plane points (n, 2) -> pixels (n, 2); None if any is behind the camera."""
+        P = plane_to_cam(T, xy)
+        if np.any(P[:, 2] >= -1e-6):
+            return None
+        return self.cam.project(P)
+
+    def _predicted(self, T: np.ndarray) -> EdgeSpline | None:
+        """The spline's knots carried by the plate's motion from the last tracked frame to a
+        frame with the plane at T (the knots are on the plate: their plane coordinates are
+        fixed); None without a last frame or if the prediction degenerates."""
+        if not self.cfg.predict or self.T_prev is None or self.spline is None:
+            return None
+        xy = rays_to_plane(self.T_prev, self.cam.ray(self.spline.knots))
+        uv = self._to_image(np.asarray(T, float), xy)
+        if uv is None or not np.all(np.isfinite(uv)):
+            return None
+        try:
+            return EdgeSpline(uv)
+        except InputError:
+            return None
+
+    def _prior(self, T: np.ndarray) -> np.ndarray | None:
+        """The memory of the edge as a polyline in this image, once it gates."""
+        if (not self.cfg.memory or self.memory is None
+                or self.n_tracked < self.cfg.memory_after):
+            return None
+        return self._to_image(T, self.memory)
+
+    def _remember(self, sp: EdgeSpline, T: np.ndarray, prior: np.ndarray | None) -> None:
+        """The memory after a tracked frame: this frame's edge, each point moved from the
+        memory towards it by ``memory_rate`` (all the way while the memory is young): it
+        follows the slow drift of the modelled plane's error, not a jump onto another edge."""
+        s = np.linspace(0.0, sp.length, max(int(sp.length / self.cfg.memory_step_px), 3))
+        pts = sp.point(s)
+        old = prior if prior is not None else (
+            self._to_image(T, self.memory) if self.memory is not None else None)
+        if old is not None and self.n_tracked >= self.cfg.memory_after:
+            nrm = sp.normal(s)
+            d = offsets_to_curve(pts, nrm, old, self.cfg.track.half_length)
+            d = np.where(np.isfinite(d), d, 0.0)
+            pts = pts + (1.0 - self.cfg.memory_rate) * d[:, None] * nrm
+        self.memory = rays_to_plane(T, self.cam.ray(pts))
 
     def _fail(self, reason: str, contact_px: np.ndarray, init: bool = False) -> VisionResult:
         knots = self.spline.knots.copy() if self.spline is not None else np.zeros((0, 2))
@@ -149,16 +209,26 @@ class VisionContourEstimator:
             self.fg_hue, self.fg_sat = seg.fg_hue, seg.fg_sat
             self.span = seg.spline.length
             self.lost = False
+            self._forget()
             init = True
+        else:
+            pred = self._predicted(T)
+            if pred is not None:
+                self.spline = pred
+        prior = self._prior(T)
         tr = track(image_rgb, self.spline, self.outward, c_px, self.fg_hue, self.fg_sat,
-                   self.span, cfg.segment.n_knots, cfg.track)
+                   self.span, cfg.segment.n_knots, cfg.track, prior)
         if not tr.ok:
             self.lost = True
+            self._forget()
             if tr.spline is not None:
                 self.spline = tr.spline
             return self._fail(tr.reason, c_px, init)
         old = self.spline
         self.spline = tr.spline
+        self._remember(tr.spline, T, prior)
+        self.T_prev = T.copy()
+        self.n_tracked += 1
         centre = p + cfg.probe_radius * R[:, 1]
         theta, kappa, t_img, p_img = self._tangent(tr.spline, centre, T, R)
         var = self._variance(old, tr, t_img, p_img)

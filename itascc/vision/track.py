@@ -94,6 +94,8 @@ class TrackConfig:
     min_length_frac: float = 0.4  # of the initial span
     max_curvature: float = 0.2  # 1/px
     outlier_px: float = 1.0  # a knot's correction this far off its neighbours' is dropped
+    prior_gate_px: float = 1.5  # a knot this far off the contour's memory keeps the memory's
+    min_measured_frac: float = 0.5  # knots that must agree with the memory (else: lost)
     hue_sd: float = 0.03
     sat_sd: float = 0.08
 
@@ -106,6 +108,28 @@ class TrackResult:
     votes: np.ndarray  # best vote per knot
     good: np.ndarray  # bool per knot
     offsets: np.ndarray  # px, the correction of each knot along its normal
+    held: np.ndarray | None = None  # bool per knot: placed on the memory, not on its vote
+
+
+def offsets_to_curve(points: np.ndarray, normals: np.ndarray, curve: np.ndarray,
+                     reach: float) -> np.ndarray:
+    """Signed distance along each of the (k, 2) unit ``normals`` from ``points`` to the
+    polyline ``curve`` (n, 2): where the line ``point + t normal`` first crosses it within
+    ``|t| <= reach`` (the crossing nearest the point); NaN where it does not."""
+    a, b = curve[:-1], curve[1:]
+    e = b - a  # (n-1, 2)
+    d = a[None, :, :] - points[:, None, :]  # (k, n-1, 2)
+    nx, ny = normals[:, None, 0], normals[:, None, 1]
+    den = nx * e[None, :, 1] - ny * e[None, :, 0]  # cross(normal, e)
+    ok = np.abs(den) > 1e-12
+    den = np.where(ok, den, 1.0)
+    t = (d[..., 0] * e[None, :, 1] - d[..., 1] * e[None, :, 0]) / den  # along the normal
+    u = (d[..., 0] * ny - d[..., 1] * nx) / den  # along the segment
+    hit = ok & (u >= 0.0) & (u <= 1.0) & (np.abs(t) <= reach)
+    t = np.where(hit, t, np.inf)
+    j = np.argmin(np.abs(t), axis=1)
+    out = t[np.arange(len(points)), j]
+    return np.where(np.isfinite(out), out, np.nan)
 
 
 def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -228,8 +252,13 @@ def search_box(knots: np.ndarray, normals: np.ndarray, cfg: TrackConfig, width: 
 
 def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.ndarray,
           fg_hue: float, fg_sat: float, span: float, n_knots: int, cfg: TrackConfig,
-          ) -> TrackResult:
-    """One frame: correct the knots along their normals, refit, recentre on the contact."""
+          prior: np.ndarray | None = None) -> TrackResult:
+    """One frame: correct the knots along their normals, refit, recentre on the contact.
+
+    ``prior`` (n, 2): the contour's memory in this image (a polyline; the estimator's rigid
+    model of the edge on the plate, moved by the kinematics). A knot whose correction lands
+    more than ``prior_gate_px`` off it (a far object's edge behind the plate's, which the knot
+    would follow) is held on the memory instead; too few knots that agree with it is a loss."""
     h, w = img.shape[:2]
     k = len(spline.knots)
     s_k = spline.s
@@ -257,25 +286,36 @@ def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.nd
     inside = (knots[:, 0] > 1) & (knots[:, 0] < w - 2) & (knots[:, 1] > 1) & (knots[:, 1] < h - 2)
     good = (best >= cfg.good_vote) & inside
     good &= ~_outliers(off, best, good, cfg.outlier_px)
+    held = np.zeros(k, dtype=bool)
+    if prior is not None:
+        mem = offsets_to_curve(knots, normals, prior, cfg.half_length)
+        held = np.isfinite(mem) & (~good | (np.abs(off - mem) > cfg.prior_gate_px))
+        agree = good & ~held
+        if agree.sum() < max(cfg.min_measured_frac * k, 3):
+            return TrackResult(None, False, "too few knots on the contour's memory", best,
+                               good, off, held)
+        off = np.where(held, mem, off)
+        good = good | held
     if good.sum() < max(cfg.min_good_frac * k, 3):
-        return TrackResult(None, False, "too few knots with a good vote", best, good, off)
+        return TrackResult(None, False, "too few knots with a good vote", best, good, off, held)
     new = knots + np.where(good, off, 0.0)[:, None] * normals
     new = new[good]
     try:
         sp = EdgeSpline(new)
     except Exception:
-        return TrackResult(None, False, "degenerate spline", best, good, off)
+        return TrackResult(None, False, "degenerate spline", best, good, off, held)
     if sp.length < cfg.min_length_frac * span:
-        return TrackResult(None, False, "degenerate spline (short)", best, good, off)
+        return TrackResult(None, False, "degenerate spline (short)", best, good, off, held)
     # recentre: knots at equal arc length over the initial span around the contact point
     sc, dist = sp.closest(np.asarray(contact_px, float))
     sk = sc + np.linspace(-0.5 * span, 0.5 * span, n_knots)
     try:
         sp = EdgeSpline(sp.point(sk))
     except Exception:
-        return TrackResult(None, False, "degenerate spline", best, good, off)
+        return TrackResult(None, False, "degenerate spline", best, good, off, held)
     if np.max(np.abs(sp.curvature(np.linspace(0, sp.length, 50)))) > cfg.max_curvature:
-        return TrackResult(sp, False, "degenerate spline (kinked)", best, good, off)
+        return TrackResult(sp, False, "degenerate spline (kinked)", best, good, off, held)
     if dist > cfg.max_contact_dist:
-        return TrackResult(sp, False, "contact point far from the contour", best, good, off)
-    return TrackResult(sp, True, "", best, good, off)
+        return TrackResult(sp, False, "contact point far from the contour", best, good, off,
+                           held)
+    return TrackResult(sp, True, "", best, good, off, held)

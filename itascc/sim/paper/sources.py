@@ -110,9 +110,10 @@ class VisionContour:
 
         sim = self.sim
         d = sim.data
-        # while tracking, the camera model runs on the band the tracker reads
-        img = self.renderer.capture(d, self.est.roi())
         T, p, R = camera_geometry(sim.scene.model, d, self.rig)
+        # while tracking, the camera model runs on the band the tracker reads (around the
+        # knots the plate's motion predicts for this frame)
+        img = self.renderer.capture(d, self.est.roi(T))
         t0 = time.perf_counter()
         seed = seed_pixel(self.cam, T, p, R) if self.need_seed else None
         if seed is not None and not self.cam.inside(np.asarray(seed, dtype=float)):
