@@ -249,3 +249,96 @@ def test_the_camera_band_is_all_the_tracker_reads(cell):
     assert a.ok and b.ok
     assert a.theta == b.theta and a.var == b.var
     np.testing.assert_array_equal(a.knots_px, b.knots_px)
+
+
+def far_edge_frames(cell, n: int = 32, rate: float = 0.4):
+    """Frames of a moving plate (as in the tracker test) with a far object of the plate's own
+    mean colour right behind the lower half of its edge, out of focus (blurred), that grows
+    outwards by ``rate`` px a frame: its boundary is an edge like the plate's, a few pixels
+    beyond it (the person's jacket behind the plate in experiment 1 at 94-98 s)."""
+    from scipy import ndimage
+
+    scene, cam, rend, rep, q0 = cell
+    rng = np.random.default_rng(5)
+    frames, colour = [], None
+    for k in range(n):
+        q = q0.copy()
+        q[5] += 0.004 * k
+        q[0] += 0.0015 * k
+        d = rep.set(q)
+        rgb, depth = rend.render(d)
+        img = cam.apply(rgb, depth, None).astype(np.float32)
+        if colour is None:
+            colour = img[depth < 0.25].reshape(-1, 3).mean(axis=0)  # the plate's
+        near = depth < 0.5
+        band = ~near & (ndimage.distance_transform_edt(~near) <= rate * k)
+        band &= np.arange(cam.height)[:, None] > cam.height // 2
+        m = ndimage.gaussian_filter(band.astype(np.float32), 2.0)[..., None]
+        img = img * (1 - m) + m * colour
+        img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+        # the truth now: the replay's MjData is the next frame's too
+        frames.append((true_theta(scene, rep, d), true_edge_px(scene, cam, d), img,
+                       *camera_geometry(scene.model, d, camera_rig(scene))))
+    return frames
+
+
+def test_tracker_stays_on_the_plate_with_a_far_edge_behind_it(cell):
+    """Issue 18, item 5: the knots are predicted from the plate's motion (the kinematics) and
+    held on the memory of the edge on the plate when they would jump outwards onto the far
+    object's edge: the tangent stays within 3 degrees. Without that prior the same frames
+    pull the knots onto the far edge (the tracker before the fix)."""
+    scene, cam, rend, rep, q0 = cell
+    frames = far_edge_frames(cell)
+    errs = {}
+    for prior in (True, False):
+        est = VisionContourEstimator(cam, VisionConfig(predict=prior, memory=prior))
+        e = []
+        for k, (theta, _, img, T, p, R) in enumerate(frames):
+            res = est.process(img, T, p, R, seed_pixel(cam, T, p, R) if k == 0 else None)
+            if res.ok:
+                e.append(res.theta - theta)
+            else:
+                assert prior and "held on the contour's memory" in res.reason, res.reason
+        errs[prior] = np.degrees(np.abs(e))
+        if prior:
+            assert len(e) >= 0.8 * len(frames)
+            assert edge_rms(est.spline, frames[-1][1]) < 2.0
+    assert np.sqrt(np.mean(errs[True] ** 2)) < 1.5 and errs[True].max() < 3.0
+    assert errs[False].max() > 8.0  # the far edge does pull the unprimed tracker
+
+
+def test_the_knots_are_predicted_from_the_plates_motion(cell):
+    """Robot 1's elbow moves the plate between two frames so that its edge jumps 20 px in the
+    image, twice the search segment: the knots predicted from the kinematics (their plane
+    coordinates are fixed on the plate) find the edge; the previous frame's knots do not."""
+    from itascc.vision.spline import EdgeSpline
+
+    scene, cam, rend, rep, q0 = cell
+    for predict in (True, False):
+        est = VisionContourEstimator(cam, VisionConfig(predict=predict))
+        d, img, T, p, R = frame(cell, q0)
+        assert est.process(img, T, p, R, seed_pixel(cam, T, p, R)).ok
+        before = EdgeSpline(est.spline.knots.copy())
+        q = q0.copy()
+        q[2] += 0.03
+        d, img, T, p, R = frame(cell, q)
+        edge = true_edge_px(scene, cam, d)
+        assert edge_rms(before, edge) > 15.0  # px
+        res = est.process(img, T, p, R)
+        if predict:
+            assert res.ok, res.reason
+            assert edge_rms(est.spline, edge) < 1.0
+            assert res.theta == pytest.approx(true_theta(scene, rep, d), abs=np.radians(2.0))
+        else:
+            assert not res.ok or edge_rms(est.spline, edge) > 5.0
+
+
+def test_offsets_to_curve():
+    from itascc.vision.track import offsets_to_curve
+
+    curve = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]])
+    pts = np.array([[5.0, 3.0], [15.0, -2.0], [30.0, 1.0], [5.0, 20.0]])
+    nrm = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0]])
+    d = offsets_to_curve(pts, nrm, curve, 10.0)
+    np.testing.assert_allclose(d[:2], [-3.0, 2.0])
+    assert np.isnan(d[2]) and np.isnan(d[3])  # beyond the curve's end; beyond the reach

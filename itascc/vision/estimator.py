@@ -35,7 +35,7 @@ from itascc.vision.camera import CameraModel
 from itascc.vision.geometry import plane_to_cam, rays_to_plane
 from itascc.vision.segment import Segmentation, SegmentConfig, initialise
 from itascc.vision.spline import EdgeSpline
-from itascc.vision.track import TrackConfig, offsets_to_curve, search_box, track
+from itascc.vision.track import TrackConfig, offsets_to_curve, recentre, search_box, track
 
 
 @dataclass(frozen=True)
@@ -52,9 +52,11 @@ class VisionConfig:
     # (the robots' kinematics), and a memory of the edge on the plate that a knot may not leave
     predict: bool = True
     memory: bool = True
-    memory_rate: float = 0.05  # the memory's step towards each frame's edge
+    memory_rate: float = 0.02  # the memory's step towards each frame's edge
     memory_after: int = 10  # tracked frames before the memory gates the knots
     memory_step_px: float = 2.0  # px between the memory's points
+    memory_extend_px: float = 5.0  # px, the memory continued straight beyond its ends
+    max_hold: int = 25  # frames the tracker may coast on the memory (no z3) before a loss
 
 
 @dataclass
@@ -102,6 +104,7 @@ class VisionContourEstimator:
         self.T_prev: np.ndarray | None = None  # the plane's pose in the last tracked frame
         self.memory: np.ndarray | None = None  # (n, 2) the edge on the modelled plane
         self.n_tracked = 0  # frames tracked since the initialisation
+        self.n_hold = 0  # consecutive frames coasting on the memory
 
     @property
     def tracking(self) -> bool:
@@ -146,21 +149,38 @@ class VisionContourEstimator:
         if (not self.cfg.memory or self.memory is None
                 or self.n_tracked < self.cfg.memory_after):
             return None
-        return self._to_image(T, self.memory)
+        uv = self._to_image(T, self.memory)
+        if uv is None:
+            return None
+        # continued straight by memory_extend_px at both ends: the knots that the span's
+        # recentring moves just past the memory are gated too (at a 3 cm corner, 48 px in
+        # the image, a straight 5 px departs 0.3 px from the arc)
+        e = self.cfg.memory_extend_px
+        t0, t1 = uv[0] - uv[1], uv[-1] - uv[-2]
+        return np.vstack([uv[0] + e * t0 / np.linalg.norm(t0), uv,
+                          uv[-1] + e * t1 / np.linalg.norm(t1)])
 
     def _remember(self, sp: EdgeSpline, T: np.ndarray, prior: np.ndarray | None) -> None:
         """The memory after a tracked frame: this frame's edge, each point moved from the
         memory towards it by ``memory_rate`` (all the way while the memory is young): it
-        follows the slow drift of the modelled plane's error, not a jump onto another edge."""
-        s = np.linspace(0.0, sp.length, max(int(sp.length / self.cfg.memory_step_px), 3))
+        follows the slow drift of the modelled plane's error, not a jump onto another edge.
+        The memory beyond this frame's edge is kept, up to a span past either end (the span
+        moves back and forth with the contact point: what it leaves is not learnt anew)."""
+        cfg = self.cfg
+        s = np.linspace(0.0, sp.length, max(int(sp.length / cfg.memory_step_px), 3))
         pts = sp.point(s)
-        old = prior if prior is not None else (
-            self._to_image(T, self.memory) if self.memory is not None else None)
-        if old is not None and self.n_tracked >= self.cfg.memory_after:
+        mem = self._to_image(T, self.memory) if self.memory is not None else None
+        if mem is not None and self.n_tracked >= cfg.memory_after:
             nrm = sp.normal(s)
-            d = offsets_to_curve(pts, nrm, old, self.cfg.track.half_length)
+            d = offsets_to_curve(pts, nrm, prior if prior is not None else mem,
+                                 cfg.track.half_length)
             d = np.where(np.isfinite(d), d, 0.0)
-            pts = pts + (1.0 - self.cfg.memory_rate) * d[:, None] * nrm
+            pts = pts + (1.0 - cfg.memory_rate) * d[:, None] * nrm
+            a = (mem - pts[0]) @ sp.tangent(0.0)  # < 0: before this edge's start
+            b = (mem - pts[-1]) @ sp.tangent(sp.length)  # > 0: after its end
+            h = 0.5 * cfg.memory_step_px
+            pts = np.vstack([mem[(a < -h) & (a > -self.span)], pts,
+                             mem[(b > h) & (b < self.span)]])
         self.memory = rays_to_plane(T, self.cam.ray(pts))
 
     def _fail(self, reason: str, contact_px: np.ndarray, init: bool = False) -> VisionResult:
@@ -218,6 +238,14 @@ class VisionContourEstimator:
         prior = self._prior(T)
         tr = track(image_rgb, self.spline, self.outward, c_px, self.fg_hue, self.fg_sat,
                    self.span, cfg.segment.n_knots, cfg.track, prior)
+        if not tr.ok and tr.off_memory and self.n_hold < cfg.max_hold:
+            # most knots left the memory together (a far object's edge along the plate's):
+            # coast on the kinematics' prediction, no measurement, for up to max_hold frames
+            sp, _ = recentre(self.spline, c_px, self.span, cfg.segment.n_knots)
+            if sp is not None:
+                self.spline, self.T_prev = sp, T.copy()
+                self.n_hold += 1
+                return self._fail(f"held on the contour's memory ({tr.reason})", c_px, init)
         if not tr.ok:
             self.lost = True
             self._forget()
@@ -229,6 +257,7 @@ class VisionContourEstimator:
         self._remember(tr.spline, T, prior)
         self.T_prev = T.copy()
         self.n_tracked += 1
+        self.n_hold = 0
         centre = p + cfg.probe_radius * R[:, 1]
         theta, kappa, t_img, p_img = self._tangent(tr.spline, centre, T, R)
         var = self._variance(old, tr, t_img, p_img)

@@ -94,8 +94,8 @@ class TrackConfig:
     min_length_frac: float = 0.4  # of the initial span
     max_curvature: float = 0.2  # 1/px
     outlier_px: float = 1.0  # a knot's correction this far off its neighbours' is dropped
-    prior_gate_px: float = 1.5  # a knot this far off the contour's memory keeps the memory's
-    min_measured_frac: float = 0.5  # knots that must agree with the memory (else: lost)
+    prior_gate_px: float = 1.0  # a knot this far off the contour's memory keeps the memory's
+    min_measured_frac: float = 0.3  # knots that must agree with the memory (else: lost)
     hue_sd: float = 0.03
     sat_sd: float = 0.08
 
@@ -109,6 +109,7 @@ class TrackResult:
     good: np.ndarray  # bool per knot
     offsets: np.ndarray  # px, the correction of each knot along its normal
     held: np.ndarray | None = None  # bool per knot: placed on the memory, not on its vote
+    off_memory: bool = False  # failed because too few knots agree with the memory
 
 
 def offsets_to_curve(points: np.ndarray, normals: np.ndarray, curve: np.ndarray,
@@ -250,6 +251,18 @@ def search_box(knots: np.ndarray, normals: np.ndarray, cfg: TrackConfig, width: 
     return u0, v0, max(u1, u0), max(v1, v0)
 
 
+def recentre(sp: EdgeSpline, contact_px: np.ndarray, span: float, n_knots: int
+             ) -> tuple[EdgeSpline | None, float]:
+    """(the spline's knots at equal arc length over ``span`` around the point closest to the
+    contact point (None if degenerate), that point's distance to the contact point)."""
+    sc, dist = sp.closest(np.asarray(contact_px, float))
+    sk = sc + np.linspace(-0.5 * span, 0.5 * span, n_knots)
+    try:
+        return EdgeSpline(sp.point(sk)), dist
+    except Exception:
+        return None, dist
+
+
 def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.ndarray,
           fg_hue: float, fg_sat: float, span: float, n_knots: int, cfg: TrackConfig,
           prior: np.ndarray | None = None) -> TrackResult:
@@ -293,7 +306,7 @@ def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.nd
         agree = good & ~held
         if agree.sum() < max(cfg.min_measured_frac * k, 3):
             return TrackResult(None, False, "too few knots on the contour's memory", best,
-                               good, off, held)
+                               good, off, held, off_memory=True)
         off = np.where(held, mem, off)
         good = good | held
     if good.sum() < max(cfg.min_good_frac * k, 3):
@@ -306,12 +319,8 @@ def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.nd
         return TrackResult(None, False, "degenerate spline", best, good, off, held)
     if sp.length < cfg.min_length_frac * span:
         return TrackResult(None, False, "degenerate spline (short)", best, good, off, held)
-    # recentre: knots at equal arc length over the initial span around the contact point
-    sc, dist = sp.closest(np.asarray(contact_px, float))
-    sk = sc + np.linspace(-0.5 * span, 0.5 * span, n_knots)
-    try:
-        sp = EdgeSpline(sp.point(sk))
-    except Exception:
+    sp, dist = recentre(sp, contact_px, span, n_knots)
+    if sp is None:
         return TrackResult(None, False, "degenerate spline", best, good, off, held)
     if np.max(np.abs(sp.curvature(np.linspace(0, sp.length, 50)))) > cfg.max_curvature:
         return TrackResult(sp, False, "degenerate spline (kinked)", best, good, off, held)

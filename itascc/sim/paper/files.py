@@ -55,6 +55,11 @@ def write_outputs(sim: Simulation, out: dict[str, Any], summary: dict[str, Any],
         files.append(out_dir / "tracks.csv")
         np.savetxt(files[-1], tr["tracks"], delimiter=",", header="t,track,x,y", comments="",
                    fmt=["%.3f", "%d", "%.4f", "%.4f"])
+    v = out.get("vision")
+    if v is not None:  # camera 2's estimate, a row a frame
+        files.append(out_dir / "vision.csv")
+        np.savetxt(files[-1], v, delimiter=",", header="t,ok,theta,var,curvature,true_theta,"
+                   "true_curvature,ms", comments="", fmt="%.9g")
     from PIL import Image
 
     for cam, img in out["cameras"].items():

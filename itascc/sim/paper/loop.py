@@ -205,6 +205,9 @@ class Simulation:
                 qd = ctrl.step(q, z, t)
                 cycle_s.append(time.perf_counter() - t0)
             d.ctrl[sc.actuators] = qd
+            if z3 is not None:  # was camera 2's tangent taken or gated?
+                vision.gated.append(
+                    int(ctrl.estimate()["used"][self.z_index["tangent_camera"]] == 2))
             for _ in range(sub):
                 mujoco.mj_step(m, d)
                 f_now = contact_force(sc, d)
@@ -234,6 +237,7 @@ class Simulation:
         if vision is not None:
             vision.close()
             out["vision"] = np.array(vision.log).reshape(-1, 8)
+            out["vision_z3_gated"] = np.array(vision.gated, dtype=int)
         out["tracker"] = None
         if isinstance(source, TrackerPersons):
             out["tracker"] = {"tracks": np.array(source.log).reshape(-1, 4),

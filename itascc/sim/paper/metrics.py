@@ -168,7 +168,10 @@ def _vision_summary(out: dict[str, Any]) -> dict[str, Any]:
             if len(e) else None,
             "vision_curvature_rms_error_per_m": float(np.sqrt(np.mean(ek ** 2)))
             if len(ek) else None,
-            "vision_ms_per_frame": float(np.mean(v[:, 7])) if len(v) else None}
+            "vision_ms_per_frame": float(np.mean(v[:, 7])) if len(v) else None,
+            # of the frames whose tangent was given as z3, those the estimator gated
+            "vision_z3_gated_fraction": float(np.mean(out["vision_z3_gated"]))
+            if len(out.get("vision_z3_gated", ())) else None}
 
 
 def _tracker_summary(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:

@@ -104,6 +104,7 @@ class VisionContour:
         self.last_ok_t = -np.inf
         # t, ok, theta, var, curvature, true theta (y4), true curvature, ms processing
         self.log: list[tuple[float, ...]] = []
+        self.gated: list[int] = []  # per frame whose z3 was given: the estimator gated it (1)
 
     def frame(self, t: float) -> Any:
         from itascc.vision.geometry import camera_geometry, seed_pixel
