@@ -55,7 +55,7 @@ class VisionConfig:
     memory_rate: float = 0.02  # the memory's step towards each frame's edge
     memory_after: int = 10  # tracked frames before the memory gates the knots
     memory_step_px: float = 2.0  # px between the memory's points
-    memory_extend_px: float = 5.0  # px, the memory continued straight beyond its ends
+    memory_extend_px: float = 0.0  # px, the memory continued straight beyond its ends
     max_hold: int = 25  # frames the tracker may coast on the memory (no z3) before a loss
 
 
@@ -160,14 +160,22 @@ class VisionContourEstimator:
         return np.vstack([uv[0] + e * t0 / np.linalg.norm(t0), uv,
                           uv[-1] + e * t1 / np.linalg.norm(t1)])
 
-    def _remember(self, sp: EdgeSpline, T: np.ndarray, prior: np.ndarray | None) -> None:
-        """The memory after a tracked frame: this frame's edge, each point moved from the
+    def _remember(self, sp: EdgeSpline, T: np.ndarray, prior: np.ndarray | None,
+                  measured: np.ndarray) -> None:
+        """The memory after a tracked frame: this frame's edge between its first and last
+        ``measured`` knots (those that agreed with their votes: not the spline's straight
+        extrapolation past them, nor the knots held on the memory), each point moved from the
         memory towards it by ``memory_rate`` (all the way while the memory is young): it
         follows the slow drift of the modelled plane's error, not a jump onto another edge.
         The memory beyond this frame's edge is kept, up to a span past either end (the span
         moves back and forth with the contact point: what it leaves is not learnt anew)."""
         cfg = self.cfg
-        s = np.linspace(0.0, sp.length, max(int(sp.length / cfg.memory_step_px), 3))
+        if len(measured) < 2:
+            return
+        a0, a1 = sorted((sp.closest(measured[0])[0], sp.closest(measured[-1])[0]))
+        if a1 - a0 < cfg.memory_step_px:
+            return
+        s = np.linspace(a0, a1, max(int((a1 - a0) / cfg.memory_step_px), 3))
         pts = sp.point(s)
         mem = self._to_image(T, self.memory) if self.memory is not None else None
         if mem is not None and self.n_tracked >= cfg.memory_after:
@@ -176,8 +184,8 @@ class VisionContourEstimator:
                                  cfg.track.half_length)
             d = np.where(np.isfinite(d), d, 0.0)
             pts = pts + (1.0 - cfg.memory_rate) * d[:, None] * nrm
-            a = (mem - pts[0]) @ sp.tangent(0.0)  # < 0: before this edge's start
-            b = (mem - pts[-1]) @ sp.tangent(sp.length)  # > 0: after its end
+            a = (mem - pts[0]) @ sp.tangent(a0)  # < 0: before this edge's start
+            b = (mem - pts[-1]) @ sp.tangent(a1)  # > 0: after its end
             h = 0.5 * cfg.memory_step_px
             pts = np.vstack([mem[(a < -h) & (a > -self.span)], pts,
                              mem[(b > h) & (b < self.span)]])
@@ -254,7 +262,10 @@ class VisionContourEstimator:
             return self._fail(tr.reason, c_px, init)
         old = self.spline
         self.spline = tr.spline
-        self._remember(tr.spline, T, prior)
+        use = tr.good & ~tr.held
+        measured = (old.knots + (tr.offsets * use)[:, None] * self.outward
+                    * old.normal(old.s))[use]
+        self._remember(tr.spline, T, prior, measured)
         self.T_prev = T.copy()
         self.n_tracked += 1
         self.n_hold = 0

@@ -302,13 +302,15 @@ def track(img: np.ndarray, spline: EdgeSpline, outward: float, contact_px: np.nd
     held = np.zeros(k, dtype=bool)
     if prior is not None:
         mem = offsets_to_curve(knots, normals, prior, cfg.half_length)
-        held = np.isfinite(mem) & (~good | (np.abs(off - mem) > cfg.prior_gate_px))
+        # a knot with a good vote off the memory is held on it; one without a good vote is
+        # dropped as before (held on the memory's straight continuation past its end, such
+        # knots would carry the memory straight on at a corner)
+        held = good & np.isfinite(mem) & (np.abs(off - mem) > cfg.prior_gate_px)
         agree = good & ~held
         if agree.sum() < max(cfg.min_measured_frac * k, 3):
             return TrackResult(None, False, "too few knots on the contour's memory", best,
                                good, off, held, off_memory=True)
         off = np.where(held, mem, off)
-        good = good | held
     if good.sum() < max(cfg.min_good_frac * k, 3):
         return TrackResult(None, False, "too few knots with a good vote", best, good, off, held)
     new = knots + np.where(good, off, 0.0)[:, None] * normals
