@@ -342,3 +342,17 @@ def test_offsets_to_curve():
     d = offsets_to_curve(pts, nrm, curve, 10.0)
     np.testing.assert_allclose(d[:2], [-3.0, 2.0])
     assert np.isnan(d[2]) and np.isnan(d[3])  # beyond the curve's end; beyond the reach
+
+
+def test_the_replay_reads_the_persons_and_the_lost_camera_frames(tmp_path):
+    """eval_vision stands the logged persons where they were (what camera 2 sees behind the
+    plate) and drops a scenario's camera_lost frames."""
+    from itascc.sim.paper.eval_vision import camera_lost_windows, person_columns
+
+    log = tmp_path / "log.csv"
+    log.write_text("t,true.contact_x,true.contact_y,true.walker.x,true.walker.y,"
+                   "true.fault_person0.x,true.fault_person0.y,true.y4\n0,0,0,1,2,3,4,0\n")
+    assert person_columns(log) == [("true.walker.x", "true.walker.y"),
+                                   ("true.fault_person0.x", "true.fault_person0.y")]
+    assert camera_lost_windows(None) == []
+    assert camera_lost_windows("experiment1_faults") == [(42.0, 43.0), (90.0, 91.0)]
