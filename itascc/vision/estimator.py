@@ -19,6 +19,12 @@ The outputs:
   within 90 degrees of the probe's x axis (the convention of ``y4_true`` in the simulation);
 - the tangent from a cubic over +-fit_px (a line-to-arc transition is followed without the lag
   of a quadratic over that window), the curvature from a quadratic over +-curv_px;
+- a temporal prior (issue 18, item 5): the knots are predicted from the plate's motion
+  relative to the camera (their plane coordinates fixed, projected with this frame's
+  ``T_cam_plane``), and a memory of the edge on the modelled plane, learnt from the knots
+  that agreed with their votes, holds a knot that would jump off it; when most knots leave
+  it together the tracker coasts on the prediction (no tangent) for up to ``max_hold``
+  frames before a loss;
 - its variance from the corrected knots' scatter about a cubic through them and their mean
   vote, as the variance of the slope of a line through the knots within the tangent's window,
   floored at ``var_floor``.

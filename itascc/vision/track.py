@@ -19,9 +19,11 @@ each of a few parallel search lines around the knot votes on its own and the kno
 median of their winners; a knot whose correction stands out of a smooth (quadratic) function
 of the knot index is dropped (the plate's grain, the probe's silhouette); then the spline is
 refitted through the corrected knots and the knots are redistributed at
-equal arc length over a span centred on the contact point. Loss is detected when too few knots
-find a good vote, the spline degenerates, or the contact point is outside the image or far
-from the spline.
+equal arc length over a span centred on the contact point. With a ``prior`` (the estimator's
+memory of the edge, moved by the kinematics), a knot with a good vote that lands more than
+``prior_gate_px`` off it is held on it (a far object's edge just behind the plate's). Loss
+is detected when too few knots find a good vote (or agree with the prior), the spline
+degenerates, or the contact point is outside the image or far from the spline.
 """
 
 from __future__ import annotations
