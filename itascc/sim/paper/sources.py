@@ -104,15 +104,17 @@ class VisionContour:
         self.last_ok_t = -np.inf
         # t, ok, theta, var, curvature, true theta (y4), true curvature, ms processing
         self.log: list[tuple[float, ...]] = []
+        self.gated: list[int] = []  # per frame whose z3 was given: the estimator gated it (1)
 
     def frame(self, t: float) -> Any:
         from itascc.vision.geometry import camera_geometry, seed_pixel
 
         sim = self.sim
         d = sim.data
-        # while tracking, the camera model runs on the band the tracker reads
-        img = self.renderer.capture(d, self.est.roi())
         T, p, R = camera_geometry(sim.scene.model, d, self.rig)
+        # while tracking, the camera model runs on the band the tracker reads (around the
+        # knots the plate's motion predicts for this frame)
+        img = self.renderer.capture(d, self.est.roi(T))
         t0 = time.perf_counter()
         seed = seed_pixel(self.cam, T, p, R) if self.need_seed else None
         if seed is not None and not self.cam.inside(np.asarray(seed, dtype=float)):
