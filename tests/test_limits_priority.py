@@ -104,20 +104,6 @@ def test_every_level_within_the_limits_if_none_binds(levels):
     assert list(d["level_scale"]) == [1.0, 1.0, 1.0] and not d["velocity_scaled"]
 
 
-def test_a_joint_past_its_position_limit_is_driven_back(levels):
-    """The pinv now has the QP's bounds: a joint past its upper position limit moves back at
-    limit_gain times the excess at least, and the other joints still serve the levels."""
-    ctrl = _fresh(levels)
-    q = levels.q_nominal.copy()
-    hi = ctrl.q_upper.copy()
-    hi[2] = q[2] - 0.3
-    ctrl.set_joint_limits(upper=hi)
-    qd, d = _step(ctrl, q, 1e9)
-    k = levels.manifest["control"]["limit_gain"]
-    assert qd[2] <= k * (hi[2] - q[2]) + 1e-12 < 0.0
-    assert d["joints_saturated"] >= 1 and d["level_residual"][0] < 1e-9
-
-
 @pytest.mark.parametrize("v", [0.05, 0.2, 0.5])
 def test_random_configurations_stay_within_bounds_and_keep_the_order(levels, v):
     """At random configurations and targets: the command within the bounds, and a level is

@@ -460,7 +460,7 @@ static void solve_levels(itascc_controller* c) {
     for (int l = 0; l < NLEV; ++l) c->level_scale[l] = 1.0;
     c->n_saturated = 0;
     if (c->solver == ITASCC_SOLVER_PINV) {
-        if (!ITASCC_SCHEME_ACC) itascc_velocity_bounds(c);
+        if (!ITASCC_SCHEME_ACC) itascc_pinv_velocity_bounds(c);
         pinv_blocks(c);
     } else if (itascc_solve_qp(c) < 0) {
         c->d.status = ITASCC_CYCLE_SOLVER_FAILED;

@@ -257,6 +257,7 @@ void itascc_setpoints_acc(itascc_controller* c, double t);
 void itascc_limit_accel(itascc_controller* c);
 void itascc_limit_velocity(itascc_controller* c);
 void itascc_velocity_bounds(itascc_controller* c);
+void itascc_pinv_velocity_bounds(itascc_controller* c);
 int itascc_solve_qp(itascc_controller* c);
 
 #endif

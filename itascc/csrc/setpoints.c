@@ -139,6 +139,17 @@ void itascc_velocity_bounds(itascc_controller* c) {
     }
 }
 
+/* The velocity pinv's bounds: the joints' velocity limits. (Its position limits stay the
+ * plant's: held at K_lim (q_lim - q) by the pinv, a joint at its limit that the rows need
+ * left them near singular over the other joints, whose solution then swung them at up to
+ * their velocity limits from cycle to cycle; the QP keeps them as bounds.) */
+void itascc_pinv_velocity_bounds(itascc_controller* c) {
+    for (int j = 0; j < NQ; ++j) {
+        c->xlo[j] = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
+        c->xhi[j] = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
+    }
+}
+
 void itascc_limit_velocity(itascc_controller* c) {
     double s = 1.0;
     for (int j = 0; j < NQ; ++j)
