@@ -16,7 +16,7 @@ import itascc
 from itascc.sim.paper import Simulation, summarize
 from itascc.sim.paper.faults import parse_faults
 from itascc.sim.paper.scenario import load_scenario
-from itascc.sim.paper.sensors import QuantisedEncoders
+from itascc.sim.paper.sensors import DriveMonitor, QuantisedEncoders
 from itascc.spec.yamlsrc import load_yaml
 
 SPEC = SPECS / "contour_following.yaml"
@@ -68,17 +68,33 @@ def test_camera_delay_feeds_each_frame_late_and_compensated(compiled):
     assert rep["window"]["y4_rms_deg"] < 3.0 and s["vision_tangent_rms_error_deg"] < 3.0
 
 
-def test_a_stuck_joint_holds_the_loop_bounded_and_recovers(compiled):
-    """robot 2's shoulder lift holds for 0.5 s whatever it is commanded: the force strays
-    (the controller does not know), the commands stay within the limits, and it recovers."""
+def test_a_stuck_joint_is_found_and_the_others_take_over(compiled):
+    """robot 2's shoulder lift holds for 0.5 s whatever it is commanded: the cell's drive
+    monitor finds it within 0.1 s (its rate under a quarter of the command), the controller
+    holds it through its velocity limit (the limits in priority move the other joints), and
+    the force stays within a few newtons; no other joint is reported."""
     sim, out, s, rep = run_one(compiled, "joint_stuck")
     t = out["t"]
     j = sim.task.names["q"].index("robot2.shoulder_lift_joint")
     held = (t >= 1.01) & (t < 1.5)
     assert np.ptp(out["q"][held, j]) < 2e-3  # it did not follow
-    assert np.max(np.abs(out["qdot"][held, j])) > 1e-3  # though it was commanded
-    assert rep["window"]["max_force_error_N"] < 20.0
+    stops = s["drive_stops"]
+    assert stops and all(name == "robot2.shoulder_lift_joint" for _, name in stops)
+    assert 1.0 < stops[0][0] < 1.1 and all(tt < 1.6 for tt, _ in stops)
+    assert rep["window"]["max_force_error_N"] < 5.0  # 28 N without the monitor
     assert rep["recovered_s"] is not None and rep["recovered_s"] < 1.0
+    # the limits given back at the end of the run
+    np.testing.assert_array_equal(sim.ctrl.v_max, sim.task.controller("pinv").v_max)
+
+
+def test_drive_monitor_leaves_a_joint_at_its_stop_alone():
+    """A joint commanded into its joint stop does not follow either: not a drive fault."""
+    mon = DriveMonitor(np.array([-1.0, -1.0]), np.array([1.0, 1.0]))
+    q = np.array([-1.0, 0.0])
+    for k in range(40):
+        held = mon.update(0.002 * k, q, np.array([-0.1, 0.1]), np.array([0.0, 0.0]))
+    assert mon.events and all(j == 1 for _, j in mon.events)  # only the free joint
+    assert held.tolist() == [False, True]
 
 
 def test_quantised_encoders_do_not_make_the_command_chatter(compiled):

@@ -20,7 +20,13 @@ from itascc.sim.paper.faults import FaultInjector
 from itascc.sim.paper.metrics import targets
 from itascc.sim.paper.scenario import Scenario
 from itascc.sim.paper.scene import SceneConfig, build_scene, const_pose, reset, scan, scan_angles
-from itascc.sim.paper.sensors import QuantisedEncoders, SensorNoise, measure, role_index
+from itascc.sim.paper.sensors import (
+    DriveMonitor,
+    QuantisedEncoders,
+    SensorNoise,
+    measure,
+    role_index,
+)
 from itascc.sim.paper.sources import GroundTruthPersons, TrackerPersons, VisionContour
 from itascc.sim.paper.truth import Truth, contact_force, plate_frame
 from itascc.sim.progress import progress_bar
@@ -171,6 +177,9 @@ class Simulation:
         names_q = task.names["q"]
         person_names = [p.name for p in self.scenario.persons]
         encoders = QuantisedEncoders()
+        drives = DriveMonitor(ctrl.q_lower, ctrl.q_upper)
+        v_max = ctrl.v_max.copy()
+        held_before = np.zeros(len(names_q), dtype=bool)
         jitter = np.zeros(n)  # |change of the command| per cycle
         qd_prev: np.ndarray | None = None
         z3_fresh = False
@@ -241,6 +250,11 @@ class Simulation:
                 q = encoders.read(q, quant[0], quant[1], qd_prev, CONTROL_DT)
             else:
                 encoders.off()
+            if not self.acceleration and qd_prev is not None:  # the drives followed?
+                held = drives.update(t, d.qpos[sc.qpos_adr], qd_prev, d.qvel[sc.qvel_adr])
+                if np.any(held != held_before):
+                    ctrl.set_joint_limits(velocity=np.where(held, 1e-9, v_max))
+                    held_before = held
             if self.faults.missed(t):
                 qd = d.ctrl[sc.actuators].copy()  # missed deadline: the drives keep the last
                 skipped += 1
@@ -295,6 +309,8 @@ class Simulation:
                         "persons_true": np.array(scan_persons)}
         out["faults"] = self.faults.report()
         out["cycles_skipped"] = skipped
+        ctrl.set_joint_limits(velocity=v_max)
+        out["drive_stops"] = [(t, names_q[j]) for t, j in drives.events]
         out["jitter"] = jitter  # |qd_k - qd_k-1| per control cycle
         out["cycle_s"] = np.array(cycle_s)  # the controller's step, from Python
         out["vision"] = None

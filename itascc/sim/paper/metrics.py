@@ -128,6 +128,8 @@ def summarize(sim: Simulation, out: dict[str, Any]) -> dict[str, Any]:
                                   if sim.scenario.curvature_feedforward else False),
         "faults": _fault_windows(sim, out, force_target),
         "cycles_skipped": out.get("cycles_skipped", 0),
+        # the drive monitor's detections of a joint not following its command (t, joint)
+        "drive_stops": [[round(float(t), 3), j] for t, j in out.get("drive_stops", [])],
         "scheme": sim.task.manifest["control"].get("scheme", "velocity"),
         # the controller's step (EKF, model update, control) from Python, in the loop
         "cycle_us_median": float(np.median(out["cycle_s"]) * 1e6) if len(out.get("cycle_s", []))

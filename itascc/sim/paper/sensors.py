@@ -132,3 +132,36 @@ def measure(scene: Scene, data: mujoco.MjData, person_xy: np.ndarray | None,
         if role in index:
             z[index[role]] = v
     return z
+
+
+class DriveMonitor:
+    """The cell's watch on its drives: a joint whose reported velocity stays under a quarter
+    of its command (of at least ``min_rate``) for ``cycles`` control cycles, away from its
+    joint stops, has stopped following it. The controller is then told so (that joint's
+    velocity limit near 0, so that the limits in priority hold it and the other joints take
+    its share of the rows) for ``hold_s``, after which the joint is commanded again and
+    watched anew."""
+
+    def __init__(self, q_lo: np.ndarray, q_hi: np.ndarray, cycles: int = 15,
+                 min_rate: float = 0.005, hold_s: float = 0.1, stop_margin: float = 0.01) -> None:
+        self.q_lo, self.q_hi = np.asarray(q_lo, float), np.asarray(q_hi, float)
+        n = len(self.q_lo)
+        self.run = np.zeros(n, dtype=int)
+        self.until = np.full(n, -np.inf)
+        self.cycles, self.min_rate, self.hold_s = cycles, min_rate, hold_s
+        self.stop_margin = stop_margin
+        self.events: list[tuple[float, int]] = []  # (t, joint) of each detection
+
+    def update(self, t: float, q: np.ndarray, commanded: np.ndarray,
+               measured: np.ndarray) -> np.ndarray:
+        """The joints held now (a boolean mask), after this cycle's reading."""
+        at_stop = ((q <= self.q_lo + self.stop_margin) & (commanded < 0)) | (
+            (q >= self.q_hi - self.stop_margin) & (commanded > 0))
+        slow = (np.abs(commanded) >= self.min_rate) & (np.abs(measured) < 0.25 * np.abs(
+            commanded)) & (t >= self.until) & ~at_stop
+        self.run = np.where(slow, self.run + 1, 0)
+        for j in np.flatnonzero(self.run >= self.cycles):
+            self.until[j] = t + self.hold_s
+            self.run[j] = 0
+            self.events.append((t, int(j)))
+        return t < self.until
