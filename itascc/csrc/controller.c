@@ -153,6 +153,25 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     return 0;
 }
 
+/* The joint of x furthest beyond its bound, by more than tol, held there (held, fixed): its
+ * index, or -1 if none is. (The saturation in the null space of both schemes.) */
+static int hold_worst(const itascc_controller* c, const int* qj, int nq, int* held, double* fixed,
+                      const double* x, double tol) {
+    int worst = -1;
+    double most = tol;
+    for (int j = 0; j < nq; ++j) {
+        if (held[j]) continue;
+        double lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
+        double v = x[j] > hi ? x[j] - hi : x[j] < lo ? lo - x[j] : 0.0;
+        if (v > most) { most = v; worst = j; }
+    }
+    if (worst >= 0) {
+        held[worst] = 1;
+        fixed[worst] = x[worst] > c->xhi[qj[worst]] ? c->xhi[qj[worst]] : c->xlo[qj[worst]];
+    }
+    return worst;
+}
+
 #if ITASCC_SCHEME_ACC
 /* The acceleration scheme's joint bounds in the pinv solution (Flacco, De Luca, Khatib:
  * saturation in the null space, one joint at a time): the joint furthest beyond its qdd
@@ -166,18 +185,8 @@ static void saturate_in_null_space(itascc_controller* c, const int* qj, int nq, 
     double fixed[BLK_MAXQ + 1];
     for (int j = 0; j < nq; ++j) sat[j] = 0;
     for (int it = 0; it < nq; ++it) {
-        int worst = -1;
-        double most = 1e-9;
-        for (int j = 0; j < nq; ++j) {
-            if (sat[j]) continue;
-            double x = c->bx[j], lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
-            double v = x > hi ? x - hi : x < lo ? lo - x : 0.0;
-            if (v > most) { most = v; worst = j; }
-        }
+        int worst = hold_worst(c, qj, nq, sat, fixed, c->bx, 1e-9);
         if (worst < 0) break;
-        double x = c->bx[worst];
-        fixed[worst] = x > c->xhi[qj[worst]] ? c->xhi[qj[worst]] : c->xlo[qj[worst]];
-        sat[worst] = 1;
         double* col = c->bA + (size_t)worst * ny;
         for (int i = 0; i < ny; ++i) { c->bb[i] -= col[i] * fixed[worst]; col[i] = 0.0; }
         itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq, c->lam_max,
@@ -204,10 +213,9 @@ static void saturate_in_null_space(itascc_controller* c, const int* qj, int nq, 
  *   Else the better for level l (the levels above as met as before) of: the best candidate,
  *   level l executed exactly in direction at the share s of its motion, the levels below
  *   giving way entirely (scale 0); or level l in least squares over the joints left when
- *   those beyond their bounds are held one by one (a joint at a position limit that every
- *   share needs: s = 0, where the other joints nearly do it), the levels below solved on.
- * A joint whose bounds exclude 0 (past a position limit) is held at the bound nearest 0 from
- * the start. The levels above a level that gives way keep their rows, where uniform scaling
+ *   those beyond their bounds are held one by one (a held joint that every share needs:
+ *   s = 0, where the other joints nearly do it), the levels below solved on.
+ * The levels above a level that gives way keep their rows, where uniform scaling
  * gave up every level at once. The cost: at most two solves of the block per held joint and
  * level, in the cycles where a bound binds. */
 static int within_bounds(const itascc_controller* c, const int* qj, int nq, const double* x) {
@@ -262,23 +270,6 @@ static double largest_share(const itascc_controller* c, const int* qj, int nq, c
     return s;
 }
 
-/* The joint of x furthest beyond its bound held there (held, fixed); 0 if none is beyond. */
-static int hold_worst(const itascc_controller* c, const int* qj, int nq, int* held, double* fixed,
-                      const double* x) {
-    int worst = -1;
-    double most = 0.0;
-    for (int j = 0; j < nq; ++j) {
-        if (held[j]) continue;
-        double lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
-        double v = x[j] > hi ? x[j] - hi : x[j] < lo ? lo - x[j] : 0.0;
-        if (v > most) { most = v; worst = j; }
-    }
-    if (worst < 0) return 0;
-    held[worst] = 1;
-    fixed[worst] = x[worst] > c->xhi[qj[worst]] ? c->xhi[qj[worst]] : c->xlo[qj[worst]];
-    return 1;
-}
-
 static int no_worse(double r, double before) { return r <= before + 1e-9 * (1.0 + before); }
 
 static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int ny, int k,
@@ -291,11 +282,9 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
     for (int i = 0; i < ny; ++i)
         if (c->blev[i] >= 0 && c->blev[i] < NLEV && c->bw[i] > 0.0 && c->blev[i] > top)
             top = c->blev[i];
-    for (int j = 0; j < nq; ++j) {
-        double lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
-        sat[j] = lo > 0.0 || hi < 0.0;
-        fixed[j] = lo > 0.0 ? lo : hi < 0.0 ? hi : 0.0;
-        xacc[j] = fixed[j];
+    for (int j = 0; j < nq; ++j) {  /* nothing held yet: the bounds, +-v_max, hold 0 */
+        sat[j] = 0;
+        fixed[j] = xacc[j] = 0.0;
     }
     for (int l = 0; l < NLEV; ++l) met[l] = 0.0;
     for (int l = 0; l <= top; ++l) {
@@ -321,7 +310,7 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
                 memcpy(best0, x0, sizeof(double) * nq);
                 memcpy(best1, x1, sizeof(double) * nq);
             }
-            if (!hold_worst(c, qj, nq, held, fixedh, x1)) break;
+            if (hold_worst(c, qj, nq, held, fixedh, x1, 0.0) < 0) break;
             solve_held(c, ny, nq, k, l, held, fixedh, x1, ws);
             if (l > 0) solve_held(c, ny, nq, k, l - 1, held, fixedh, x0, ws);
             else for (int j = 0; j < nq; ++j) x0[j] = held[j] ? fixedh[j] : 0.0;
@@ -343,13 +332,12 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
         }
         /* against level l in least squares over the joints left when those beyond their
          * bounds are held (one by one, the furthest first): taken if it meets the level
-         * better and leaves the levels above as met (e.g. a joint at a position limit that
-         * the level's exact direction needs: no share of it fits, the other joints nearly
-         * do it) */
+         * better and leaves the levels above as met (e.g. a held joint that the level's
+         * exact direction needs: no share of it fits, the other joints nearly do it) */
         memcpy(held, sat, sizeof held);
         memcpy(fixedh, fixed, sizeof fixedh);
         solve_held(c, ny, nq, k, l, held, fixedh, x1, ws);
-        for (int it = 0; it < nq && hold_worst(c, qj, nq, held, fixedh, x1); ++it)
+        for (int it = 0; it < nq && hold_worst(c, qj, nq, held, fixedh, x1, 0.0) >= 0; ++it)
             solve_held(c, ny, nq, k, l, held, fixedh, x1, ws);
         int ok = within_bounds(c, qj, nq, x1);
         for (int m = 0; m < l && ok; ++m) ok = no_worse(block_residual(c, ny, nq, m, x1), met[m]);

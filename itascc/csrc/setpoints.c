@@ -113,14 +113,25 @@ void itascc_setpoints(itascc_controller* c, double t) {
     }
 }
 
-/* The velocity scheme's bounds (the QP's, and the pinv's in pinv_blocks): each joint's rate
- * within its velocity limit and its position limits as K_lim (q_lim - q); each inequality
- * row's a_i x within K (bound - y) + ff, the feed-forward only resisting the environment
- * pushing y through the bound. */
-void itascc_velocity_bounds(itascc_controller* c) {
+/* The velocity pinv's bounds: the joints' velocity limits. (Its position limits stay the
+ * plant's: held at K_lim (q_lim - q) by the pinv, a joint at its limit that the rows need
+ * left them near singular over the other joints, whose solution then swung them at up to
+ * their velocity limits from cycle to cycle; the QP keeps them as bounds.) */
+void itascc_pinv_velocity_bounds(itascc_controller* c) {
     for (int j = 0; j < NQ; ++j) {
-        double lo = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
-        double hi = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
+        c->xlo[j] = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
+        c->xhi[j] = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
+    }
+}
+
+/* The velocity scheme's QP bounds: each joint's rate within its velocity limit (the pinv's
+ * bounds) and its position limits as K_lim (q_lim - q); each inequality row's a_i x within
+ * K (bound - y) + ff, the feed-forward only resisting the environment pushing y through the
+ * bound. */
+void itascc_velocity_bounds(itascc_controller* c) {
+    itascc_pinv_velocity_bounds(c);
+    for (int j = 0; j < NQ; ++j) {
+        double lo = c->xlo[j], hi = c->xhi[j];
         if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
         if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
         if (lo > hi) lo = hi = 0.5 * (lo + hi);
@@ -136,17 +147,6 @@ void itascc_velocity_bounds(itascc_controller* c) {
                         ? c->gain[r] * (c->lower[r] - c->d.y[r]) + fmax(ff, 0.0) : -INFINITY;
         c->rhi[r] = (on && isfinite(c->upper[r]))
                         ? c->gain[r] * (c->upper[r] - c->d.y[r]) + fmin(ff, 0.0) : INFINITY;
-    }
-}
-
-/* The velocity pinv's bounds: the joints' velocity limits. (Its position limits stay the
- * plant's: held at K_lim (q_lim - q) by the pinv, a joint at its limit that the rows need
- * left them near singular over the other joints, whose solution then swung them at up to
- * their velocity limits from cycle to cycle; the QP keeps them as bounds.) */
-void itascc_pinv_velocity_bounds(itascc_controller* c) {
-    for (int j = 0; j < NQ; ++j) {
-        c->xlo[j] = c->v_max[j] > 0.0 ? -c->v_max[j] : -INFINITY;
-        c->xhi[j] = c->v_max[j] > 0.0 ? c->v_max[j] : INFINITY;
     }
 }
 
