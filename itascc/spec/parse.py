@@ -415,27 +415,15 @@ def _control(node: YNode | None) -> ControlSpec:
         if k in m:
             kw[k] = _positive(m.req(k), k, allow_zero=(k != "qp_eps"))
     if "velocity_scale" in m:
-        v = _positive(m.req("velocity_scale"), "velocity_scale")
-        if v > 1.0:
-            raise m.req("velocity_scale").error("control.velocity_scale: at most 1 (a fraction "
-                                                "of the URDF velocity limits)", value=v)
-        kw["velocity_scale"] = v
+        kw["velocity_scale"] = _fraction(m, "velocity_scale", "the URDF velocity limits")
     if "qp_regularization" in m:
         kw["qp_regularization"] = _positive(m.req("qp_regularization"), "qp_regularization")
     if "qp_max_iter" in m:
         kw["qp_max_iter"] = m.req("qp_max_iter").as_scalar().as_int_in(1, 1_000_000)
     if "safe_command" in m:
-        sc = m.req("safe_command")
-        if sc.as_str() not in ("zero", "last"):
-            raise sc.error(f"control.safe_command: unknown '{sc.as_str()}'", value=sc.as_str(),
-                           choices=("zero", "last"))
-        kw["safe_command"] = sc.as_str()
+        kw["safe_command"] = _choice(m, "safe_command", ("zero", "last"))
     if "scheme" in m:
-        sn = m.req("scheme")
-        if sn.as_str() not in SCHEMES:
-            raise sn.error(f"control.scheme: unknown '{sn.as_str()}'", value=sn.as_str(),
-                           choices=SCHEMES)
-        kw["scheme"] = sn.as_str()
+        kw["scheme"] = _choice(m, "scheme", SCHEMES)
     if "acceleration_limit" in m:
         kw["acceleration_limit"] = _positive(m.req("acceleration_limit"), "acceleration_limit")
     if "bandwidth" in m:
@@ -443,12 +431,25 @@ def _control(node: YNode | None) -> ControlSpec:
     if "rotor_inertia" in m:
         kw["rotor_inertia"] = _positive(m.req("rotor_inertia"), "rotor_inertia", allow_zero=True)
     if "torque_scale" in m:
-        v = _positive(m.req("torque_scale"), "torque_scale")
-        if v > 1.0:
-            raise m.req("torque_scale").error("control.torque_scale: at most 1 (a fraction of "
-                                              "the URDF effort limits)", value=v)
-        kw["torque_scale"] = v
+        kw["torque_scale"] = _fraction(m, "torque_scale", "the URDF effort limits")
     return ControlSpec(**kw)  # type: ignore[arg-type]
+
+
+def _fraction(m: YMap, key: str, of: str) -> float:
+    """control.<key>: a number in (0, 1], a fraction of ``of``."""
+    v = _positive(m.req(key), key)
+    if v > 1.0:
+        raise m.req(key).error(f"control.{key}: at most 1 (a fraction of {of})", value=v)
+    return v
+
+
+def _choice(m: YMap, key: str, choices: tuple[str, ...]) -> str:
+    """control.<key>: one of ``choices``."""
+    n = m.req(key)
+    if n.as_str() not in choices:
+        raise n.error(f"control.{key}: unknown '{n.as_str()}'", value=n.as_str(),
+                      choices=choices)
+    return n.as_str()
 
 
 SCHEMES = ("velocity", "acceleration")
