@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,6 +30,18 @@ def _compile_in_a_child(spec, out="generated"):
     if proc.returncode != 0:
         raise RuntimeError(f"compiling {spec} failed:\n{proc.stderr[-3000:]}")
     return SimpleNamespace(path=Path(proc.stdout.strip().splitlines()[-1]))
+
+
+
+def wrist_free(ctrl):
+    """Robot 2's wrist 3 starts at its lower limit in the paper's task (-2 pi, so that the
+    plate's lap, which turns it one way, ends near 0). For tests that turn the probe the
+    other way, or start it perturbed, and are about something else than the limits
+    (tests/test_limits_priority.py): its range a turn wider."""
+    lo = ctrl.q_lower.copy()
+    lo[11] -= 2 * np.pi
+    ctrl.set_joint_limits(lower=lo)
+    return ctrl
 
 
 if os.environ.get("ITASCC_SANITIZE") and "asan" in os.environ.get("LD_PRELOAD", ""):

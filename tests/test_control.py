@@ -8,6 +8,7 @@ import numpy as np
 import osqp
 import pytest
 import scipy.sparse as sp
+from conftest import wrist_free
 
 import itascc
 
@@ -167,12 +168,7 @@ def test_paper_task_reaches_its_setpoints(tasks, solver):
     ctrl = t.controller(solver)
     rng = np.random.default_rng(3)
     q0 = t.q_nominal + 0.03 * rng.standard_normal(12)
-    # robot 2's wrist 3 starts at its lower limit (-2 pi, so that a lap ends near 0): this
-    # test is about convergence, not the limits (tests/test_limits_priority.py), so its range
-    # is a turn wider here
-    lo = ctrl.q_lower.copy()
-    lo[11] -= 2 * np.pi
-    ctrl.set_joint_limits(lower=lo)
+    wrist_free(ctrl)  # the test is about convergence, not robot 2's wrist-3 limit
     log = []
     arc = []
     closed_loop(t, ctrl, q0, 6.0, record=lambda tt, d: (log.append((tt, d["y"], d["y_d"])),

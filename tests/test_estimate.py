@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SPECS
+from conftest import SPECS, wrist_free
 from scipy import stats
 
 import itascc
@@ -16,16 +16,6 @@ from itascc.errors import InputError
 DT = 0.002
 
 
-
-def wrist_free(ctrl):
-    """Robot 2's wrist 3 starts at its lower limit in the paper's task (-2 pi, so that the
-    plate's lap, which turns it one way, ends near 0); the tests here turn the probe the
-    other way too and are about the estimator, not the limits (tests/test_limits_priority.py):
-    its range a turn wider."""
-    lo = ctrl.q_lower.copy()
-    lo[11] -= 2 * np.pi
-    ctrl.set_joint_limits(lower=lo)
-    return ctrl
 
 def compile_variant(tmp_path, text: str, name: str = "variant"):
     (tmp_path / "robots").mkdir(exist_ok=True)
