@@ -182,7 +182,6 @@ class Simulation:
         held_before = np.zeros(len(names_q), dtype=bool)
         jitter = np.zeros(n)  # |change of the command| per cycle
         qd_prev: np.ndarray | None = None
-        z3_fresh = False
         t_wall = time.perf_counter()
         for k in range(n):
             t = k * CONTROL_DT
