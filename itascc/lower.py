@@ -170,12 +170,18 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     task = model.spec.name
     ins = [q, L, J_b, f, u, p]
 
-    def fn(short: str, outs: list[ca.SX], names_out: list[str]) -> ca.Function:
-        return ca.Function(f"{task}_{short}", ins, [dense(o) for o in outs], C_INPUTS,
-                           names_out, opts)
+    def fn(short: str, outs: list[ca.SX], names_out: list[str],
+           sparse: tuple[str, ...] = ()) -> ca.Function:
+        """The task's function ``short``; the outputs named in ``sparse`` keep their
+        structural zeros out (the C runtime scatters the nonzeros into dense matrices whose
+        zeros were set once), the rest are dense."""
+        return ca.Function(f"{task}_{short}", ins,
+                           [o if name in sparse else dense(o) for o, name in zip(outs, names_out)],
+                           C_INPUTS, names_out, opts)
 
     def fewest(short: str, names_out: list[str], pre: list[ca.SX], P_f: ca.SX,
-               P_q: ca.SX | None, P_u: ca.SX) -> tuple[ca.Function, ca.SX | None]:
+               P_q: ca.SX | None, P_u: ca.SX,
+               sparse: tuple[str, ...] = ()) -> tuple[ca.Function, ca.SX | None]:
         """The function of ``pre`` plus, for the rows P, (P_q - P_f X_q) (if P_q is given) and
         P_f X_u - P_u, written with X = J_f^-1 [J_q J_u] (a solve a loop with a column per
         joint and uncertainty coordinate) or with P_f J_f^-1 (a solve of J_f' a loop with a
@@ -185,12 +191,13 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
         best = None
         for K_q, K_u in ((P_f @ X_q, P_f @ X_u), (W @ J_q, W @ J_u)):
             outs = pre + ([P_q - K_q] if P_q is not None else []) + [K_u - P_u]
-            cand = fn(short, outs, names_out)
+            cand = fn(short, outs, names_out, sparse)
             if best is None or cand.n_instructions() < best[0].n_instructions():
                 best = (cand, outs[len(pre)] if P_q is not None else None)
         return best
 
-    yAB, A = fewest("yAB", ["y", "A", "B"], [y], C_f, C_q, C_u)
+    # A and B sparse: a task of many independent arms has mostly structural zeros there
+    yAB, A = fewest("yAB", ["y", "A", "B"], [y], C_f, C_q, C_u, sparse=("A", "B"))
     Hu, _ = fewest("Hu", ["H_u"], [], -D_f, None, -D_u)
     c_fns = {
         "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],

@@ -62,6 +62,7 @@
 #define ITASCC_FN_GN contour_following_gn
 #define ITASCC_FN_Y contour_following_y
 #define ITASCC_FN_YAB contour_following_yAB
+#define ITASCC_FN_YAB_SPARSITY contour_following_yAB_sparsity_out  /* A and B: structural nonzeros only */
 #define ITASCC_FN_Z contour_following_z
 #define ITASCC_FN_HU contour_following_Hu
 #define ITASCC_FN_JF contour_following_Jf

@@ -62,6 +62,7 @@
 #define ITASCC_FN_GN laser_tracing_gn
 #define ITASCC_FN_Y laser_tracing_y
 #define ITASCC_FN_YAB laser_tracing_yAB
+#define ITASCC_FN_YAB_SPARSITY laser_tracing_yAB_sparsity_out  /* A and B: structural nonzeros only */
 #define ITASCC_FN_Z laser_tracing_z
 #define ITASCC_FN_HU laser_tracing_Hu
 #define ITASCC_FN_JF laser_tracing_Jf

@@ -435,10 +435,8 @@ static int outputs_and_jacobians(itascc_controller* c) {
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
     int err = itascc_model_close(s);
     if (err != 0) return err;
-    s->res[0] = c->d.y;
-    s->res[1] = c->d.A;
-    s->res[2] = c->d.B;
-    return itascc_model_call(s, ITASCC_FN_YAB) != 0 ? ITASCC_E_FUNCTION : 0;
+    /* d.A and d.B: zero since init (memset) but where yAB writes its structural nonzeros */
+    return itascc_model_yab(s, c->d.y, c->d.A, c->d.B);
 }
 
 /* The levels solved (pinv or qp) into d.qdot (the solved variable); the status says whether

@@ -106,6 +106,7 @@ typedef struct {
     double gn_residual;
     int fail_loop;     /* after a failed closure: the loop with the largest residual */
     double y_scratch[NY + 1];
+    double ab_nz[NY * (NQ + NU) + 1];  /* yAB's A and B: their structural nonzeros */
     const casadi_real* arg[SZ_ARG + 1];
     casadi_real* res[SZ_RES + 1];
     casadi_int iw[SZ_IW + 1];
@@ -117,6 +118,9 @@ void itascc_model_mark_solved(itascc_model* s);
 int itascc_model_close(itascc_model* s);   /* 0, or ITASCC_E_CLOSURE (chi_f restored) */
 int itascc_model_call(itascc_model* s, itascc_casadi_fn f);  /* 0 or ITASCC_E_FUNCTION */
 int itascc_model_kin(itascc_model* s);    /* L, J_b for the current q: 0 or ITASCC_E_FUNCTION */
+/* y, A, B at the model's state; A and B get their structural nonzeros only (their zeros must
+ * be zero already): 0 or ITASCC_E_FUNCTION */
+int itascc_model_yab(itascc_model* s, double* y, double* A, double* B);
 void itascc_model_args(itascc_model* s);
 int itascc_check_vec(const double* v, int n, int nan_ok);   /* -1 or the first bad index */
 

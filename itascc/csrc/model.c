@@ -160,6 +160,35 @@ int itascc_model_call(itascc_model* s, itascc_casadi_fn f) {
     return f(s->arg, s->res, s->iw, s->w, 0) != 0 ? ITASCC_E_FUNCTION : 0;
 }
 
+/* out (dense, column-major) <- nz, the nonzeros of CasADi's compressed column sparsity sp
+ * ({nrow, ncol, 1}: dense; else nrow, ncol, colind[ncol + 1], row[nnz]); out's other
+ * entries are left as they are. */
+static void scatter(const casadi_int* sp, const double* nz, double* out) {
+    const casadi_int nrow = sp[0], ncol = sp[1];
+    if (sp[2] == 1) {  /* dense (a compressed pattern has colind[0] = 0) */
+        memcpy(out, nz, sizeof(double) * (size_t)(nrow * ncol));
+        return;
+    }
+    const casadi_int* colind = sp + 2;
+    const casadi_int* row = sp + 3 + ncol;
+    for (casadi_int j = 0; j < ncol; ++j) {
+        double* col = out + (size_t)(j * nrow);
+        for (casadi_int k = colind[j]; k < colind[j + 1]; ++k) col[row[k]] = nz[k];
+    }
+}
+
+int itascc_model_yab(itascc_model* s, double* y, double* A, double* B) {
+    double* nzB = s->ab_nz + ITASCC_FN_YAB_SPARSITY(1)[0] * ITASCC_FN_YAB_SPARSITY(1)[1];
+    s->res[0] = y;
+    s->res[1] = s->ab_nz;
+    s->res[2] = nzB;
+    int e = itascc_model_call(s, ITASCC_FN_YAB);
+    if (e != 0) return e;
+    scatter(ITASCC_FN_YAB_SPARSITY(1), s->ab_nz, A);
+    scatter(ITASCC_FN_YAB_SPARSITY(2), nzB, B);
+    return 0;
+}
+
 /* -1 if v[0..n) are all finite (NaN allowed with nan_ok) and at most ITASCC_MAX_INPUT in
  * magnitude, else the first bad index. */
 int itascc_check_vec(const double* v, int n, int nan_ok) {
@@ -217,7 +246,12 @@ int ITASCC_API(outputs)(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
 
 int ITASCC_API(jacobians)(ITASCC_MODEL_T* t, const double* q, const double* chi_u, double* A,
                           double* B) {
-    return model_eval(t, q, chi_u, ITASCC_FN_YAB, t->m.y_scratch, A, B);
+    int e = model_eval(t, q, chi_u, NULL, NULL, NULL, NULL);
+    if (e != 0) return e;
+    if (A == NULL || (NU > 0 && B == NULL)) return ITASCC_E_ARGUMENT;
+    memset(A, 0, sizeof(double) * NY * NQ);
+    if (NU > 0) memset(B, 0, sizeof(double) * NY * NU);
+    return itascc_model_yab(&t->m, t->m.y_scratch, A, B);
 }
 
 int ITASCC_API(measurements)(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
