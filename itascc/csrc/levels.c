@@ -19,8 +19,17 @@
 #define INV_ITER_MAX 24
 #define JACOBI_SWEEPS 40
 
+/* The small kernels below are inlined into gram_level, which runs once more with its sizes
+ * fixed to the task's largest block (BLK_MAXQ, known when the task's runtime is compiled):
+ * a block of independent arms then has its loops unrolled at that size. */
+#if defined(__GNUC__)
+#define KERNEL static inline __attribute__((always_inline))
+#else
+#define KERNEL static inline
+#endif
+
 /* y[0..n) = x[0..n): the vectors here have a few entries, where a loop beats a libc call */
-static void copy(double* y, const double* x, int n) {
+KERNEL void copy(double* y, const double* x, int n) {
     for (int i = 0; i < n; ++i) y[i] = x[i];
 }
 
@@ -52,7 +61,7 @@ static void apply_house(const double* v, double beta, int len, double* y, int st
 /* Triangular solves with the k x k matrix S (column-major, ld k; d: the reciprocals of its
  * diagonal, so that no division sits on the dependency chain): lower or upper triangle;
  * trans: solve S' x = b instead of S x = b. x overwrites b. Each variant runs down columns. */
-static void trsv(const double* S, const double* d, int k, int lower, int trans, double* x) {
+KERNEL void trsv(const double* S, const double* d, int k, int lower, int trans, double* x) {
     if (!trans) {
         if (lower) {
             for (int j = 0; j < k; ++j) {
@@ -120,7 +129,7 @@ static double jacobi_sigma_min(double* S, int k, int* sweeps) {
 
 /* ||S^-1||_F^-1 <= sigma_min(S) (the Frobenius norm bounds the largest singular value of
  * S^-1): a lower bound within sqrt(k) of it, by the k columns of the inverse. */
-static double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
+KERNEL double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
     double f = 0.0;
     for (int j = 0; j < k; ++j) {  /* column j of S^-1: zero above (lower) or below (upper) j */
         if (lower) {
@@ -153,7 +162,7 @@ static double sigma_lower_bound(const double* S, const double* d, int k, int low
  * to rounding when sigma_min may be below eps (the damping needs it), and a one-sided Jacobi
  * SVD of S takes over when the iteration is slow there (close singular values).
  * u, col: k doubles of work; Sc: k x k work. */
-static double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double lb,
+KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double lb,
                            double* x, double* u, double* col, double* Sc, int* iters) {
     if (k == 1) { x[0] = 1.0; return fabs(S[0]); }
     double nx0 = 0.0;
@@ -190,7 +199,7 @@ static double sigma_min_of(const double* S, const double* d, int k, int lower, i
 }
 
 /* out (r) = Z' x (x: n), Z n x r with orthonormal columns (identity: out = x) */
-static void z_project(const double* Z, int n, int r, int identity, const double* x, double* out,
+KERNEL void z_project(const double* Z, int n, int r, int identity, const double* x, double* out,
                       int* nz) {
     if (identity) { copy(out, x, n); return; }
     int m = 0;  /* x's nonzeros (nz: n ints of work): a posture row has one */
@@ -204,7 +213,7 @@ static void z_project(const double* Z, int n, int r, int identity, const double*
 }
 
 /* out (n) = Z t (t: r), or out += Z t with add (identity: Z = I) */
-static void z_expand(const double* Z, int n, int r, int identity, const double* t, double* out,
+KERNEL void z_expand(const double* Z, int n, int r, int identity, const double* t, double* out,
                      int add) {
     if (!add) for (int j = 0; j < n; ++j) out[j] = 0.0;
     if (identity) { for (int j = 0; j < n; ++j) out[j] += t[j]; return; }
@@ -308,7 +317,7 @@ void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n) {
 }
 
 /* t (r) = G' x (x: m), G' = GT (r x m, column-major) */
-static void gt_times(const double* GT, int r, int m, const double* x, double* t) {
+KERNEL void gt_times(const double* GT, int r, int m, const double* x, double* t) {
     for (int k = 0; k < r; ++k) t[k] = 0.0;
     for (int i = 0; i < m; ++i) {
         const double* gi = GT + (size_t)i * r;
@@ -325,7 +334,7 @@ static void gt_times(const double* GT, int r, int m, const double* x, double* t)
  * least eps, where no damping applies and the Gram matrix's squared condition costs at most
  * about 1 / eps^2 rounding units; otherwise (near a singularity, rank deficient) it returns 0
  * having changed nothing but work, and the QR path solves the level exactly as before. */
-static int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
+KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
                       int m, double eps, double* wl, double* xs, itascc_level_diag* d) {
     const double* GT = ws->GT;
     double* L = ws->S;
@@ -388,6 +397,21 @@ static int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
     return 1;
 }
 
+/* gram_level, at the sizes of the task's largest block when the level fills it (a square
+ * first level: every arm of a task of independent arms), else at any size */
+#if BLK_MAXQ <= 12
+#define GRAM_FIXED BLK_MAXQ
+#else
+#define GRAM_FIXED 0
+#endif
+static int gram_level_dispatch(itascc_level_work* ws, const double* Z, int n, int r,
+                               int z_identity, int m, double eps, double* wl, double* xs,
+                               itascc_level_diag* d) {
+    if (GRAM_FIXED > 0 && z_identity && n == GRAM_FIXED && r == GRAM_FIXED && m == GRAM_FIXED)
+        return gram_level(ws, Z, GRAM_FIXED, GRAM_FIXED, 1, GRAM_FIXED, eps, wl, xs, d);
+    return gram_level(ws, Z, n, r, z_identity, m, eps, wl, xs, d);
+}
+
 /* The prioritised weighted damped least-squares solution (eq. 22 generalised to any number
  * of levels). A: rows x n, column-major with leading dimension lda; lev[i] in [0, nlev) or
  * < 0 (row unused); w[i] >= 0 row weights; wq[j] > 0 joint weights. Level l's rows are solved
@@ -431,8 +455,8 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         d->rows = m;
         if (m == 0 || r == 0) continue;
         if (m <= r && (m == r || l >= last)
-            && gram_level(ws, Z, n, r, z_identity, m, eps, warm != NULL ? warm + (size_t)l * n : NULL,
-                          xs, d)) {
+            && gram_level_dispatch(ws, Z, n, r, z_identity, m, eps,
+                                   warm != NULL ? warm + (size_t)l * n : NULL, xs, d)) {
             r = 0;  /* full row rank: nothing of this level's space is left, or no level after it */
             continue;
         }
