@@ -9,7 +9,7 @@
  *   Gauss-Newton: at most 3 closures a cycle, each at most GN_MAX_ITER + 1 evaluations of gn;
  *   pinv: per level one one-sided Jacobi SVD of at most SVD_SWEEPS (40) sweeps, O(m n^2) each;
  *   qp: per level one Cholesky O(n^3) and at most qp_max_iter active-set changes O(n^2) each;
- *   estimator: one correction O(NX^3 + NX^2 NZ).
+ *   estimator: one correction O(NX^2 NZ + NZ^3).
  */
 #include "itascc_rt.h"
 

@@ -9,7 +9,7 @@
  *             cycle's other rows (itascc_est_correct).
  * (The re-closure of the loops and the contour frames' absorption are in controller.c.)
  * A group that no used measurement informed for reset_after seconds returns to its prior.
- * Work: O(NX^3 + NX^2 NZ) flops a correction, no iteration.
+ * Work: O(NX^2 NZ + NZ^3) flops a correction, no iteration.
  */
 #include "itascc_rt.h"
 
@@ -261,28 +261,28 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
         if (a < NU) chi_u[a] += dx;
         else for (int i = 0; i < NU; ++i) if (itascc_task.vel_index[i] == a) e->xv[i] += dx;
     }
-    /* Joseph form: P <- (I - K H) P (I - K H)' + K R K' */
-    double IKH[NX * NX + 1], T[NX * NX + 1];
-    for (int a = 0; a < NX; ++a)
-        for (int b = 0; b < NX; ++b) {
-            double s = (a == b) ? 1.0 : 0.0;
-            if (b < NU)
-                for (int k = 0; k < m; ++k) s -= K[a + (size_t)k * NX] * e->H[rows[k] + (size_t)b * NZ];
-            IKH[a + (size_t)b * NX] = s;
-        }
-    for (int a = 0; a < NX; ++a)
-        for (int b = 0; b < NX; ++b) {
-            double s = 0.0;
-            for (int k = 0; k < NX; ++k) s += IKH[a + (size_t)k * NX] * e->P[k + (size_t)b * NX];
+    /* Joseph form: P <- (I - K H) P (I - K H)' + K R K', with I - K H the identity less a
+     * rank-m term: T = (I - K H) P = P - K (P H')' and T (I - K H)' = T - (T H') K', each an
+     * O(NX^2 m) update where the full products were O(NX^3) */
+    double T[NX * NX + 1], TH[NX * NZ + 1];
+    for (int b = 0; b < NX; ++b)
+        for (int a = 0; a < NX; ++a) {
+            double s = e->P[a + (size_t)b * NX];
+            for (int k = 0; k < m; ++k) s -= K[a + (size_t)k * NX] * PHt[b + (size_t)k * NX];
             T[a + (size_t)b * NX] = s;
+        }
+    for (int l = 0; l < m; ++l)
+        for (int a = 0; a < NX; ++a) {
+            double s = 0.0;
+            for (int b = 0; b < NU; ++b) s += T[a + (size_t)b * NX] * e->H[rows[l] + (size_t)b * NZ];
+            TH[a + (size_t)l * NX] = s;
         }
     for (int a = 0; a < NX; ++a)
         for (int b = 0; b <= a; ++b) {
-            double s = 0.0;
-            for (int k = 0; k < NX; ++k) s += T[a + (size_t)k * NX] * IKH[b + (size_t)k * NX];
+            double s = T[a + (size_t)b * NX];
             for (int k = 0; k < m; ++k) {
                 double r2 = e->z_sigma[rows[k]] * e->z_sigma[rows[k]];
-                s += K[a + (size_t)k * NX] * r2 * K[b + (size_t)k * NX];
+                s += (K[a + (size_t)k * NX] * r2 - TH[a + (size_t)k * NX]) * K[b + (size_t)k * NX];
             }
             e->P[a + (size_t)b * NX] = s;
             e->P[b + (size_t)a * NX] = s;
