@@ -397,6 +397,59 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
     return 1;
 }
 
+/* The last level with more rows than freedom left (m > r: a posture level in the null space
+ * of the task above), of full column rank and well conditioned: the Gram matrix the other
+ * way round, G'G = S'S (Cholesky, S upper r x r), has the singular values of G (G = Q1 S,
+ * Q1 = G S^-1 with orthonormal columns) and the same right singular vectors, and the least-
+ * squares solution is x' += Z S^-1 S^-T G' bt. As gram_level: taken only when the lower bound
+ * on sigma_min is at least eps (no damping); otherwise it returns 0 having changed nothing but
+ * work, and the QR path solves the level. */
+static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
+                           int m, double eps, double* wl, double* xs, itascc_level_diag* d) {
+    const double* GT = ws->GT;
+    double* S = ws->S;
+    for (int j = 0; j < r; ++j)  /* S'S = G'G = sum_i g_i g_i' (g_i: GT's column i), by columns */
+        for (int i = 0; i <= j; ++i) {
+            double g = 0.0;
+            for (int t = 0; t < m; ++t) g += GT[i + (size_t)t * r] * GT[j + (size_t)t * r];
+            for (int t = 0; t < i; ++t) g -= S[t + (size_t)i * r] * S[t + (size_t)j * r];
+            if (i == j) {
+                if (!(g > 0.0 && g < INFINITY)) return 0;
+                S[j + (size_t)j * r] = sqrt(g);
+            } else {
+                S[i + (size_t)j * r] = g / S[i + (size_t)i * r];
+            }
+        }
+    for (int j = 0; j < r; ++j)
+        for (int i = j + 1; i < r; ++i) S[i + (size_t)j * r] = 0.0;
+    double* dinv = ws->tau;
+    for (int i = 0; i < r; ++i) dinv[i] = 1.0 / S[i + (size_t)i * r];
+    double lb = sigma_lower_bound(S, dinv, r, 0, ws->v);
+    if (!(lb >= eps)) return 0;
+    double* c = ws->v + r;  /* G' bt, before sigma_min_of takes bt as work */
+    gt_times(GT, r, m, ws->bt, c);
+    double* x1 = ws->xs + 2 * n;
+    double* u1 = x1 + n;
+    int have = 0;
+    if (wl != NULL) {  /* x1 = Z' warm: G's right singular vectors are S's */
+        double nw = 0.0;
+        for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
+        have = nw > 0.5;
+        if (have) z_project(Z, n, r, z_identity, wl, x1, ws->nz);
+    }
+    d->iterations = 0;
+    double smin = sigma_min_of(S, dinv, r, 0, have, eps, lb, x1, u1, ws->bt, ws->Sc,
+                               &d->iterations);
+    if (wl != NULL) z_expand(Z, n, r, z_identity, x1, wl, 0);  /* warm <- Z x1 */
+    trsv(S, dinv, r, 0, 1, c);  /* c = S^-1 S^-T G' bt */
+    trsv(S, dinv, r, 0, 0, c);
+    z_expand(Z, n, r, z_identity, c, xs, 1);
+    d->rank = r;
+    d->sigma_min = smin;
+    d->damping = 0.0;
+    return 1;
+}
+
 /* gram_level, at the sizes of the task's largest block when the level fills it (a square
  * first level: every arm of a task of independent arms), else at any size */
 #if BLK_MAXQ <= 12
@@ -458,6 +511,12 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             && gram_level_dispatch(ws, Z, n, r, z_identity, m, eps,
                                    warm != NULL ? warm + (size_t)l * n : NULL, xs, d)) {
             r = 0;  /* full row rank: nothing of this level's space is left, or no level after it */
+            continue;
+        }
+        if (m > r && l >= last
+            && gram_level_tall(ws, Z, n, r, z_identity, m, eps,
+                               warm != NULL ? warm + (size_t)l * n : NULL, xs, d)) {
+            r = 0;  /* full column rank, and no level after it */
             continue;
         }
         /* Householder QR of G' with column (row-of-G) pivoting */
