@@ -70,6 +70,28 @@ def test_rank_deficient_gives_the_minimum_norm_solution(tasks, rng):
     np.testing.assert_allclose(x, np.linalg.pinv(A) @ b, atol=1e-11)
 
 
+def test_rank_deficient_tall_and_square_levels_with_no_damping(tasks, rng):
+    """With eps 0 (no damping) a rank-deficient level, square, wide or with more rows than joints,
+    is left to the rank-revealing QR (the Cholesky paths refuse it): the minimum-norm
+    least-squares solution, also as the last level in the null space of a first."""
+    f = kernel(tasks)
+    for m, n in ((6, 6), (9, 5), (4, 6)) * 10:  # rounding decides a Cholesky's last pivot
+        k = min(m, n) - 1
+        A = rng.standard_normal((m, k)) @ rng.standard_normal((k, n))  # rank min(m, n) - 1
+        b = rng.standard_normal(m)
+        x = f(A, b, np.zeros(m, np.int32), np.ones(m), np.ones(n), 0.0, 0.0)
+        np.testing.assert_allclose(x, np.linalg.pinv(A) @ b, atol=1e-9)
+    n = 8
+    A1 = rng.standard_normal((3, n))
+    N = np.linalg.svd(A1)[2][3:].T  # an orthonormal basis of A1's null space (5 columns)
+    A2 = rng.standard_normal((7, 4)) @ rng.standard_normal((4, 5)) @ N.T  # rank 4 there
+    b1, b2 = rng.standard_normal(3), rng.standard_normal(7)
+    x = f(np.vstack([A1, A2]), np.r_[b1, b2], np.r_[np.zeros(3), np.ones(7)].astype(np.int32),
+          np.ones(10), np.ones(n), 0.0, 0.0)
+    x1 = np.linalg.pinv(A1) @ b1
+    np.testing.assert_allclose(x, x1 + N @ (np.linalg.pinv(A2 @ N) @ (b2 - A2 @ x1)), atol=1e-9)
+
+
 def test_two_levels_is_equation_22(tasks, rng):
     f = kernel(tasks)
     n = 8

@@ -16,6 +16,11 @@
 #include "itascc_rt.h"
 
 #define RANK_RTOL 1e-10   /* |R_kk| below this times max(|R_00|, 1): numerically zero */
+/* The Gram paths square the level's condition: they are taken only where sigma_min is at
+ * least this times the largest row (or column) norm of G, a condition of at most 1e4 (the
+ * Gram matrix's 1e8 costs no more than 1e-8 relative; a rank-deficient level, or one with eps
+ * 0, goes to the rank-revealing QR) */
+#define GRAM_RTOL 1e-4
 #define INV_ITER_MAX 24
 #define JACOBI_SWEEPS 40
 
@@ -331,19 +336,21 @@ KERNEL void gt_times(const double* GT, int r, int m, const double* x, double* t)
  * singular values of L are those of G (G = L Q1', Q1 = G' L^-T with orthonormal columns), so
  * sigma_min is the same inverse iteration on L, and the solution is x' += Z G' L^-T L^-1 bt
  * (the least-norm one, in G's row space). Taken only when the lower bound on sigma_min is at
- * least eps, where no damping applies and the Gram matrix's squared condition costs at most
- * about 1 / eps^2 rounding units; otherwise (near a singularity, rank deficient) it returns 0
+ * least eps, where no damping applies, and at least GRAM_RTOL times G's largest row norm (the
+ * Gram matrix squares the condition); otherwise (near a singularity, rank deficient) it returns 0
  * having changed nothing but work, and the QR path solves the level exactly as before. */
 KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
                       int m, double eps, double* wl, double* xs, itascc_level_diag* d) {
     const double* GT = ws->GT;
     double* L = ws->S;
+    double gmax = 0.0;  /* the largest diagonal of G G': G's largest row norm squared */
     for (int j = 0; j < m; ++j) {  /* L L' = G G', column by column */
         const double* gj = GT + (size_t)j * r;
         for (int i = j; i < m; ++i) {
             const double* gi = GT + (size_t)i * r;
             double s = 0.0;
             for (int t = 0; t < r; ++t) s += gi[t] * gj[t];
+            if (i == j) gmax = fmax(gmax, s);
             for (int t = 0; t < j; ++t) s -= L[i + (size_t)t * m] * L[j + (size_t)t * m];
             if (i == j) {
                 if (!(s > 0.0 && s < INFINITY)) return 0;
@@ -359,7 +366,7 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
     double* c = ws->v + m;  /* bt, kept: sigma_min_of works in ws->bt */
     copy(c, ws->bt, m);
     double lb = sigma_lower_bound(L, dinv, m, 1, ws->v);
-    if (!(lb >= eps)) return 0;
+    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax))) return 0;
     double* x1 = ws->xs + 2 * n;
     double* u1 = x1 + n;
     double* t = ws->t;
@@ -402,16 +409,19 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
  * way round, G'G = S'S (Cholesky, S upper r x r), has the singular values of G (G = Q1 S,
  * Q1 = G S^-1 with orthonormal columns) and the same right singular vectors, and the least-
  * squares solution is x' += Z S^-1 S^-T G' bt. As gram_level: taken only when the lower bound
- * on sigma_min is at least eps (no damping); otherwise it returns 0 having changed nothing but
+ * on sigma_min is at least eps (no damping) and GRAM_RTOL times G's largest column norm;
+ * otherwise it returns 0 having changed nothing but
  * work, and the QR path solves the level. */
 static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
                            int m, double eps, double* wl, double* xs, itascc_level_diag* d) {
     const double* GT = ws->GT;
     double* S = ws->S;
+    double gmax = 0.0;  /* the largest diagonal of G'G: G's largest column norm squared */
     for (int j = 0; j < r; ++j)  /* S'S = G'G = sum_i g_i g_i' (g_i: GT's column i), by columns */
         for (int i = 0; i <= j; ++i) {
             double g = 0.0;
             for (int t = 0; t < m; ++t) g += GT[i + (size_t)t * r] * GT[j + (size_t)t * r];
+            if (i == j) gmax = fmax(gmax, g);
             for (int t = 0; t < i; ++t) g -= S[t + (size_t)i * r] * S[t + (size_t)j * r];
             if (i == j) {
                 if (!(g > 0.0 && g < INFINITY)) return 0;
@@ -425,7 +435,7 @@ static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r,
     double* dinv = ws->tau;
     for (int i = 0; i < r; ++i) dinv[i] = 1.0 / S[i + (size_t)i * r];
     double lb = sigma_lower_bound(S, dinv, r, 0, ws->v);
-    if (!(lb >= eps)) return 0;
+    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax))) return 0;
     double* c = ws->v + r;  /* G' bt, before sigma_min_of takes bt as work */
     gt_times(GT, r, m, ws->bt, c);
     double* x1 = ws->xs + 2 * n;
