@@ -330,6 +330,36 @@ KERNEL void gt_times(const double* GT, int r, int m, const double* x, double* t)
     }
 }
 
+/* The Cholesky factor L (k x k, lower) of the Gram matrix of k vectors of length len, vector
+ * i at GT[i * si + t * st] (G G': G's rows, GT's columns, si = r, st = 1; G'G: G's columns,
+ * si = 1, st = r), written to out column-major as L (upper: as L', upper triangular), the
+ * other triangle zero; gmax: the Gram matrix's largest diagonal. Returns 0 if a pivot is not
+ * positive and finite. */
+KERNEL int gram_cholesky(const double* GT, int k, int len, int si, int st, int upper,
+                         double* out, double* gmax) {
+#define L_(i, j) out[upper ? (j) + (size_t)(i) * k : (i) + (size_t)(j) * k]
+    *gmax = 0.0;
+    for (int j = 0; j < k; ++j) {  /* column by column */
+        const double* gj = GT + (size_t)j * si;
+        for (int i = j; i < k; ++i) {
+            const double* gi = GT + (size_t)i * si;
+            double s = 0.0;
+            for (int t = 0; t < len; ++t) s += gi[(size_t)t * st] * gj[(size_t)t * st];
+            if (i == j) *gmax = fmax(*gmax, s);
+            for (int t = 0; t < j; ++t) s -= L_(i, t) * L_(j, t);
+            if (i == j) {
+                if (!(s > 0.0 && s < INFINITY)) return 0;
+                L_(j, j) = sqrt(s);
+            } else {
+                L_(i, j) = s / L_(j, j);
+            }
+        }
+        for (int i = 0; i < j; ++i) L_(i, j) = 0.0;
+    }
+#undef L_
+    return 1;
+}
+
 /* The common level: G (m x r, m <= r; GT = G' as itascc_solve_levels builds it) of full row
  * rank and well conditioned, with no null space needed after it (m == r, or the last level).
  * Then G G' = L L' (Cholesky, L lower m x m) gives what the pivoted QR would, for less: the
@@ -343,24 +373,8 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
                       int m, double eps, double* wl, double* xs, itascc_level_diag* d) {
     const double* GT = ws->GT;
     double* L = ws->S;
-    double gmax = 0.0;  /* the largest diagonal of G G': G's largest row norm squared */
-    for (int j = 0; j < m; ++j) {  /* L L' = G G', column by column */
-        const double* gj = GT + (size_t)j * r;
-        for (int i = j; i < m; ++i) {
-            const double* gi = GT + (size_t)i * r;
-            double s = 0.0;
-            for (int t = 0; t < r; ++t) s += gi[t] * gj[t];
-            if (i == j) gmax = fmax(gmax, s);
-            for (int t = 0; t < j; ++t) s -= L[i + (size_t)t * m] * L[j + (size_t)t * m];
-            if (i == j) {
-                if (!(s > 0.0 && s < INFINITY)) return 0;
-                L[j + (size_t)j * m] = sqrt(s);
-            } else {
-                L[i + (size_t)j * m] = s / L[j + (size_t)j * m];
-            }
-        }
-        for (int i = 0; i < j; ++i) L[i + (size_t)j * m] = 0.0;
-    }
+    double gmax;  /* G G' = L L': its largest diagonal is G's largest row norm squared */
+    if (!gram_cholesky(GT, m, r, r, 1, 0, L, &gmax)) return 0;
     double* dinv = ws->tau;
     for (int i = 0; i < m; ++i) dinv[i] = 1.0 / L[i + (size_t)i * m];
     double* c = ws->v + m;  /* bt, kept: sigma_min_of works in ws->bt */
@@ -410,28 +424,13 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
  * Q1 = G S^-1 with orthonormal columns) and the same right singular vectors, and the least-
  * squares solution is x' += Z S^-1 S^-T G' bt. As gram_level: taken only when the lower bound
  * on sigma_min is at least eps (no damping) and GRAM_RTOL times G's largest column norm;
- * otherwise it returns 0 having changed nothing but
- * work, and the QR path solves the level. */
+ * otherwise it returns 0 having changed nothing but work, and the QR path solves the level. */
 static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
                            int m, double eps, double* wl, double* xs, itascc_level_diag* d) {
     const double* GT = ws->GT;
     double* S = ws->S;
-    double gmax = 0.0;  /* the largest diagonal of G'G: G's largest column norm squared */
-    for (int j = 0; j < r; ++j)  /* S'S = G'G = sum_i g_i g_i' (g_i: GT's column i), by columns */
-        for (int i = 0; i <= j; ++i) {
-            double g = 0.0;
-            for (int t = 0; t < m; ++t) g += GT[i + (size_t)t * r] * GT[j + (size_t)t * r];
-            if (i == j) gmax = fmax(gmax, g);
-            for (int t = 0; t < i; ++t) g -= S[t + (size_t)i * r] * S[t + (size_t)j * r];
-            if (i == j) {
-                if (!(g > 0.0 && g < INFINITY)) return 0;
-                S[j + (size_t)j * r] = sqrt(g);
-            } else {
-                S[i + (size_t)j * r] = g / S[i + (size_t)i * r];
-            }
-        }
-    for (int j = 0; j < r; ++j)
-        for (int i = j + 1; i < r; ++i) S[i + (size_t)j * r] = 0.0;
+    double gmax;  /* G'G = S'S (S = L'): its largest diagonal is G's largest column norm squared */
+    if (!gram_cholesky(GT, r, m, 1, r, 1, S, &gmax)) return 0;
     double* dinv = ws->tau;
     for (int i = 0; i < r; ++i) dinv[i] = 1.0 / S[i + (size_t)i * r];
     double lb = sigma_lower_bound(S, dinv, r, 0, ws->v);
