@@ -180,24 +180,28 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
                            C_INPUTS, names_out, opts)
 
     def fewest(short: str, names_out: list[str], pre: list[ca.SX], P_f: ca.SX,
-               P_q: ca.SX | None, P_u: ca.SX,
-               sparse: tuple[str, ...] = ()) -> tuple[ca.Function, ca.SX | None]:
+               P_q: ca.SX | None, P_u: ca.SX, sparse: tuple[str, ...] = (),
+               post: tuple[ca.SX, ...] = ()) -> tuple[ca.Function, ca.SX | None]:
         """The function of ``pre`` plus, for the rows P, (P_q - P_f X_q) (if P_q is given) and
         P_f X_u - P_u, written with X = J_f^-1 [J_q J_u] (a solve a loop with a column per
         joint and uncertainty coordinate) or with P_f J_f^-1 (a solve of J_f' a loop with a
         column per row of P): the one of fewer CasADi instructions (the same values; the
-        latter wins when few rows read the features). Returns it and its A (P_q given)."""
+        latter wins when few rows read the features), then ``post``. Returns it and its A (P_q
+        given)."""
         W = _block_solve(model, J_f.T, P_f.T).T
         best = None
         for K_q, K_u in ((P_f @ X_q, P_f @ X_u), (W @ J_q, W @ J_u)):
-            outs = pre + ([P_q - K_q] if P_q is not None else []) + [K_u - P_u]
+            outs = pre + ([P_q - K_q] if P_q is not None else []) + [K_u - P_u, *post]
             cand = fn(short, outs, names_out, sparse)
             if best is None or cand.n_instructions() < best[0].n_instructions():
                 best = (cand, outs[len(pre)] if P_q is not None else None)
         return best
 
     # A and B sparse: a task of many independent arms has mostly structural zeros there
-    yAB, A = fewest("yAB", ["y", "A", "B"], [y], C_f, C_q, C_u, sparse=("A", "B"))
+    # and r, the closure residual at the chi_f evaluated: the check of a Newton step that the
+    # runtime took without evaluating gn again (itascc_model_close_deferred, in C only)
+    yAB, A = fewest("yAB", ["y", "A", "B", "r"], [y], C_f, C_q, C_u, sparse=("A", "B"),
+                    post=(r,))
     Hu, _ = fewest("Hu", ["H_u"], [], -D_f, None, -D_u)
     c_fns = {
         "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],
@@ -242,8 +246,12 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
             continue
         outs = c(q, Lq, Jq, f, u, p)
         outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]
-        py_fns[short] = ca.Function(f"{task}_{short}_q", [q, f, u, p], outs,
-                                    ["q", "chi_f", "chi_u", "p"], c.name_out(), opts)
+        # r (the closure's residual: the C runtime's check of its last Newton step) is not
+        # the Python function's: it closes the loops itself
+        keep = [i for i, name in enumerate(c.name_out()) if name != "r"]
+        py_fns[short] = ca.Function(f"{task}_{short}_q", [q, f, u, p], [outs[i] for i in keep],
+                                    ["q", "chi_f", "chi_u", "p"],
+                                    [c.name_out()[i] for i in keep], opts)
     rows, cols = A.sparsity().get_triplet()
     return c_fns, py_fns, tuple(sorted(zip(rows, cols)))
 

@@ -35,9 +35,9 @@
 #define NKL 24
 #define NKJ 64
 #define SZ_ARG 6
-#define SZ_RES 3
+#define SZ_RES 4
 #define SZ_IW 0
-#define SZ_W 262
+#define SZ_W 295
 #define GN_TOL 1e-14
 #define GN_FLOOR 1e-10
 #define GN_ACCEPT 1e-08

@@ -32,7 +32,7 @@ const casadi_int* contour_following_yAB_sparsity_out(casadi_int i);
 int contour_following_yAB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_yAB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define contour_following_yAB_SZ_ARG 6
-#define contour_following_yAB_SZ_RES 3
+#define contour_following_yAB_SZ_RES 4
 #define contour_following_yAB_SZ_IW 0
 #define contour_following_yAB_SZ_W 0
 void contour_following_model_yAB_casadi_version(int* major, int* minor, int* patch);

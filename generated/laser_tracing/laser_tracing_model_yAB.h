@@ -32,7 +32,7 @@ const casadi_int* laser_tracing_yAB_sparsity_out(casadi_int i);
 int laser_tracing_yAB_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int laser_tracing_yAB_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define laser_tracing_yAB_SZ_ARG 6
-#define laser_tracing_yAB_SZ_RES 3
+#define laser_tracing_yAB_SZ_RES 4
 #define laser_tracing_yAB_SZ_IW 0
 #define laser_tracing_yAB_SZ_W 0
 void laser_tracing_model_yAB_casadi_version(int* major, int* minor, int* patch);

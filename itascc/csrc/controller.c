@@ -433,7 +433,7 @@ static void pinv_blocks(itascc_controller* c) {
 static int outputs_and_jacobians(itascc_controller* c) {
     itascc_model* s = &c->m;
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
-    int err = itascc_model_close(s);
+    int err = itascc_model_close_deferred(s);  /* its last step checked by yAB's r */
     if (err != 0) return err;
     /* d.A and d.B: zero since init (memset) but where yAB writes its structural nonzeros */
     return itascc_model_yab(s, c->d.y, c->d.A, c->d.B);

@@ -102,6 +102,7 @@ typedef struct {
     double jfb[NJFB + 1];  /* gn's blocks of J_f: loop by loop, column-major */
     double solved_q[NQ + 1], solved_u[NU + 1], solved_p[NP + 1];
     int solved;        /* chi_f is the closure solution for solved_{q,u,p} */
+    int unchecked;     /* ... after a Newton step whose residual yAB's r will check */
     int gn_iterations;
     double gn_residual;
     int fail_loop;     /* after a failed closure: the loop with the largest residual */
@@ -116,6 +117,10 @@ typedef struct {
 void itascc_model_reset(itascc_model* s);
 void itascc_model_mark_solved(itascc_model* s);
 int itascc_model_close(itascc_model* s);   /* 0, or ITASCC_E_CLOSURE (chi_f restored) */
+/* the same for a caller that evaluates, next, a function with output r (yAB): its last
+ * Newton step is checked there, by itascc_model_call_checked */
+int itascc_model_close_deferred(itascc_model* s);
+int itascc_model_call_checked(itascc_model* s, itascc_casadi_fn f, int ir);
 int itascc_model_call(itascc_model* s, itascc_casadi_fn f);  /* 0 or ITASCC_E_FUNCTION */
 int itascc_model_kin(itascc_model* s);    /* L, J_b for the current q: 0 or ITASCC_E_FUNCTION */
 /* y, A, B at the model's state; A and B get their structural nonzeros only (their zeros must

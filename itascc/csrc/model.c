@@ -27,6 +27,7 @@ void itascc_model_reset(itascc_model* s) {
     memcpy(s->chi_f, itascc_task.chi_f_nominal, sizeof(double) * NF);
     memcpy(s->p, itascc_task.p0, sizeof(double) * NP);
     s->solved = 0;
+    s->unchecked = 0;
     s->gn_iterations = 0;
     s->gn_residual = 0.0;
     s->fail_loop = -1;
@@ -101,17 +102,20 @@ static void gn_newton_step(itascc_model* s) {
 
 /* Gauss-Newton on the position loop closure, warm-started from the last solution:
  * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
- * rounding floor), or, below GN_ACCEPT, after one more step (quadratic convergence puts it on
+ * rounding floor), or, below `trust`, after one more step (quadratic convergence puts it on
  * the floor). gn_residual is the last residual evaluated. At most GN_MAX_ITER + 1
- * evaluations of the gn function. Returns 0 on success; on failure chi_f is restored,
- * fail_loop names the loop with the largest residual and ITASCC_E_CLOSURE is returned. */
-int itascc_model_close(itascc_model* s) {
+ * evaluations of the gn function. Returns 0 on success; on failure chi_f is restored (to
+ * chi_f_prev, saved here unless `resume`), fail_loop names the loop with the largest residual
+ * and ITASCC_E_CLOSURE is returned. With `check`, a last step taken unevaluated is marked
+ * unchecked: the caller's yAB evaluates its residual (itascc_model_yab). */
+static int close_loops(itascc_model* s, double trust, int check, int resume) {
     if (s->solved && memcmp(s->q, s->solved_q, sizeof(double) * NQ) == 0
         && memcmp(s->chi_u, s->solved_u, sizeof(double) * NU) == 0
         && memcmp(s->p, s->solved_p, sizeof(double) * NP) == 0)
         return 0;
+    s->unchecked = 0;
     if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
-    memcpy(s->chi_f_prev, s->chi_f, sizeof(double) * NF);
+    if (!resume) memcpy(s->chi_f_prev, s->chi_f, sizeof(double) * NF);
     s->gn_residual = INFINITY;
     s->gn_iterations = 0;
     int worst = 0;
@@ -135,12 +139,13 @@ int itascc_model_close(itascc_model* s) {
         if (!isfinite(m) || it == GN_MAX_ITER) break;
         gn_newton_step(s);
         memcpy(s->chi_f, s->chi_f_next, sizeof(double) * NF);
-        if (m < GN_ACCEPT) {  /* one Newton step from here lands on the rounding floor */
+        if (m < trust) {  /* one Newton step from here lands on the rounding floor */
             int finite = 1;
             for (int i = 0; i < NF; ++i) finite &= isfinite(s->chi_f[i]);
             if (finite) {
                 itascc_model_mark_solved(s);
                 s->gn_iterations = it + 1;
+                s->unchecked = check;
                 return 0;
             }
         }
@@ -153,6 +158,14 @@ int itascc_model_close(itascc_model* s) {
     s->solved = 0;
     return ITASCC_E_CLOSURE;
 }
+
+int itascc_model_close(itascc_model* s) { return close_loops(s, GN_ACCEPT, 0, 0); }
+
+/* A step from a residual below GN_TRUST is taken without evaluating gn again: yAB's r, at the
+ * chi_f it evaluates, checks it (quadratic convergence: about GN_TRUST^2 times the loops'
+ * curvature), and the rare step that did not land is followed by Gauss-Newton as before. */
+#define GN_TRUST 1e-6
+int itascc_model_close_deferred(itascc_model* s) { return close_loops(s, GN_TRUST, 1, 0); }
 
 int itascc_model_call(itascc_model* s, itascc_casadi_fn f) {
     if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
@@ -177,12 +190,38 @@ static void scatter(const casadi_int* sp, const double* nz, double* out) {
     }
 }
 
+/* f at the model's state (s->res set by the caller, f's output ir being r, into s->r), with
+ * the check of a closure's last Newton step taken unevaluated (itascc_model_close_deferred):
+ * r is its residual. One that did not land is followed by Gauss-Newton from there, and f is
+ * evaluated again. */
+int itascc_model_call_checked(itascc_model* s, itascc_casadi_fn f, int ir) {
+    casadi_real* res[SZ_RES + 1];
+    memcpy(res, s->res, sizeof res);
+    s->res[ir] = s->r;
+    int e = itascc_model_call(s, f);
+    if (e != 0 || !s->unchecked) return e;
+    s->unchecked = 0;
+    double m = 0.0;
+    for (int i = 0; i < NF; ++i) {
+        double a = fabs(s->r[i]);
+        if (!(a <= m)) m = isfinite(a) ? a : INFINITY;
+    }
+    s->gn_residual = m;
+    if (m < GN_FLOOR) return 0;
+    s->solved = 0;
+    e = close_loops(s, GN_ACCEPT, 0, 1);
+    if (e != 0) return e;
+    memcpy(s->res, res, sizeof res);
+    s->res[ir] = s->r;
+    return itascc_model_call(s, f);
+}
+
 int itascc_model_yab(itascc_model* s, double* y, double* A, double* B) {
     double* nzB = s->ab_nz + ITASCC_FN_YAB_SPARSITY(1)[0] * ITASCC_FN_YAB_SPARSITY(1)[1];
     s->res[0] = y;
     s->res[1] = s->ab_nz;
     s->res[2] = nzB;
-    int e = itascc_model_call(s, ITASCC_FN_YAB);
+    int e = itascc_model_call_checked(s, ITASCC_FN_YAB, 3);  /* yAB's r: the closure's check */
     if (e != 0) return e;
     scatter(ITASCC_FN_YAB_SPARSITY(1), s->ab_nz, A);
     scatter(ITASCC_FN_YAB_SPARSITY(2), nzB, B);
