@@ -18,7 +18,7 @@ from goldens import evaluate_points, golden_file, sample_points
 import itascc
 from itascc.codegen import emit
 from itascc.compiler import analyse
-from itascc.lower import solve_features
+from itascc.lower import GN_FLOOR, solve_features
 
 UPDATE_HINT = "if the change is intended, run `make golden` and commit the result"
 
@@ -132,6 +132,33 @@ def test_solve_features_closes_every_loop(tasks):
     t.chi_f = chi_f  # forget the cache: evaluate the residual at the solution itself
     np.testing.assert_array_equal(t.solve_features(q, t.chi_u0), chi_f)
     assert t.gn_iterations == 0 and t.gn_residual < 1e-14
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_the_control_cycles_last_newton_step_is_checked(compiled, tasks, task):
+    """The control cycle takes the closure's last Newton step without evaluating gn again;
+    yAB's r, at the chi_f it evaluates, checks it: the reported residual is that of the
+    chi_f the controller used (CasADi's r there), below GN_FLOOR, also where the step started
+    below GN_ACCEPT (a slow motion), where before the residual reported was the one before
+    the step."""
+    t = tasks[task]
+    gn = compiled[task].lowered.functions["gn"]
+    c = t.controller("pinv")
+    c.set_estimation(False)
+    z = np.full(t.dims["n_z"], np.nan)
+    u, p = t.chi_u0, t.p0
+    for amp in (0.002, 0.05):
+        stepped = 0
+        for k in range(40):
+            q = t.q_nominal + amp * np.sin(4.0 * 0.002 * k + np.arange(t.dims["n_q"]))
+            c.step(q, z, 0.002 * k)
+            d = c.diagnostics()
+            r = np.abs(np.asarray(gn(q, d["chi_f"], u, p)[0])).max()
+            stepped += d["gn_iterations"] > 0
+            assert d["gn_residual"] < GN_FLOOR
+            if d["gn_iterations"] > 0:  # evaluated at the chi_f the step gave: CasADi's
+                assert d["gn_residual"] == pytest.approx(r, abs=1e-15)
+        assert stepped > 30
 
 
 def test_dims_and_names(tasks):
