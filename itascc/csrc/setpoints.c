@@ -47,6 +47,21 @@ void itascc_profile_eval2(const itascc_controller* c, int i, double t, double* v
     }
 }
 
+/* The uncertainty coordinates that move (chi_u_dot nonzero: few, often none) into nz;
+ * returns their count. */
+static int moving_u(const itascc_controller* c, int* nz) {
+    int n = 0;
+    for (int j = 0; j < NU; ++j) if (c->chi_u_dot[j] != 0.0) nz[n++] = j;
+    return n;
+}
+
+/* (B chi_u_dot)_i over the moving coordinates nz[0..n) (the others' terms are zero) */
+static double b_udot(const itascc_controller* c, int i, const int* nz, int n) {
+    double ff = 0.0;
+    for (int k = 0; k < n; ++k) ff += c->d.B[i + (size_t)nz[k] * NY] * c->chi_u_dot[nz[k]];
+    return ff;
+}
+
 /* Row i in play at its level and weight, no desired value yet. */
 static void row_start(itascc_controller* c, int i) {
     c->lev_eff[i] = c->level[i];
@@ -65,9 +80,10 @@ static void row_off(itascc_controller* c, int i) {
 /* Right-hand sides b_i and the rows in play this cycle (pinv: inequality rows switched on
  * and off with a hysteresis band, as in the paper). */
 void itascc_setpoints(itascc_controller* c, double t) {
+    int nzu[NU + 1];
+    const int nu = moving_u(c, nzu);
     for (int i = 0; i < NY; ++i) {
-        double ff = 0.0;  /* (B chi_u_dot)_i */
-        for (int j = 0; j < NU; ++j) ff += c->d.B[i + (size_t)j * NY] * c->chi_u_dot[j];
+        double ff = b_udot(c, i, nzu, nu);  /* (B chi_u_dot)_i */
         double y = c->d.y[i], v, dv;
         row_start(c, i);
         switch (c->kind[i]) {
@@ -138,10 +154,11 @@ void itascc_velocity_bounds(itascc_controller* c) {
         c->xlo[j] = lo;
         c->xhi[j] = hi;
     }
+    int nzu[NU + 1];
+    const int nu = moving_u(c, nzu);
     for (int r = 0; r < NY; ++r) {
         if (c->kind[r] != ITASCC_ROW_INEQUALITY) continue;
-        double ff = 0.0;
-        for (int j = 0; j < NU; ++j) ff += c->d.B[r + (size_t)j * NY] * c->chi_u_dot[j];
+        double ff = b_udot(c, r, nzu, nu);
         int on = c->weight[r] > 0.0;
         c->rlo[r] = (on && isfinite(c->lower[r]))
                         ? c->gain[r] * (c->lower[r] - c->d.y[r]) + fmax(ff, 0.0) : -INFINITY;
