@@ -107,7 +107,8 @@ static void gn_newton_step(itascc_model* s) {
  * evaluations of the gn function. Returns 0 on success; on failure chi_f is restored (to
  * chi_f_prev, saved here unless `resume`), fail_loop names the loop with the largest residual
  * and ITASCC_E_CLOSURE is returned. With `check`, a last step taken unevaluated is marked
- * unchecked: the caller's yAB evaluates its residual (itascc_model_yab). */
+ * unchecked: the function the caller evaluates next, with an output r, checks it
+ * (itascc_model_call_checked). A failed evaluation leaves the mark for the next one. */
 static int close_loops(itascc_model* s, double trust, int check, int resume) {
     if (s->solved && memcmp(s->q, s->solved_q, sizeof(double) * NQ) == 0
         && memcmp(s->chi_u, s->solved_u, sizeof(double) * NU) == 0
