@@ -100,6 +100,17 @@ static void gn_newton_step(itascc_model* s) {
     }
 }
 
+/* max |r_i| over the closure residual (INFINITY if one is not finite); worst: its index (the
+ * first such, or unchanged if r is all zero) */
+static double residual_max(const double* r, int* worst) {
+    double m = 0.0;
+    for (int i = 0; i < NF; ++i) {
+        double a = fabs(r[i]);
+        if (!(a <= m)) { m = isfinite(a) ? a : INFINITY; *worst = i; }
+    }
+    return m;
+}
+
 /* Gauss-Newton on the position loop closure, warm-started from the last solution:
  * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
  * rounding floor), or, below `trust`, after one more step (quadratic convergence puts it on
@@ -126,11 +137,7 @@ static int close_loops(itascc_model* s, double trust, int check, int resume) {
         s->res[0] = s->r;
         s->res[1] = s->jfb;
         if (ITASCC_FN_GN(s->arg, s->res, s->iw, s->w, 0) != 0) break;
-        double m = 0.0;
-        for (int i = 0; i < NF; ++i) {
-            double a = fabs(s->r[i]);
-            if (!(a <= m)) { m = isfinite(a) ? a : INFINITY; worst = i; }
-        }
+        double m = residual_max(s->r, &worst);
         s->gn_residual = m;
         s->gn_iterations = it;
         if (m < GN_TOL || (m < GN_FLOOR && m > 0.5 * prev)) {
@@ -202,11 +209,8 @@ int itascc_model_call_checked(itascc_model* s, itascc_casadi_fn f, int ir) {
     int e = itascc_model_call(s, f);
     if (e != 0 || !s->unchecked) return e;
     s->unchecked = 0;
-    double m = 0.0;
-    for (int i = 0; i < NF; ++i) {
-        double a = fabs(s->r[i]);
-        if (!(a <= m)) m = isfinite(a) ? a : INFINITY;
-    }
+    int worst = 0;
+    double m = residual_max(s->r, &worst);
     s->gn_residual = m;
     if (m < GN_FLOOR) return 0;
     s->solved = 0;
