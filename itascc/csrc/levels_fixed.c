@@ -1,0 +1,23 @@
+/* gram_level (levels_kernels.h) at the size of the task's largest block, with every loop
+ * unrolled (up to 8 joints): the square first level of a block of independent arms, where a
+ * loop's control otherwise costs more than its arithmetic. A translation unit of its own so
+ * that the unrolling asked for here leaves levels.c's kernels, at any size, as they are. */
+#include "itascc_rt.h"  /* BLK_MAXQ */
+/* unrolled up to 8 joints; a larger block's would be code of tens of kilobytes and seconds
+ * of gcc, for less */
+#if BLK_MAXQ <= 8 && defined(__clang__)
+#define LEVEL_LOOP _Pragma("clang loop unroll(full)")
+#elif BLK_MAXQ <= 8 && defined(__GNUC__) && __GNUC__ >= 8
+#define LEVEL_LOOP _Pragma("GCC unroll 8")
+#endif
+#include "levels_kernels.h"
+
+int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, double* wl,
+                            double* xs, itascc_level_diag* d) {
+#if GRAM_FIXED > 0
+    return gram_level(ws, Z, GRAM_FIXED, GRAM_FIXED, 1, GRAM_FIXED, eps, wl, xs, d);
+#else
+    (void)ws; (void)Z; (void)eps; (void)wl; (void)xs; (void)d;
+    return 0;
+#endif
+}
