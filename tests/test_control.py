@@ -61,6 +61,47 @@ def test_weights(tasks, rng):
         np.testing.assert_allclose(x, wpinv(A, b, w, wq), atol=1e-11)
 
 
+def test_square_levels_at_the_tasks_block_size(tasks, rng):
+    """A square first level of the task's block size (laser_tracing: 6 joints) takes the level
+    solver compiled at that size with its loops unrolled (levels_fixed.c); weighted, below a
+    second level left with no freedom, and near a singularity (damped, by the QR instead), it
+    gives what the reference and the any-size solver give."""
+    task = tasks["laser_tracing"]
+    n = max(len(b["joints"]) for b in task.manifest["structure"]["blocks"])
+    assert n == 6
+    f = kernel(tasks)
+    lam, eps = 0.1, 0.02
+    def conditioned():  # singular values in [0.5, 2]: above eps, scaled or not
+        U, _, Vt = np.linalg.svd(rng.standard_normal((n, n)))
+        return U @ np.diag(rng.uniform(0.5, 2.0, n)) @ Vt
+
+    for _ in range(20):
+        A, b = conditioned(), rng.standard_normal(n)
+        w, wq = rng.uniform(0.1, 5, n), rng.uniform(0.1, 5, n)
+        x = f(A, b, np.zeros(n, np.int32), w, wq, lam, eps)
+        np.testing.assert_allclose(x, wpinv(A, b, w, wq), rtol=0, atol=1e-10)
+        A2 = rng.standard_normal((3, n))  # the level below: no freedom left, no change
+        x2 = f(np.vstack([A, A2]), np.r_[b, rng.standard_normal(3)],
+               np.r_[np.zeros(n), np.ones(3)].astype(np.int32), np.r_[w, np.ones(3)], wq, lam,
+               eps)
+        np.testing.assert_allclose(x2, x, rtol=0, atol=1e-12)
+    # at 7 joints (not the block size) the same problem, padded with a joint no row uses
+    A, b = conditioned(), rng.standard_normal(n)
+    x7 = f(np.c_[A, np.zeros(n)], b, np.zeros(n, np.int32), np.ones(n), np.ones(n + 1), lam, eps)
+    np.testing.assert_allclose(f(A, b, np.zeros(n, np.int32), np.ones(n), np.ones(n), lam, eps),
+                               x7[:n], rtol=0, atol=1e-12)
+    assert x7[n] == 0.0
+    # near a singularity the square level is damped: sigma / (sigma^2 + lambda^2)
+    U, _, Vt = np.linalg.svd(rng.standard_normal((n, n)))
+    s = np.array([2.0, 1.5, 1.0, 0.7, 0.4, 0.005])
+    A = U @ np.diag(s) @ Vt
+    b = rng.standard_normal(n)
+    lam2 = lam**2 * (1 - (s[-1] / eps) ** 2)
+    ref = Vt.T @ ((s / (s**2 + lam2)) * (U.T @ b))
+    x = f(A, b, np.zeros(n, np.int32), np.ones(n), np.ones(n), lam, eps)
+    np.testing.assert_allclose(x, ref, rtol=0, atol=1e-9)
+
+
 def test_rank_deficient_gives_the_minimum_norm_solution(tasks, rng):
     f = kernel(tasks)
     A = rng.standard_normal((3, 6))
