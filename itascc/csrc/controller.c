@@ -94,6 +94,31 @@ static void feedforward_rates(itascc_controller* c) {
     }
 }
 
+/* One of the estimator's closures, from chi_f (saved in base) plus off, the same closure's
+ * step of the last cycle, where that step repeats (within half of it, the cycle before).
+ * Steps repeat from cycle to cycle where the extrapolation cannot see them: a contour frame
+ * that absorbed its slide and its estimated error at the end of the last cycle is, at the
+ * first closure, where the correction will move it again, and the second closure follows
+ * that correction (on the paper task's kinematic loop about 7e-5 each: the start is 1e-7
+ * off instead, one Newton step less a closure). Steps driven by measurement noise do not
+ * repeat and are not added. The offset is used only from a steady extrapolation and where
+ * a closure is needed; a failed closure restores chi_f to base + off. */
+static int close_with_offset(itascc_controller* c, const double* off, const double* prev,
+                             double* base) {
+    itascc_model* s = &c->m;
+    memcpy(base, s->chi_f, sizeof(double) * NF);
+    if (c->have_off > 1 && c->have_pred == 2 && !itascc_model_is_closed(s)) {
+        double big = 0.0, change = 0.0;
+        for (int i = 0; i < NF; ++i) {
+            big = fmax(big, fabs(off[i]));
+            change = fmax(change, fabs(off[i] - prev[i]));
+        }
+        if (big < PRED_MAX_STEP && change <= 0.5 * big)
+            for (int i = 0; i < NF; ++i) s->chi_f[i] += off[i];
+    }
+    return itascc_model_close(s);
+}
+
 /* Predict, correct, re-close the loops, absorb the contour frames. */
 static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     itascc_estimator* e = &c->est;
@@ -116,8 +141,11 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
             e->resets++;
         }
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
-    int err = itascc_model_close(s);
+    double base[NF + 1];
+    int err = close_with_offset(c, c->f_off1, c->f_off1_prev, base);
     if (err != 0) return err;
+    double off1[NF + 1];  /* this closure's step, kept for the next cycle once this one is done */
+    for (int i = 0; i < NF; ++i) off1[i] = s->chi_f[i] - base[i];
     s->res[0] = e->zhat;
     if (itascc_model_call(s, ITASCC_FN_Z) != 0) return ITASCC_E_FUNCTION;
     s->res[0] = e->H;
@@ -128,7 +156,8 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     memcpy(P_pred, e->P, sizeof(double) * NX * NX);
     if (itascc_est_correct(e, c->chi_u, z, t) < 0) e->n_used = -1;  /* S singular: prediction only */
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
-    if (itascc_model_close(s) < 0) {
+    double sol1[NF + 1];
+    if (close_with_offset(c, c->f_off2, c->f_off2_prev, sol1) < 0) {
         /* the correction took chi_u where the loops do not close (an outlier taken again after
          * a run of gated cycles): undo it and keep the prediction, or the controller would
          * stay on the safe command with every later measurement unused */
@@ -140,9 +169,14 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
         e->n_used = 0;
         e->undone++;
         memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
+        memcpy(s->chi_f, sol1, sizeof(double) * NF);
         err = itascc_model_close(s);
         if (err != 0) return err;
     }
+    memcpy(c->f_off1_prev, c->f_off1, sizeof(double) * NF);
+    memcpy(c->f_off2_prev, c->f_off2, sizeof(double) * NF);
+    for (int i = 0; i < NF; ++i) { c->f_off1[i] = off1[i]; c->f_off2[i] = s->chi_f[i] - sol1[i]; }
+    if (c->have_off < 2) c->have_off++;
     for (int i = 0; i < NU; ++i)
         if (itascc_task.vel_index[i] >= 0) c->chi_u_dot[i] = e->xv[i];
     for (int k = 0; k < NCONT; ++k) {
@@ -640,6 +674,7 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     for (int i = 0; i < NY; ++i) c->d.active[i] = 0;
     for (int j = 0; j < NQ; ++j) { c->d.qdot[j] = 0.0; c->qdot_good[j] = 0.0; }
     c->have_pred = 0;
+    c->have_off = 0;
     for (size_t i = 0; i < sizeof c->warm / sizeof c->warm[0]; ++i) c->warm[i] = 0.0;
     for (size_t i = 0; i < sizeof c->qhint_m / sizeof c->qhint_m[0]; ++i) c->qhint_m[i] = -1;
     c->d.steps = 0;
@@ -696,6 +731,7 @@ static int run_cycle(itascc_controller* c, const double* z, double t) {
         if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);  /* last solution */
         c->m.solved = 0;
         c->have_pred = 0;
+        c->have_off = 0;
         if (err != ITASCC_E_CLOSURE) { publish(c); return err; }
         c->d.status = ITASCC_CYCLE_CLOSURE_FAILED;
 #if ITASCC_SCHEME_ACC

@@ -116,6 +116,7 @@ typedef struct {
 
 void itascc_model_reset(itascc_model* s);
 void itascc_model_mark_solved(itascc_model* s);
+int itascc_model_is_closed(const itascc_model* s);
 int itascc_model_close(itascc_model* s);   /* 0, or ITASCC_E_CLOSURE (chi_f restored) */
 /* the same for a caller that evaluates, next, a function with output r (yAB): its last
  * Newton step is checked there, by itascc_model_call_checked */
@@ -210,6 +211,10 @@ struct ITASCC_CONTROLLER_STRUCT {
     int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
     int have_pred;           /* solutions in f_pred, f_pred2: 0, 1 or 2 */
     double f_pred[NF + 1], f_pred2[NF + 1];  /* chi_f of the two cycles before this one */
+    /* the estimator's two closures' steps in chi_f of the last two cycles (the first's from
+     * the extrapolation, the second's from the first's solution; have_off: cycles recorded) */
+    int have_off;
+    double f_off1[NF + 1], f_off2[NF + 1], f_off1_prev[NF + 1], f_off2_prev[NF + 1];
     double qdot[NQ + 1], qdot_good[NQ + 1];
     /* this cycle's bounds on the solved variable (qdot, or qdd in the acceleration scheme):
      * the joints', and the inequality rows' on a_i x */

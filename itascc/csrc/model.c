@@ -34,6 +34,14 @@ void itascc_model_reset(itascc_model* s) {
     s->kin_valid = 0;
 }
 
+/* 1 if the loops are closed at the model's q, chi_u and p (closed there last, and none has
+ * changed since): a closure would return at once */
+int itascc_model_is_closed(const itascc_model* s) {
+    return s->solved && memcmp(s->q, s->solved_q, sizeof(double) * NQ) == 0
+           && memcmp(s->chi_u, s->solved_u, sizeof(double) * NU) == 0
+           && memcmp(s->p, s->solved_p, sizeof(double) * NP) == 0;
+}
+
 /* chi_f closes the loops for the current (q, chi_u, p): the next call with the same inputs
  * needs no Gauss-Newton step. */
 void itascc_model_mark_solved(itascc_model* s) {
@@ -121,10 +129,7 @@ static double residual_max(const double* r, int* worst) {
  * unchecked: the function the caller evaluates next, with an output r, checks it
  * (itascc_model_call_checked). A failed evaluation leaves the mark for the next one. */
 static int close_loops(itascc_model* s, double trust, int check, int resume) {
-    if (s->solved && memcmp(s->q, s->solved_q, sizeof(double) * NQ) == 0
-        && memcmp(s->chi_u, s->solved_u, sizeof(double) * NU) == 0
-        && memcmp(s->p, s->solved_p, sizeof(double) * NP) == 0)
-        return 0;
+    if (itascc_model_is_closed(s)) return 0;
     s->unchecked = 0;
     if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
     if (!resume) memcpy(s->chi_f_prev, s->chi_f, sizeof(double) * NF);
