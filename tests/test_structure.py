@@ -138,6 +138,47 @@ def qp_reference(task, ctrl, d, q):
     return x
 
 
+@pytest.fixture(scope="module")
+def panda(tmp_path_factory):
+    res = itascc.compile(f"{ROOT}/task_specs/panda_figure.yaml",
+                         tmp_path_factory.mktemp("panda_out"))
+    return itascc.load(res.path)
+
+
+@pytest.mark.parametrize("which,velocity", [("paper", None), ("paper", 0.2), ("panda", None),
+                                            ("panda", 0.1), ("carry", None)])
+def test_qp_levels_below_the_first_in_the_null_space_of_the_held_rows(which, velocity, tasks,
+                                                                       request):
+    """A level below the first is solved over the null space of the rows the levels above
+    hold, x = x_prev + N y (qp_level_null): over a closed loop the levels give the level-by-
+    level reference at every checked cycle. Where that QP solves, its dual active set adds no
+    held row: on the paper task (9 held rows on 12 joints) and the Panda (6 on 7) the second
+    level takes fewer steps than it holds rows, also with the velocity limits binding (joints
+    of the level above at their bounds: a degenerate start, which the rows' relaxed bounds
+    undo)."""
+    task = tasks["contour_following"] if which == "paper" else request.getfixturevalue(which)
+    ctrl = task.controller("qp")
+    ctrl.set_estimation(False)
+    if velocity is not None:
+        ctrl.set_joint_limits(velocity=velocity)
+    nz = task.dims["n_z"]
+    q = _moved(task, 5)
+    ctrl.reset(q)
+    cons = task.manifest["constraints"]
+    held = sum(1 for c in cons if c["level_index"] == 0 and c["kind"] != "inequality")
+    steps = []
+    for k in range(40):
+        qd = ctrl.step(q, np.full(nz, np.nan) if nz else None, 0.002 * k)
+        d = ctrl.diagnostics()
+        assert all(st == "solved" for st in d["qp_status_text"])
+        if k % 10 == 9:
+            np.testing.assert_allclose(qd, qp_reference(task, ctrl, d, q), atol=1e-6)
+        steps.append(d["qp_iterations"][1])
+        q = q + 0.002 * qd
+    if which != "carry":
+        assert held >= task.dims["n_q"] - 3 and np.median(steps) < held
+
+
 @pytest.mark.parametrize("which", ["n_arm", "carry"])
 def test_qp_hierarchy_against_a_level_by_level_reference(which, request):
     """Velocity limits small enough to bind at level 1, so that each level is a QP with

@@ -148,6 +148,9 @@ typedef struct {
     (4 * (n) * (n) + 2 * ((m) > (n) ? (m) : (n)) * (n) + 5 * ((m) > (n) ? (m) : (n)) + 11 * (n) + 8)
 size_t itascc_level_work_doubles(int m, int n);
 int itascc_rank(double* M, int rows, int cols, double* work);  /* M destroyed; work: 2 cols */
+/* a basis of the null space of M' (M rows x cols, destroyed); returns M's rank k, N is
+ * rows x (rows - k); work: 3 cols + rows doubles, perm: cols ints */
+int itascc_null_space(double* M, int rows, int cols, double* N, double* work, int* perm);
 void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n);
 void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,
                          const int* lev, const double* w, int nlev, const double* wq,
@@ -246,6 +249,10 @@ struct ITASCC_CONTROLLER_STRUCT {
         qlo[QP_MAXM + 1], qhi[QP_MAXM + 1], qxlo[BLK_MAXQ + 1], qxhi[BLK_MAXQ + 1];
     int qactive[QP_MAXM + BLK_MAXQ + 1];
     double qrank[QP_MAXM * BLK_MAXQ + 1];  /* the held rows, for their rank */
+    /* a level in the null space of the rows held above (qp_level_null): its rows over y,
+     * their bounds (the QP over x, which decides where this one does not, keeps its own) */
+    double qCy[(QP_MAXM + 1) * BLK_MAXQ], qloy[QP_MAXM + 1], qhiy[QP_MAXM + 1];
+    int qnull_skip[NBLK * NLEV + 1];
     /* per block and level: the active set of the last solve (the next one's warm start) */
     int qhint[NBLK * NLEV * (QP_MAXM + BLK_MAXQ) + 1], qhint_m[NBLK * NLEV + 1];
     itascc_estimator est;

@@ -110,6 +110,23 @@ int itascc_rank(double* M, int rows, int cols, double* work) {
     return pivoted_qr(M, rows, cols, rows < cols ? rows : cols, NULL, NULL, work);
 }
 
+/* An orthonormal basis N (rows x (rows - k), column-major) of the null space of M' (M: rows
+ * x cols, column-major, destroyed by its pivoted QR; k its numerical rank at the levels'
+ * tolerance, returned): N = Q[:, k:] of M P = Q R. work: 3 cols + rows doubles; perm: cols
+ * ints. */
+int itascc_null_space(double* M, int rows, int cols, double* N, double* work, int* perm) {
+    double* tau = work;
+    double* t = work + 3 * (size_t)cols;
+    const int k = pivoted_qr(M, rows, cols, rows < cols ? rows : cols, tau, perm, work + cols);
+    for (int c = 0; c < rows - k; ++c) {
+        for (int i = 0; i < rows; ++i) t[i] = 0.0;
+        t[k + c] = 1.0;
+        apply_q(M, rows, tau, k, t, 0);
+        copy(N + (size_t)c * rows, t, rows);
+    }
+    return k;
+}
+
 size_t itascc_level_work_doubles(int m, int n) {
     return (size_t)ITASCC_LEVEL_WORK((size_t)m, (size_t)n);
 }

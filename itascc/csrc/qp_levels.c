@@ -8,10 +8,131 @@
  *        max(-v_max, K_lim (q_lo - q)) <= x <= min(v_max, K_lim (q_hi - q)).
  * (The acceleration scheme solves the same levels over qdd, with the bounds of
  * itascc_setpoints_acc in rlo, rhi, xlo, xhi.)
+ * Below the first level the QP is solved over the null space of the held rows
+ * (qp_level_null: x = x_prev + N y, the held rows then met by construction, not added to the
+ * active set each cycle), and over x where that does not apply or does not solve.
  * Work per level: O(n^2 m) to form it, then at most qp_max_iter active-set changes of
  * O(n^2) each after one O(n^3) Cholesky.
  */
 #include "itascc_rt.h"
+
+#define QP_NULL_RETRY 50  /* cycles of the QP over x after qp_level_null did not solve */
+#define QP_NULL_RELAX 1e-12  /* its rows' bounds widened by this, relative (see there) */
+
+/* Level l > 0 in the null space of the rows the levels above hold: x = xprev + N y, N an
+ * orthonormal basis of the null space of the held rows E (E x = E xprev for every such x),
+ * and the QP over y alone: min 1/2 y' N'HN y + (N'(H xprev + g))' y subject to the
+ * inequality rows and the joint bounds, each a general row C N y within its bounds less
+ * C xprev. The same optimum as the QP over x with the held rows as equalities (the levels'
+ * strict hierarchy), without adding each of them to the dual active set every cycle: the
+ * paper task's second level has nine, on 12 joints (3 left). H, g: the level's, formed;
+ * rowsel[0..nd): its constraint rows as qp_level selected them (held rows, then inequality
+ * rows). Returns ITASCC_QP_SOLVED, or -1 where it does not apply (nothing held, nothing
+ * left, more rows than the QP's work space holds) or did not solve: the QP over x then solves
+ * the level, and reports it. (The bounds are general rows over y, and at a degenerate
+ * start, joints of the level above at their bounds with a regularised, ill-conditioned
+ * N'HN, the dual active set may stop on them where the QP over x, with simple bounds,
+ * solves: the two-arm carry at binding velocity limits.) */
+static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* rowsel, int nd,
+                         const double* xprev, double* x, int* iterations, int* hint,
+                         int* hint_m) {
+    const double* A = c->d.A;
+    double E[BLK_MAXQ * BLK_MAXQ + 1];  /* E' (n x held), column-major, then its QR */
+    int held = 0, nineq = 0;
+    for (int i = 0; i < nd; ++i) {
+        int r = rowsel[i];
+        if (c->kind[r] == ITASCC_ROW_INEQUALITY) { ++nineq; continue; }
+        if (!(c->d.weight_used[r] > 0.0)) continue;
+        if (held >= n) return -1;  /* more held rows than joints: the rank below decides */
+        for (int j = 0; j < n; ++j) E[j + (size_t)held * n] = A[r + (size_t)qj[j] * NY];
+        ++held;
+    }
+    const int m = nineq + n;  /* rows of the QP over y: the inequalities, then the bounds */
+    if (held == 0 || m > QP_MAXM) return -1;
+    double N[BLK_MAXQ * BLK_MAXQ + 1];
+    const int k = itascc_null_space(E, n, held, N, itascc_qp_work(c), itascc_qp_iwork(c));
+    const int p = n - k;
+    if (p == 0) return -1;
+    /* Hy = N' H N, gy = N' (H xprev + g) */
+    const double* H = c->qH;
+    double HN[BLK_MAXQ * BLK_MAXQ + 1], Hy[BLK_MAXQ * BLK_MAXQ + 1], gy[BLK_MAXQ + 1];
+    double hx[BLK_MAXQ + 1];
+    for (int i = 0; i < n; ++i) hx[i] = c->qg[i];
+    for (int j = 0; j < n; ++j) {
+        const double* hj = H + (size_t)j * n;
+        for (int i = 0; i < n; ++i) hx[i] += hj[i] * xprev[j];
+    }
+    for (int b = 0; b < p; ++b) {
+        const double* nb = N + (size_t)b * n;
+        double* hb = HN + (size_t)b * n;
+        for (int i = 0; i < n; ++i) hb[i] = 0.0;
+        for (int j = 0; j < n; ++j) {
+            const double* hj = H + (size_t)j * n;
+            for (int i = 0; i < n; ++i) hb[i] += hj[i] * nb[j];
+        }
+    }
+    for (int b = 0; b < p; ++b) {
+        const double* nb = N + (size_t)b * n;
+        double sg = 0.0;
+        for (int i = 0; i < n; ++i) sg += nb[i] * hx[i];
+        gy[b] = sg;
+        for (int a = 0; a < p; ++a) {
+            const double* ha = HN + (size_t)a * n;
+            double sh = 0.0;
+            for (int i = 0; i < n; ++i) sh += nb[i] * ha[i];
+            Hy[b + (size_t)a * p] = sh;
+        }
+    }
+    for (int a = 0; a < p; ++a)  /* exactly symmetric */
+        for (int b = a + 1; b < p; ++b) Hy[a + (size_t)b * p] = Hy[b + (size_t)a * p];
+    /* the rows: each inequality row C N within [rlo, rhi] - C xprev, then each joint's N row
+     * within its bounds less xprev */
+    int t = 0;
+    for (int i = 0; i < nd; ++i) {
+        int r = rowsel[i];
+        if (c->kind[r] != ITASCC_ROW_INEQUALITY) continue;
+        double ax = 0.0;
+        for (int j = 0; j < n; ++j) ax += A[r + (size_t)qj[j] * NY] * xprev[j];
+        for (int b = 0; b < p; ++b) {
+            const double* nb = N + (size_t)b * n;
+            double s = 0.0;
+            for (int j = 0; j < n; ++j) s += A[r + (size_t)qj[j] * NY] * nb[j];
+            c->qCy[t + (size_t)b * QP_MAXM] = s;
+        }
+        c->qloy[t] = c->rlo[r] - ax;
+        c->qhiy[t] = c->rhi[r] - ax;
+        ++t;
+    }
+    for (int j = 0; j < n; ++j, ++t) {
+        for (int b = 0; b < p; ++b) c->qCy[t + (size_t)b * QP_MAXM] = N[j + (size_t)b * n];
+        c->qloy[t] = c->qxlo[j] - xprev[j];
+        c->qhiy[t] = c->qxhi[j] - xprev[j];
+    }
+    /* every row's bounds relaxed by a rounding's width: x_prev, where the start y = 0 is, has
+     * joints at their bounds and rows at theirs, more of them than y has dimensions (the
+     * level above pressed them there), a degenerate vertex on which the dual active set can
+     * stop; relaxed, it is not one, and x moves at most this width past a bound, which the
+     * clip below takes back */
+    for (int i = 0; i < m; ++i) {
+        if (isfinite(c->qloy[i])) c->qloy[i] -= QP_NULL_RELAX * (1.0 + fabs(c->qloy[i]));
+        if (isfinite(c->qhiy[i])) c->qhiy[i] += QP_NULL_RELAX * (1.0 + fabs(c->qhiy[i]));
+    }
+    const int key = m + (QP_MAXM + 1) * p;  /* the hint's shape: rows and variables */
+    double y[BLK_MAXQ + 1];
+    int st = itascc_qp_solve_warm(p, m, Hy, gy, c->qCy, QP_MAXM, c->qloy, c->qhiy, NULL, NULL,
+                                  itascc_task.qp_max_iter, *hint_m == key ? hint : NULL, y,
+                                  c->qactive, NULL, iterations, itascc_qp_work(c),
+                                  itascc_qp_iwork(c));
+    if (st != ITASCC_QP_SOLVED) return -1;  /* the QP over x decides, from its own hint */
+    memcpy(hint, c->qactive, sizeof(int) * (size_t)(m + p));
+    *hint_m = key;
+    for (int j = 0; j < n; ++j) {
+        double s = xprev[j];
+        for (int b = 0; b < p; ++b) s += N[j + (size_t)b * n] * y[b];
+        x[j] = s < c->qxlo[j] ? c->qxlo[j] : s > c->qxhi[j] ? c->qxhi[j] : s;
+    }
+    return st;
+}
 
 /* Level l of block k (joints qj[0..nq), rows yi[0..ny)) over its joint rates x. */
 static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const int* yi, int ny,
@@ -100,6 +221,14 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
      * the same (qhint_m: their count then; -1 none) */
     int* hint = c->qhint + (size_t)(blk * NLEV + l) * (QP_MAXM + BLK_MAXQ);
     int* hint_m = &c->qhint_m[blk * NLEV + l];
+    int* skip = &c->qnull_skip[blk * NLEV + l];  /* cycles left without qp_level_null */
+    if (l > 0 && *skip == 0) {
+        if (qp_level_null(c, qj, n, rowsel, nd, xprev, x, iterations, hint, hint_m) >= 0)
+            return ITASCC_QP_SOLVED;
+        *skip = QP_NULL_RETRY;  /* it stopped where the QP over x solves: that one, a while */
+    } else if (*skip > 0) {
+        --*skip;
+    }
     int st = itascc_qp_solve_warm(n, nd, H, g, c->qC, QP_MAXM, c->qlo, c->qhi, c->qxlo,
                                   c->qxhi, itascc_task.qp_max_iter, *hint_m == nd ? hint : NULL,
                                   x, c->qactive, NULL, iterations, itascc_qp_work(c),
