@@ -179,6 +179,24 @@ def test_qp_levels_below_the_first_in_the_null_space_of_the_held_rows(which, vel
         assert held >= task.dims["n_q"] - 3 and np.median(steps) < held
 
 
+def test_a_level_solved_in_the_null_space_leaves_the_next_one_feasible(carry):
+    """The second level of the carry, solved over the null space of its held rows, meets its
+    inequality row exactly (its bounds are not relaxed): the third, whose held rows and
+    binding bounds fix every joint, stays feasible (with the inequality rows relaxed by 1e-12
+    it reported primal infeasible on 96 of these 100 cycles)."""
+    ctrl = carry.controller("qp")
+    ctrl.set_estimation(False)
+    ctrl.set_joint_limits(velocity=0.3)
+    q = carry.q_nominal + 0.1 * np.random.default_rng(0).standard_normal(carry.dims["n_q"])
+    ctrl.reset(q)
+    nz = carry.dims["n_z"]
+    for k in range(100):
+        qd = ctrl.step(q, np.full(nz, np.nan) if nz else None, 0.002 * k)
+        d = ctrl.diagnostics()
+        assert d["qp_failed_level"] == -1 and all(st == "solved" for st in d["qp_status_text"])
+        q = q + 0.002 * qd
+
+
 @pytest.mark.parametrize("which", ["n_arm", "carry"])
 def test_qp_hierarchy_against_a_level_by_level_reference(which, request):
     """Velocity limits small enough to bind at level 1, so that each level is a QP with

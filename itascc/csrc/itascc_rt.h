@@ -252,6 +252,8 @@ struct ITASCC_CONTROLLER_STRUCT {
     /* a level in the null space of the rows held above (qp_level_null): its rows over y,
      * their bounds (the QP over x, which decides where this one does not, keeps its own) */
     double qCy[(QP_MAXM + 1) * BLK_MAXQ], qloy[QP_MAXM + 1], qhiy[QP_MAXM + 1];
+    double qE[BLK_MAXQ * BLK_MAXQ + 1], qN[BLK_MAXQ * BLK_MAXQ + 1], qHN[BLK_MAXQ * BLK_MAXQ + 1],
+        qHy[BLK_MAXQ * BLK_MAXQ + 1];  /* the held rows' E' and null space, N'HN */
     int qnull_skip[NBLK * NLEV + 1];
     /* per block and level: the active set of the last solve (the next one's warm start) */
     int qhint[NBLK * NLEV * (QP_MAXM + BLK_MAXQ) + 1], qhint_m[NBLK * NLEV + 1];

@@ -17,7 +17,7 @@
 #include "itascc_rt.h"
 
 #define QP_NULL_RETRY 50  /* cycles of the QP over x after qp_level_null did not solve */
-#define QP_NULL_RELAX 1e-12  /* its rows' bounds widened by this, relative (see there) */
+#define QP_NULL_RELAX 1e-13  /* its bound rows widened by this, in y (see there) */
 
 /* Level l > 0 in the null space of the rows the levels above hold: x = xprev + N y, N an
  * orthonormal basis of the null space of the held rows E (E x = E xprev for every such x),
@@ -27,36 +27,35 @@
  * strict hierarchy), without adding each of them to the dual active set every cycle: the
  * paper task's second level has nine, on 12 joints (3 left). H, g: the level's, formed;
  * rowsel[0..nd): its constraint rows as qp_level selected them (held rows, then inequality
- * rows). Returns ITASCC_QP_SOLVED, or -1 where it does not apply (nothing held, nothing
- * left, more rows than the QP's work space holds) or did not solve: the QP over x then solves
- * the level, and reports it. (The bounds are general rows over y, and at a degenerate
- * start, joints of the level above at their bounds with a regularised, ill-conditioned
- * N'HN, the dual active set may stop on them where the QP over x, with simple bounds,
- * solves: the two-arm carry at binding velocity limits.) */
+ * rows). Returns ITASCC_QP_SOLVED; -1 where it does not apply (nothing held, nothing left,
+ * more rows than the QP's work space holds), -2 where it did not solve: the QP over x then
+ * solves the level, and reports it. (The bounds are general rows over y; at a degenerate
+ * start the dual active set may stop on them where the QP over x, with simple bounds,
+ * solves: see the relaxation below.) */
 static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* rowsel, int nd,
                          const double* xprev, double* x, int* iterations, int* hint,
                          int* hint_m) {
     const double* A = c->d.A;
-    double E[BLK_MAXQ * BLK_MAXQ + 1];  /* E' (n x held), column-major, then its QR */
+    double* E = c->qE;  /* E' (n x held), column-major, then its QR */
     int held = 0, nineq = 0;
     for (int i = 0; i < nd; ++i) {
         int r = rowsel[i];
         if (c->kind[r] == ITASCC_ROW_INEQUALITY) { ++nineq; continue; }
         if (!(c->d.weight_used[r] > 0.0)) continue;
-        if (held >= n) return -1;  /* more held rows than joints: the rank below decides */
+        if (held >= n) return -1;  /* more held rows than joints: the QP over x decides */
         for (int j = 0; j < n; ++j) E[j + (size_t)held * n] = A[r + (size_t)qj[j] * NY];
         ++held;
     }
     const int m = nineq + n;  /* rows of the QP over y: the inequalities, then the bounds */
     if (held == 0 || m > QP_MAXM) return -1;
-    double N[BLK_MAXQ * BLK_MAXQ + 1];
+    double* N = c->qN;
     const int k = itascc_null_space(E, n, held, N, itascc_qp_work(c), itascc_qp_iwork(c));
     const int p = n - k;
     if (p == 0) return -1;
     /* Hy = N' H N, gy = N' (H xprev + g) */
     const double* H = c->qH;
-    double HN[BLK_MAXQ * BLK_MAXQ + 1], Hy[BLK_MAXQ * BLK_MAXQ + 1], gy[BLK_MAXQ + 1];
-    double hx[BLK_MAXQ + 1];
+    double *HN = c->qHN, *Hy = c->qHy;
+    double gy[BLK_MAXQ + 1], hx[BLK_MAXQ + 1];
     for (int i = 0; i < n; ++i) hx[i] = c->qg[i];
     for (int j = 0; j < n; ++j) {
         const double* hj = H + (size_t)j * n;
@@ -104,18 +103,21 @@ static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* 
         ++t;
     }
     for (int j = 0; j < n; ++j, ++t) {
-        for (int b = 0; b < p; ++b) c->qCy[t + (size_t)b * QP_MAXM] = N[j + (size_t)b * n];
-        c->qloy[t] = c->qxlo[j] - xprev[j];
-        c->qhiy[t] = c->qxhi[j] - xprev[j];
-    }
-    /* every row's bounds relaxed by a rounding's width: x_prev, where the start y = 0 is, has
-     * joints at their bounds and rows at theirs, more of them than y has dimensions (the
-     * level above pressed them there), a degenerate vertex on which the dual active set can
-     * stop; relaxed, it is not one, and x moves at most this width past a bound, which the
-     * clip below takes back */
-    for (int i = 0; i < m; ++i) {
-        if (isfinite(c->qloy[i])) c->qloy[i] -= QP_NULL_RELAX * (1.0 + fabs(c->qloy[i]));
-        if (isfinite(c->qhiy[i])) c->qhiy[i] += QP_NULL_RELAX * (1.0 + fabs(c->qhiy[i]));
+        double nr = 0.0;
+        for (int b = 0; b < p; ++b) {
+            double v = N[j + (size_t)b * n];
+            c->qCy[t + (size_t)b * QP_MAXM] = v;
+            nr += v * v;
+        }
+        /* relaxed by a rounding's width along the row: x_prev, where the start y = 0 is, has
+         * joints at their bounds, often more than y has dimensions (the level above pressed
+         * them there), a degenerate vertex on which the dual active set can stop; relaxed, it
+         * is not one. y moves at most QP_NULL_RELAX for it, x_j past its bound by as much,
+         * which the clip below takes back. (The inequality rows keep their bounds: a row left
+         * violated would make the next level's QP infeasible.) */
+        double relax = QP_NULL_RELAX * sqrt(nr);
+        c->qloy[t] = c->qxlo[j] - xprev[j] - relax;
+        c->qhiy[t] = c->qxhi[j] - xprev[j] + relax;
     }
     const int key = m + (QP_MAXM + 1) * p;  /* the hint's shape: rows and variables */
     double y[BLK_MAXQ + 1];
@@ -123,7 +125,7 @@ static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* 
                                   itascc_task.qp_max_iter, *hint_m == key ? hint : NULL, y,
                                   c->qactive, NULL, iterations, itascc_qp_work(c),
                                   itascc_qp_iwork(c));
-    if (st != ITASCC_QP_SOLVED) return -1;  /* the QP over x decides, from its own hint */
+    if (st != ITASCC_QP_SOLVED) return -2;  /* the QP over x decides (its hint slot: this one's) */
     memcpy(hint, c->qactive, sizeof(int) * (size_t)(m + p));
     *hint_m = key;
     for (int j = 0; j < n; ++j) {
@@ -223,9 +225,9 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
     int* hint_m = &c->qhint_m[blk * NLEV + l];
     int* skip = &c->qnull_skip[blk * NLEV + l];  /* cycles left without qp_level_null */
     if (l > 0 && *skip == 0) {
-        if (qp_level_null(c, qj, n, rowsel, nd, xprev, x, iterations, hint, hint_m) >= 0)
-            return ITASCC_QP_SOLVED;
-        *skip = QP_NULL_RETRY;  /* it stopped where the QP over x solves: that one, a while */
+        int st = qp_level_null(c, qj, n, rowsel, nd, xprev, x, iterations, hint, hint_m);
+        if (st >= 0) return st;
+        if (st == -2) *skip = QP_NULL_RETRY;  /* it did not solve: the QP over x, a while */
     } else if (*skip > 0) {
         --*skip;
     }
