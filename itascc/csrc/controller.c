@@ -109,11 +109,13 @@ static int close_with_offset(itascc_controller* c, const double* off, const doub
     memcpy(base, s->chi_f, sizeof(double) * NF);
     if (c->have_off > 1 && c->have_pred == 2 && !itascc_model_is_closed(s)) {
         double big = 0.0, change = 0.0;
+        int finite = 1;
         for (int i = 0; i < NF; ++i) {
+            finite &= isfinite(off[i]) && isfinite(prev[i]);
             big = fmax(big, fabs(off[i]));
             change = fmax(change, fabs(off[i] - prev[i]));
         }
-        if (big < PRED_MAX_STEP && change <= 0.5 * big)
+        if (finite && big < PRED_MAX_STEP && change <= 0.5 * big)
             for (int i = 0; i < NF; ++i) s->chi_f[i] += off[i];
     }
     return itascc_model_close(s);
@@ -139,6 +141,7 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
             itascc_est_prior(e, c->chi_u, g);
             e->last_info[g] = t;
             e->resets++;
+            c->have_off = 0;
         }
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
     double base[NF + 1];
@@ -847,6 +850,14 @@ int ITASCC_API(set)(ITASCC_CONTROLLER_T* c, int setting, const double* v, int n,
             if (bad) *bad = i;
             return ITASCC_E_ARGUMENT;
         }
+    switch (setting) {  /* those that move chi_u, p or the estimate: the closures' steps change */
+    case ITASCC_SET_CHI_U: case ITASCC_SET_CHI_U_DOT: case ITASCC_SET_P: case ITASCC_SET_U_MEAN0:
+    case ITASCC_SET_U_SIGMA0: case ITASCC_SET_P_COV: case ITASCC_SET_SCALARS:
+    case ITASCC_SET_RESTART: case ITASCC_SET_CURVATURE:
+        c->have_off = 0;
+        break;
+    default: break;
+    }
     itascc_estimator* e = &c->est;
     switch (setting) {
     case ITASCC_SET_SCALARS:
@@ -1007,7 +1018,7 @@ int ITASCC_API(restart_uncertainty)(ITASCC_CONTROLLER_T* c, int group) {
 
 int ITASCC_API(set_estimation)(ITASCC_CONTROLLER_T* c, int enabled) {
     if (!valid(c)) return ITASCC_E_ARGUMENT;
-    if (enabled && !c->est.enabled) c->est.have_t = 0;
+    if (enabled && !c->est.enabled) { c->est.have_t = 0; c->have_off = 0; }
     c->est.enabled = enabled != 0;
     return 0;
 }
