@@ -602,6 +602,27 @@ def test_degenerate_problems(lib, seed):
     assert compared >= 45 and full_active >= 5
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_degenerate_vertex_at_the_origin(lib, seed):
+    """More rows than variables active at the solution x = 0 (every row's side at 0, each
+    with a positive multiplier), from the unconstrained minimum -H^-1 g: the iterate's
+    rounding is relative to the start's size, not to ||x|| -> 0 with |b| = 0 (where the
+    solver read a rounding of 1e-17 as a violation, found the row dependent on the active
+    ones and reported infeasible). A level over the null space of the rows above has this:
+    x_prev with joints at their bounds."""
+    rng = np.random.default_rng(900 + seed)
+    for _ in range(50):
+        n = int(rng.integers(2, 7))
+        m = n + int(rng.integers(1, 6))
+        C = rng.standard_normal((m, n))
+        H = random_hessian(rng, n)
+        g = C.T @ rng.uniform(0.1, 1.0, m)  # H 0 + g = C' lambda, lambda > 0: x = 0 optimal
+        p = Problem(H, g, C, np.zeros(m), np.full(m, INF), None, None, np.zeros(n))
+        r = solve(lib, p)
+        check_kkt(p, r)
+        assert_close(r.x, p.x_star)
+
+
 # ---- 6. buffers: bounds, uninitialised and dirty work space, re-entrancy -----------------------
 
 

@@ -110,6 +110,8 @@ typedef struct {
     int* A;       /* active list: row / bound index of each active constraint */
     int* st;      /* ST_* of each row and bound */
     int q;        /* number of active constraints */
+    double xscale; /* ||x|| of the start, the unconstrained minimum: the iterates' rounding is
+                    * relative to it, also where they come near the origin */
     int iter, max_iter;
     int nskip;    /* number of rows in ST_SKIP */
     int cur, cur_sgn; /* the constraint being added (-1: none) and its orientation */
@@ -471,7 +473,8 @@ static int add_constraint(qp_t* P, int ip, int sgn, int is_eq)
         solve_r(P, r);
         s = sgn * row_dot(P, ip, P->x) - b;
         if (dep) {
-            const double tol = DEP_TOL * (nrm_p * sqrt(dot(n, P->x, P->x)) + fabs(b));
+            const double xn = sqrt(dot(n, P->x, P->x));
+            const double tol = DEP_TOL * (nrm_p * (xn > P->xscale ? xn : P->xscale) + fabs(b));
             if (fabs(s) > tol && !refined) {
                 /* before a decision on the violation of a dependent constraint (a dual step
                  * or infeasibility), make x as accurate as the active set allows */
@@ -672,6 +675,7 @@ int itascc_qp_solve_warm(int n, int m, const double* H, const double* g,
     for (j = 0; j < n; ++j) x[j] = 0.0;
     for (k = 0; k < n; ++k)
         if (P.d[k] != 0.0) axpy(k + 1, -P.d[k], P.J + (size_t)k * (size_t)n, x);
+    P.xscale = sqrt(dot(n, x, x));
     if (infeasible) return finish(&P, ITASCC_QP_INFEASIBLE, active, lambda, iterations);
 
     /* equalities first, the most violated (relative to its row norm) first */
@@ -707,6 +711,7 @@ int itascc_qp_solve_warm(int n, int m, const double* H, const double* g,
         double bestv = 0.0, xn;
         compute_cx(&P);
         xn = sqrt(dot(n, x, x));
+        if (xn < P.xscale) xn = P.xscale;
         for (pass = hint ? 0 : 1; pass < 2 && best < 0; ++pass)
         for (i = 0; i < total; ++i) {
             double v, l, h, nr;
