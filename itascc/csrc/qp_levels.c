@@ -17,7 +17,6 @@
 #include "itascc_rt.h"
 
 #define QP_NULL_RETRY 50  /* cycles of the QP over x after qp_level_null did not solve */
-#define QP_NULL_RELAX 1e-13  /* its bound rows widened by this, in y (see there) */
 
 /* Level l > 0 in the null space of the rows the levels above hold: x = xprev + N y, N an
  * orthonormal basis of the null space of the held rows E (E x = E xprev for every such x),
@@ -29,9 +28,8 @@
  * rowsel[0..nd): its constraint rows as qp_level selected them (held rows, then inequality
  * rows). Returns ITASCC_QP_SOLVED; -1 where it does not apply (nothing held, nothing left,
  * more rows than the QP's work space holds), -2 where it did not solve: the QP over x then
- * solves the level, and reports it. (The bounds are general rows over y; at a degenerate
- * start the dual active set may stop on them where the QP over x, with simple bounds,
- * solves: see the relaxation below.) */
+ * solves the level, and reports it. (The start y = 0 is often a degenerate vertex: x_prev
+ * has joints of the level above at their bounds, more of them than y has dimensions.) */
 static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* rowsel, int nd,
                          const double* xprev, double* x, int* iterations, int* hint,
                          int* hint_m) {
@@ -103,21 +101,9 @@ static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* 
         ++t;
     }
     for (int j = 0; j < n; ++j, ++t) {
-        double nr = 0.0;
-        for (int b = 0; b < p; ++b) {
-            double v = N[j + (size_t)b * n];
-            c->qCy[t + (size_t)b * QP_MAXM] = v;
-            nr += v * v;
-        }
-        /* relaxed by a rounding's width along the row: x_prev, where the start y = 0 is, has
-         * joints at their bounds, often more than y has dimensions (the level above pressed
-         * them there), a degenerate vertex on which the dual active set can stop; relaxed, it
-         * is not one. y moves at most QP_NULL_RELAX for it, x_j past its bound by as much,
-         * which the clip below takes back. (The inequality rows keep their bounds: a row left
-         * violated would make the next level's QP infeasible.) */
-        double relax = QP_NULL_RELAX * sqrt(nr);
-        c->qloy[t] = c->qxlo[j] - xprev[j] - relax;
-        c->qhiy[t] = c->qxhi[j] - xprev[j] + relax;
+        for (int b = 0; b < p; ++b) c->qCy[t + (size_t)b * QP_MAXM] = N[j + (size_t)b * n];
+        c->qloy[t] = c->qxlo[j] - xprev[j];
+        c->qhiy[t] = c->qxhi[j] - xprev[j];
     }
     const int key = m + (QP_MAXM + 1) * p;  /* the hint's shape: rows and variables */
     double y[BLK_MAXQ + 1];
@@ -131,7 +117,7 @@ static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* 
     for (int j = 0; j < n; ++j) {
         double s = xprev[j];
         for (int b = 0; b < p; ++b) s += N[j + (size_t)b * n] * y[b];
-        x[j] = s < c->qxlo[j] ? c->qxlo[j] : s > c->qxhi[j] ? c->qxhi[j] : s;
+        x[j] = s < c->qxlo[j] ? c->qxlo[j] : s > c->qxhi[j] ? c->qxhi[j] : s;  /* rounding */
     }
     return st;
 }
