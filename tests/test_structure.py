@@ -154,8 +154,8 @@ def test_qp_levels_below_the_first_in_the_null_space_of_the_held_rows(which, vel
     level reference at every checked cycle. Where that QP solves, its dual active set adds no
     held row: on the paper task (9 held rows on 12 joints) and the Panda (6 on 7) the second
     level takes fewer steps than it holds rows, also with the velocity limits binding (joints
-    of the level above at their bounds: a degenerate start, which the rows' relaxed bounds
-    undo)."""
+    of the level above at their bounds: a degenerate start, more active rows than y has
+    dimensions, which qp_dense leaves)."""
     task = tasks["contour_following"] if which == "paper" else request.getfixturevalue(which)
     ctrl = task.controller("qp")
     ctrl.set_estimation(False)
@@ -181,9 +181,9 @@ def test_qp_levels_below_the_first_in_the_null_space_of_the_held_rows(which, vel
 
 def test_a_level_solved_in_the_null_space_leaves_the_next_one_feasible(carry):
     """The second level of the carry, solved over the null space of its held rows, meets its
-    inequality row exactly (its bounds are not relaxed): the third, whose held rows and
-    binding bounds fix every joint, stays feasible (with the inequality rows relaxed by 1e-12
-    it reported primal infeasible on 96 of these 100 cycles)."""
+    inequality row: the third, whose held rows and binding bounds fix every joint, stays
+    feasible (a version that relaxed the rows' bounds by 1e-12 left that row violated by
+    1.7e-12, and the third level primal infeasible on 96 of these 100 cycles)."""
     ctrl = carry.controller("qp")
     ctrl.set_estimation(False)
     ctrl.set_joint_limits(velocity=0.3)

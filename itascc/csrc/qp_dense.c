@@ -34,9 +34,10 @@
  * take either sign.
  *
  * Tolerances are relative, so that rows of very different scale behave alike: the violation
- * s of n'x >= b is measured against ||n|| ||x|| + |b|; linear dependence by ||d2|| / ||d||,
- * the sine of the angle between n_p and the span of N in the H^-1 metric (invariant under
- * scaling n_p); the dual direction by r_j ||n_j|| / ||n_p|| (invariant under scaling rows).
+ * s of n'x >= b is measured against ||n|| max(||x||, ||x_0||) + |b| (x_0 the start: the
+ * iterates carry its rounding, also at a vertex at the origin); linear dependence by
+ * ||d2|| / ||d||, the sine of the angle between n_p and the span of N in the H^-1 metric
+ * (invariant under scaling n_p); the dual direction by r_j ||n_j|| / ||n_p|| (invariant under scaling rows).
  * A constraint whose normal is in the span of the active normals and that holds to DEP_TOL is
  * redundant (a duplicated row, a row that is a combination of others): it is skipped, not
  * reported infeasible.
@@ -58,7 +59,7 @@
 /* DBL_EPSILON, without <float.h>. */
 #define QP_EPS 2.220446049250313e-16
 
-/* A constraint is violated when n'x - b < -FEAS_TOL (||n|| ||x|| + |b|): thousands of
+/* A constraint is violated when n'x - b < -FEAS_TOL (||n|| max(||x||, ||x_0||) + |b|): thousands of
  * roundings of n'x, so that rounding does not make the method chase satisfied constraints
  * (1e-14 does: iterations grow), yet tight enough that a nearly tight constraint is not
  * left violated where the solution is sensitive to it (1e-11 is not, on rare degenerate
