@@ -149,7 +149,7 @@ typedef struct {
 size_t itascc_level_work_doubles(int m, int n);
 int itascc_rank(double* M, int rows, int cols, double* work);  /* M destroyed; work: 2 cols */
 /* a basis of the null space of M' (M rows x cols, destroyed); returns M's rank k, N is
- * rows x (rows - k); work: 3 cols + rows doubles, perm: cols ints */
+ * rows x (rows - k); work: 3 cols doubles, perm: cols ints */
 int itascc_null_space(double* M, int rows, int cols, double* N, double* work, int* perm);
 void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n);
 void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,

@@ -104,6 +104,13 @@ static void apply_q(const double* QR, int r, const double* tau, int k, double* t
         for (int j = k - 1; j >= 0; --j) apply_house(QR + (size_t)j * r + j, tau[j], r - j, t + j, 1);
 }
 
+/* t (r) <- Q e_col, column col of Q = H_0 ... H_{k-1} (as apply_q) */
+static void q_column(const double* QR, int r, const double* tau, int k, int col, double* t) {
+    for (int i = 0; i < r; ++i) t[i] = 0.0;
+    t[col] = 1.0;
+    apply_q(QR, r, tau, k, t, 0);
+}
+
 /* The numerical rank of M (rows x cols, column-major, leading dimension rows; destroyed), at
  * the levels' tolerance; work: 2 cols doubles. */
 int itascc_rank(double* M, int rows, int cols, double* work) {
@@ -112,18 +119,11 @@ int itascc_rank(double* M, int rows, int cols, double* work) {
 
 /* An orthonormal basis N (rows x (rows - k), column-major) of the null space of M' (M: rows
  * x cols, column-major, destroyed by its pivoted QR; k its numerical rank at the levels'
- * tolerance, returned): N = Q[:, k:] of M P = Q R. work: 3 cols + rows doubles; perm: cols
- * ints. */
+ * tolerance, returned): N = Q[:, k:] of M P = Q R. work: 3 cols doubles; perm: cols ints. */
 int itascc_null_space(double* M, int rows, int cols, double* N, double* work, int* perm) {
     double* tau = work;
-    double* t = work + 3 * (size_t)cols;
     const int k = pivoted_qr(M, rows, cols, rows < cols ? rows : cols, tau, perm, work + cols);
-    for (int c = 0; c < rows - k; ++c) {
-        for (int i = 0; i < rows; ++i) t[i] = 0.0;
-        t[k + c] = 1.0;
-        apply_q(M, rows, tau, k, t, 0);
-        copy(N + (size_t)c * rows, t, rows);
-    }
+    for (int c = 0; c < rows - k; ++c) q_column(M, rows, tau, k, k + c, N + (size_t)c * rows);
     return k;
 }
 
@@ -359,9 +359,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             double* Zn = ws->Zn;
             double* t = ws->t;
             for (int cidx = 0; cidx < r - rank; ++cidx) {
-                for (int i = 0; i < r; ++i) t[i] = 0.0;
-                t[rank + cidx] = 1.0;
-                apply_q(GT, r, ws->tau, rank, t, 0);
+                q_column(GT, r, ws->tau, rank, rank + cidx, t);
                 z_expand(Z, n, r, z_identity, t, Zn + (size_t)cidx * n, 0);
             }
             memcpy(Z, Zn, sizeof(double) * n * (size_t)(r - rank));
