@@ -24,16 +24,16 @@
  * inequality rows and the joint bounds, each a general row C N y within its bounds less
  * C xprev. The same optimum as the QP over x with the held rows as equalities (the levels'
  * strict hierarchy), without adding each of them to the dual active set every cycle: the
- * paper task's second level has nine, on 12 joints (3 left). H, g: the level's, formed;
- * rowsel[0..nd): its constraint rows as qp_level selected them (held rows, then inequality
- * rows). Returns ITASCC_QP_SOLVED; -1 where it does not apply (nothing held, nothing left,
- * more rows than the QP's work space holds), -2 where it did not solve: the QP over x then
- * solves the level, and reports it. (The start y = 0 is often a degenerate vertex: x_prev
+ * paper task's second level has nine, on 12 joints (3 left). H, g, qC: the level's, formed
+ * by qp_level, qC's rows those of rowsel[0..nd) (held rows, then inequality rows). Returns
+ * ITASCC_QP_SOLVED; -1 where it does not apply (nothing held, nothing left, more rows than
+ * the QP's work space holds), -2 where it did not solve: the QP over x then solves the
+ * level, and reports it. (The start y = 0 is often a degenerate vertex: x_prev
  * has joints of the level above at their bounds, more of them than y has dimensions.) */
-static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* rowsel, int nd,
+static int qp_level_null(itascc_controller* c, int n, const int* rowsel, int nd,
                          const double* xprev, double* x, int* iterations, int* hint,
                          int* hint_m) {
-    const double* A = c->d.A;
+    const double* C = c->qC;  /* row i over the block's joints: C[i + j * QP_MAXM] */
     double* E = c->qE;  /* E' (n x held), column-major, then its QR */
     int held = 0, nineq = 0;
     for (int i = 0; i < nd; ++i) {
@@ -41,7 +41,7 @@ static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* 
         if (c->kind[r] == ITASCC_ROW_INEQUALITY) { ++nineq; continue; }
         if (!(c->d.weight_used[r] > 0.0)) continue;
         if (held >= n) return -1;  /* more held rows than joints: the QP over x decides */
-        for (int j = 0; j < n; ++j) E[j + (size_t)held * n] = A[r + (size_t)qj[j] * NY];
+        for (int j = 0; j < n; ++j) E[j + (size_t)held * n] = C[i + (size_t)j * QP_MAXM];
         ++held;
     }
     const int m = nineq + n;  /* rows of the QP over y: the inequalities, then the bounds */
@@ -89,11 +89,11 @@ static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* 
         int r = rowsel[i];
         if (c->kind[r] != ITASCC_ROW_INEQUALITY) continue;
         double ax = 0.0;
-        for (int j = 0; j < n; ++j) ax += A[r + (size_t)qj[j] * NY] * xprev[j];
+        for (int j = 0; j < n; ++j) ax += C[i + (size_t)j * QP_MAXM] * xprev[j];
         for (int b = 0; b < p; ++b) {
             const double* nb = N + (size_t)b * n;
             double s = 0.0;
-            for (int j = 0; j < n; ++j) s += A[r + (size_t)qj[j] * NY] * nb[j];
+            for (int j = 0; j < n; ++j) s += C[i + (size_t)j * QP_MAXM] * nb[j];
             c->qCy[t + (size_t)b * QP_MAXM] = s;
         }
         c->qloy[t] = c->rlo[r] - ax;
@@ -111,7 +111,7 @@ static int qp_level_null(itascc_controller* c, const int* qj, int n, const int* 
                                   itascc_task.qp_max_iter, *hint_m == key ? hint : NULL, y,
                                   c->qactive, NULL, iterations, itascc_qp_work(c),
                                   itascc_qp_iwork(c));
-    if (st != ITASCC_QP_SOLVED) return -2;  /* the QP over x decides (its hint slot: this one's) */
+    if (st != ITASCC_QP_SOLVED) return -2;  /* the QP over x decides */
     memcpy(hint, c->qactive, sizeof(int) * (size_t)(m + p));
     *hint_m = key;
     for (int j = 0; j < n; ++j) {
@@ -211,7 +211,7 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
     int* hint_m = &c->qhint_m[blk * NLEV + l];
     int* skip = &c->qnull_skip[blk * NLEV + l];  /* cycles left without qp_level_null */
     if (l > 0 && *skip == 0) {
-        int st = qp_level_null(c, qj, n, rowsel, nd, xprev, x, iterations, hint, hint_m);
+        int st = qp_level_null(c, n, rowsel, nd, xprev, x, iterations, hint, hint_m);
         if (st >= 0) return st;
         if (st == -2) *skip = QP_NULL_RETRY;  /* it did not solve: the QP over x, a while */
     } else if (*skip > 0) {
