@@ -37,7 +37,8 @@
  * s of n'x >= b is measured against ||n|| max(||x||, ||x_0||) + |b| (x_0 the start: the
  * iterates carry its rounding, also at a vertex at the origin); linear dependence by
  * ||d2|| / ||d||, the sine of the angle between n_p and the span of N in the H^-1 metric
- * (invariant under scaling n_p); the dual direction by r_j ||n_j|| / ||n_p|| (invariant under scaling rows).
+ * (invariant under scaling n_p); the dual direction by r_j ||n_j|| / ||n_p|| (invariant
+ * under scaling rows).
  * A constraint whose normal is in the span of the active normals and that holds to DEP_TOL is
  * redundant (a duplicated row, a row that is a combination of others): it is skipped, not
  * reported infeasible.
@@ -59,11 +60,11 @@
 /* DBL_EPSILON, without <float.h>. */
 #define QP_EPS 2.220446049250313e-16
 
-/* A constraint is violated when n'x - b < -FEAS_TOL (||n|| max(||x||, ||x_0||) + |b|): thousands of
- * roundings of n'x, so that rounding does not make the method chase satisfied constraints
- * (1e-14 does: iterations grow), yet tight enough that a nearly tight constraint is not
- * left violated where the solution is sensitive to it (1e-11 is not, on rare degenerate
- * problems). */
+/* A constraint is violated when n'x - b < -FEAS_TOL (||n|| max(||x||, ||x_0||) + |b|):
+ * thousands of roundings of n'x, so that rounding does not make the method chase satisfied
+ * constraints (1e-14 does: iterations grow), yet tight enough that a nearly tight constraint
+ * is not left violated where the solution is sensitive to it (1e-11 is not, on rare
+ * degenerate problems). */
 static const double FEAS_TOL = 1e-12;
 /* A constraint dependent on the active ones that holds to DEP_TOL (same scale) is redundant. */
 static const double DEP_TOL = 1e-10;
@@ -134,6 +135,13 @@ static double dot(int n, const double* a, const double* b)
     }
     for (; i < n; ++i) s0 += a[i] * b[i];
     return (s0 + s2) + (s1 + s3);
+}
+
+/* The iterate's scale in the tolerances: max(||x||, ||x_0||) (see FEAS_TOL). */
+static double x_scale(const qp_t* P)
+{
+    const double xn = sqrt(dot(P->n, P->x, P->x));
+    return xn > P->xscale ? xn : P->xscale;
 }
 
 static void axpy(int n, double alpha, const double* a, double* y)
@@ -474,8 +482,7 @@ static int add_constraint(qp_t* P, int ip, int sgn, int is_eq)
         solve_r(P, r);
         s = sgn * row_dot(P, ip, P->x) - b;
         if (dep) {
-            const double xn = sqrt(dot(n, P->x, P->x));
-            const double tol = DEP_TOL * (nrm_p * (xn > P->xscale ? xn : P->xscale) + fabs(b));
+            const double tol = DEP_TOL * (nrm_p * x_scale(P) + fabs(b));
             if (fabs(s) > tol && !refined) {
                 /* before a decision on the violation of a dependent constraint (a dual step
                  * or infeasibility), make x as accurate as the active set allows */
@@ -711,8 +718,7 @@ int itascc_qp_solve_warm(int n, int m, const double* H, const double* g,
         int best = -1, side = 0, res, pass;
         double bestv = 0.0, xn;
         compute_cx(&P);
-        xn = sqrt(dot(n, x, x));
-        if (xn < P.xscale) xn = P.xscale;
+        xn = x_scale(&P);
         for (pass = hint ? 0 : 1; pass < 2 && best < 0; ++pass)
         for (i = 0; i < total; ++i) {
             double v, l, h, nr;
