@@ -680,7 +680,7 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     c->have_off = 0;
     for (size_t i = 0; i < sizeof c->warm / sizeof c->warm[0]; ++i) c->warm[i] = 0.0;
     for (size_t i = 0; i < sizeof c->qhint_m / sizeof c->qhint_m[0]; ++i) c->qhint_m[i] = -1;
-    for (size_t i = 0; i < sizeof c->qnull_skip / sizeof c->qnull_skip[0]; ++i) c->qnull_skip[i] = 0;
+    memset(c->qnull_skip, 0, sizeof c->qnull_skip);
     c->d.steps = 0;
     c->d.status = ITASCC_CYCLE_OK;
     itascc_estimator* e = &c->est;

@@ -6,7 +6,8 @@
 /* unrolled up to 8 joints; a larger block's would be code of tens of kilobytes and seconds
  * of gcc, for less */
 #if BLK_MAXQ <= 8 && defined(__clang__)
-#define LEVEL_LOOP _Pragma("clang loop unroll_count(8)")  /* full: a warning on a loop of run-time count */
+/* by a count: unroll(full) warns (an error under -Werror) on a loop of run-time count */
+#define LEVEL_LOOP _Pragma("clang loop unroll_count(8)")
 #elif BLK_MAXQ <= 8 && defined(__GNUC__) && __GNUC__ >= 8
 #define LEVEL_LOOP _Pragma("GCC unroll 8")
 #endif
