@@ -20,12 +20,14 @@
  * that H x = alpha e_0; returns alpha and sets beta (0: no reflection). */
 static double house(double* x, int len, double* beta) {
     double s = 0.0;
+    INNER_LOOP
     for (int i = 1; i < len; ++i) s += x[i] * x[i];
     double x0 = x[0];
     if (s == 0.0) { *beta = 0.0; return x0; }
     double mu = sqrt(x0 * x0 + s);
     double alpha = x0 <= 0.0 ? mu : -mu;
     double v0 = x0 - alpha;
+    INNER_LOOP
     for (int i = 1; i < len; ++i) x[i] /= v0;
     *beta = 2.0 * v0 * v0 / (v0 * v0 + s);
     return alpha;
@@ -35,9 +37,11 @@ static double house(double* x, int len, double* beta) {
 static void apply_house(const double* v, double beta, int len, double* y, int stride) {
     if (beta == 0.0) return;
     double d = y[0];
+    INNER_LOOP
     for (int i = 1; i < len; ++i) d += v[i] * y[(size_t)i * stride];
     d *= beta;
     y[0] -= d;
+    INNER_LOOP
     for (int i = 1; i < len; ++i) y[(size_t)i * stride] -= d * v[i];
 }
 
@@ -54,6 +58,7 @@ static int pivoted_qr(double* M, int rows, int cols, int kmax, double* tau, int*
         if (perm) perm[j] = j;
         const double* cj = M + (size_t)j * rows;
         double s2 = 0.0;
+        INNER_LOOP
         for (int i = 0; i < rows; ++i) s2 += cj[i] * cj[i];
         cn[j] = cn0[j] = s2;
     }
@@ -69,6 +74,7 @@ static int pivoted_qr(double* M, int rows, int cols, int kmax, double* tau, int*
                 if (!(cn[j] > 1e-6 * cn0[j])) {
                     const double* cj = M + (size_t)j * rows;
                     double s2 = 0.0;
+                    INNER_LOOP
                     for (int i = k; i < rows; ++i) s2 += cj[i] * cj[i];
                     cn[j] = cn0[j] = s2;
                 }
@@ -80,6 +86,7 @@ static int pivoted_qr(double* M, int rows, int cols, int kmax, double* tau, int*
         if (p != k) {
             double* a = M + (size_t)k * rows;
             double* c2 = M + (size_t)p * rows;
+            INNER_LOOP
             for (int i = 0; i < rows; ++i) { double t = a[i]; a[i] = c2[i]; c2[i] = t; }
             if (perm) { int t = perm[k]; perm[k] = perm[p]; perm[p] = t; }
             double cs = cn[k]; cn[k] = cn[p]; cn[p] = cs;
@@ -217,6 +224,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
     double* xs = ws->xs;        /* scaled solution x' = W_q^(1/2) qdot */
     double* isq = ws->as + n;   /* W_q^(-1/2) */
     for (int j = 0; j < n; ++j) { xs[j] = 0.0; isq[j] = 1.0 / sqrt(wq[j]); }
+    int xs_zero = 1;            /* x' = 0 until a level has moved it (nothing to subtract) */
     int last = -1;  /* the last level with rows: no null space is needed after it */
     for (int i = 0; i < rows; ++i)
         if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0 && lev[i] > last) last = lev[i];
@@ -236,13 +244,18 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             double sw = sqrt(w[i]);
             double* as = ws->as;
             double ax = 0.0;
-            for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] * isq[j]; ax += as[j] * xs[j]; }
+            if (xs_zero) {
+                for (int j = 0; j < n; ++j) as[j] = sw * A[i + (size_t)j * lda] * isq[j];
+            } else {
+                for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] * isq[j]; ax += as[j] * xs[j]; }
+            }
             ws->bt[m] = sw * b[i] - ax;
             z_project(Z, n, r, z_identity, as, GT + (size_t)m * r, ws->nz);
             ++m;
         }
         d->rows = m;
         if (m == 0 || r == 0) continue;
+        xs_zero = 0;  /* this level moves x': the right-hand sides below subtract it */
         if (m <= r && (m == r || l >= last)
             && gram_level_dispatch(ws, Z, n, r, z_identity, m, eps,
                                    warm != NULL ? warm + (size_t)l * n : NULL, xs, d)) {
@@ -374,6 +387,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
     for (int j = 0; j < n; ++j) {
         const double* aj = A + (size_t)j * lda;
         double qj = qdot[j];
+        INNER_LOOP
         for (int i = 0; i < rows; ++i) e[i] += aj[i] * qj;
     }
     for (int i = 0; i < rows; ++i)

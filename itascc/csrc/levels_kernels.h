@@ -7,6 +7,19 @@
 #define ITASCC_LEVELS_KERNELS_H
 #include "itascc_rt.h"
 
+/* INNER_LOOP: on the innermost loops that run over a column (a few to a dozen entries, where
+ * their control costs about as much as their arithmetic): unrolled by 4, or as LEVEL_LOOP
+ * where the includer sets that. Not on every loop: the triangular solves and Gram products
+ * run slower unrolled (their trip counts are mostly below 4). */
+#ifdef LEVEL_LOOP
+#define INNER_LOOP LEVEL_LOOP
+#elif defined(__clang__)
+#define INNER_LOOP _Pragma("clang loop unroll_count(4)")
+#elif defined(__GNUC__) && __GNUC__ >= 8
+#define INNER_LOOP _Pragma("GCC unroll 4")
+#else
+#define INNER_LOOP
+#endif
 #ifndef LEVEL_LOOP
 #define LEVEL_LOOP
 #endif
@@ -237,7 +250,9 @@ KERNEL void z_expand(const double* Z, int n, int r, int identity, const double* 
     for (int k = 0; k < r; ++k) {
         const double* zk = Z + (size_t)k * n;
         double tk = t[k];
-        if (tk != 0.0) for (int j = 0; j < n; ++j) out[j] += zk[j] * tk;
+        if (tk == 0.0) continue;
+        INNER_LOOP
+        for (int j = 0; j < n; ++j) out[j] += zk[j] * tk;
     }
 }
 
