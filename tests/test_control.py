@@ -151,6 +151,41 @@ def test_two_levels_is_equation_22(tasks, rng):
     np.testing.assert_allclose(A1 @ x, b1, atol=1e-12)  # the primary is met exactly
 
 
+def hierarchy(A, b, lev, w, wq):
+    """The strict hierarchy level by level in numpy: each level's weighted least squares (the
+    least-norm solution) in the null space of the levels above, in the joint metric W_q."""
+    sw, sq = np.sqrt(w), 1.0 / np.sqrt(wq)
+    As, bs = sw[:, None] * A * sq[None, :], sw * b
+    x, N = np.zeros(A.shape[1]), np.eye(A.shape[1])
+    for level in range(lev.max() + 1):
+        G = As[lev == level] @ N
+        if N.shape[1] == 0 or G.shape[0] == 0:
+            continue
+        x = x + N @ np.linalg.lstsq(G, bs[lev == level] - As[lev == level] @ x, rcond=1e-10)[0]
+        _, sv, Vt = np.linalg.svd(G)
+        rank = int(np.sum(sv > 1e-10 * max(sv[0], 1.0)))
+        N = N @ Vt[rank:].T
+    return sq * x
+
+
+@pytest.mark.parametrize("sizes", [(3, 1, 2, 12), (6, 5, 12), (2, 1, 1, 1, 3), (4, 2, 3)])
+def test_many_levels_against_a_level_by_level_reference(tasks, rng, sizes):
+    """Several levels below the first, of few rows (the next null space then comes from the
+    reflectors applied to Z from the right) and of more (from Q's columns), one of them rank
+    deficient: each level optimal in the null space of the ones above."""
+    f = kernel(tasks)
+    n = 12
+    lev = np.concatenate([np.full(k, i) for i, k in enumerate(sizes)]).astype(np.int32)
+    A = rng.standard_normal((lev.size, n))
+    if sizes[1] >= 2:
+        A[sizes[0] + 1] = 2.0 * A[sizes[0]]  # the second level rank deficient
+    b = rng.standard_normal(lev.size)
+    w, wq = rng.uniform(0.5, 2, lev.size), rng.uniform(0.5, 2, n)
+    x = f(A, b, lev, w, wq, 0.0, 0.0)
+    np.testing.assert_allclose(x, hierarchy(A, b, lev, w, wq), atol=1e-9)
+    np.testing.assert_allclose(A[lev == 0] @ x, b[lev == 0], atol=1e-12)
+
+
 def test_lower_levels_never_change_the_primary(tasks, rng):
     f = kernel(tasks)
     n = 12

@@ -368,14 +368,43 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         for (int i = 0; i < r; ++i) v[i] = i < rank ? wv[i] : 0.0;
         apply_q(GT, r, ws->tau, rank, v, 0);
         z_expand(Z, n, r, z_identity, v, xs, 1);
-        if (need_null) {  /* Z <- Z Q[:, rank:r], the columns Q e_i by the reflectors */
-            double* Zn = ws->Zn;
-            double* t = ws->t;
-            for (int cidx = 0; cidx < r - rank; ++cidx) {
-                q_column(GT, r, ws->tau, rank, rank + cidx, t);
-                z_expand(Z, n, r, z_identity, t, Zn + (size_t)cidx * n, 0);
+        if (need_null) {  /* Z <- Z Q[:, rank:r] */
+            const size_t by_columns = (size_t)(r - rank) * (size_t)(2 * rank + n) * (size_t)r;
+            if (!z_identity && (size_t)2 * n * rank * r < by_columns) {
+                /* few rows in a null space already reduced: Z H_0 ... H_{rank-1}, each
+                 * reflector applied from the right, Z H = Z - beta (Z v) v' (Z's columns j..) */
+                double* zv = ws->t;
+                for (int j = 0; j < rank; ++j) {
+                    const double beta = ws->tau[j];
+                    if (beta == 0.0) continue;
+                    const double* v = GT + (size_t)j * r + j;  /* v[0] = 1 implicit */
+                    double* zj = Z + (size_t)j * n;
+                    copy(zv, zj, n);
+                    for (int i = 1; i < r - j; ++i) {
+                        const double* zc = zj + (size_t)i * n;
+                        const double vi = v[i];
+                        INNER_LOOP
+                        for (int a = 0; a < n; ++a) zv[a] += vi * zc[a];
+                    }
+                    INNER_LOOP
+                    for (int a = 0; a < n; ++a) { zv[a] *= beta; zj[a] -= zv[a]; }
+                    for (int i = 1; i < r - j; ++i) {
+                        double* zc = zj + (size_t)i * n;
+                        const double vi = v[i];
+                        INNER_LOOP
+                        for (int a = 0; a < n; ++a) zc[a] -= zv[a] * vi;
+                    }
+                }
+                memmove(Z, Z + (size_t)rank * n, sizeof(double) * n * (size_t)(r - rank));
+            } else {  /* the columns Q e_i by the reflectors, then Z times each */
+                double* Zn = ws->Zn;
+                double* t = ws->t;
+                for (int cidx = 0; cidx < r - rank; ++cidx) {
+                    q_column(GT, r, ws->tau, rank, rank + cidx, t);
+                    z_expand(Z, n, r, z_identity, t, Zn + (size_t)cidx * n, 0);
+                }
+                memcpy(Z, Zn, sizeof(double) * n * (size_t)(r - rank));
             }
-            memcpy(Z, Zn, sizeof(double) * n * (size_t)(r - rank));
             z_identity = 0;
         }
         r -= rank;
