@@ -155,7 +155,7 @@ def _run(cmd: list[str], what: str) -> None:
 
 # runtime sources that do not read the task's configuration: compiled once per machine into
 # the object cache (their object depends only on their text, the flags and the compiler)
-TASK_INDEPENDENT = ("qp_dense.c",)
+TASK_INDEPENDENT = ("qp_dense.c", "levels.c")
 
 
 def _cache_dir() -> Path | None:

@@ -293,3 +293,24 @@ def test_load_builds_from_committed_sources(tmp_path):
     shutil.copytree(GENERATED / "laser_tracing", dst, ignore=shutil.ignore_patterns("build"))
     t = itascc.load(dst)
     assert (dst / "build").is_dir() and t.outputs(t.q_nominal, t.chi_u0).shape == (11,)
+
+
+def test_task_independent_objects_are_compiled_once_and_shared(tmp_path, monkeypatch):
+    """The QP solver and the levels' solver read no task configuration: one object each in
+    the machine's cache serves tasks of other sizes, and each task runs with it."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("ITASCC_CACHE", str(cache))
+    paths = [itascc.compile(spec, tmp_path / name).path
+             for name, spec in (("a", SPECS / "laser_tracing.yaml"),
+                                ("b", ROOT / "tests" / "specs" / "odd_shapes.yaml"))]
+    objects = sorted(p.name.split("-")[0] for p in cache.glob("*.o"))
+    assert objects == ["levels", "qp_dense"]
+    dofs = set()
+    for path in paths:
+        t = itascc.load(path)
+        c = t.controller("pinv")
+        c.set_estimation(False)
+        qd = c.step(t.q_nominal + 0.01, np.full(t.dims["n_z"], np.nan), 0.0)
+        assert np.all(np.isfinite(qd)) and c.diagnostics()["level_rank"][0] > 0
+        dofs.add(t.dims["n_q"])
+    assert len(dofs) == 2  # two sizes, one object

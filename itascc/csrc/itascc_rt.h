@@ -1,8 +1,9 @@
 /* The itascc runtime: the static C of every compiled task's control and estimation loop.
  *
  * This header is internal to the runtime. Each task's build compiles the runtime sources
- * (model.c, levels.c, setpoints.c, estimator.c, qp_levels.c, controller.c, qp_dense.c) with
- * -DITASCC_CONFIG="<task>_config.h": that generated header fixes the dimensions (NQ, NY, ...)
+ * (model.c, levels_fixed.c, setpoints.c, estimator.c, qp_levels.c, controller.c) with
+ * -DITASCC_CONFIG="<task>_config.h" (levels.c and qp_dense.c, which do not read it, are
+ * compiled once per machine): that generated header fixes the dimensions (NQ, NY, ...)
  * as macros, names the task's public API (ITASCC_API(step) -> <task>_step) and its
  * CasADi functions, and includes the public header <task>.h. The task's particulars
  * (names, row kinds, default gains and weights, profiles, layouts) are data in the generated
@@ -132,30 +133,7 @@ int itascc_check_vec(const double* v, int n, int nan_ok);   /* -1 or the first b
 
 /* ------------------------------------------------------------------ the pinv levels */
 
-typedef struct {
-    int rank, rows, iterations;  /* iterations: of the sigma_min estimate */
-    double sigma_min, damping, residual;
-} itascc_level_diag;
-
-/* Work of itascc_solve_levels for n joints and at most m rows: itascc_level_work_doubles(m, n)
- * doubles, laid out by itascc_level_work_carve. */
-typedef struct {
-    double *Z, *Zn, *GT, *T, *S, *Sc, *bt, *tau, *v, *xs, *as, *t;
-    int *perm, *nz;
-} itascc_level_work;
-
-#define ITASCC_LEVEL_WORK(m, n) \
-    (4 * (n) * (n) + 2 * ((m) > (n) ? (m) : (n)) * (n) + 5 * ((m) > (n) ? (m) : (n)) + 11 * (n) + 8)
-size_t itascc_level_work_doubles(int m, int n);
-int itascc_rank(double* M, int rows, int cols, double* work);  /* M destroyed; work: 2 cols */
-/* a basis of the null space of M' (M rows x cols, destroyed); returns M's rank k, N is
- * rows x (rows - k); work: 3 cols doubles, perm: cols ints */
-int itascc_null_space(double* M, int rows, int cols, double* N, double* work, int* perm);
-void itascc_level_work_carve(itascc_level_work* ws, double* p, int m, int n);
-void itascc_solve_levels(const double* A, int lda, int rows, int n, const double* b,
-                         const int* lev, const double* w, int nlev, const double* wq,
-                         double lam_max, double eps, double* qdot, double* warm,
-                         itascc_level_diag* diag, itascc_level_work* ws);
+#include "levels.h"
 
 /* ------------------------------------------------------------------ the estimator */
 

@@ -13,8 +13,7 @@
  * S, not of S'S), with a one-sided Jacobi SVD of S as the fallback when it converges slowly.
  * Cost per level: O(m^2 r) for the QR, O(k n r) for the next null space, O(k^3) for the lower
  * bound on sigma_min and O(k^2) per inverse iteration (k the rank: at most the level's rows). */
-#include "itascc_rt.h"
-#include "levels_kernels.h"
+#include "levels_kernels.h"  /* and levels.h: no task configuration (one object for every task) */
 
 /* Householder reflector H = I - beta v v' with v[0] = 1 (v[1..len) overwrites x[1..len)) such
  * that H x = alpha e_0; returns alpha and sets beta (0: no reflection). */
@@ -203,7 +202,8 @@ static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r,
 static int gram_level_dispatch(itascc_level_work* ws, const double* Z, int n, int r,
                                int z_identity, int m, double eps, double* wl, double* xs,
                                itascc_level_diag* d) {
-    if (GRAM_FIXED > 0 && z_identity && n == GRAM_FIXED && r == GRAM_FIXED && m == GRAM_FIXED)
+    const int nf = itascc_gram_fixed_n;
+    if (nf > 0 && z_identity && n == nf && r == nf && m == nf)
         return itascc_gram_level_fixed(ws, Z, eps, wl, xs, d);
     return gram_level(ws, Z, n, r, z_identity, m, eps, wl, xs, d);
 }

@@ -13,6 +13,15 @@
 #endif
 #include "levels_kernels.h"
 
+/* gram_level of a square first level of GRAM_FIXED rows and joints (Z = I): the task's
+ * largest block, up to 12 joints */
+#if BLK_MAXQ <= 12
+#define GRAM_FIXED BLK_MAXQ
+#else
+#define GRAM_FIXED 0
+#endif
+const int itascc_gram_fixed_n = GRAM_FIXED;
+
 int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, double* wl,
                             double* xs, itascc_level_diag* d) {
 #if GRAM_FIXED > 0

@@ -5,7 +5,10 @@
  * these short loops costs more than their arithmetic). Not a public header. */
 #ifndef ITASCC_LEVELS_KERNELS_H
 #define ITASCC_LEVELS_KERNELS_H
-#include "itascc_rt.h"
+#include <math.h>
+#include <string.h>
+
+#include "levels.h"
 
 /* INNER_LOOP: on the innermost loops that run over a column (a few to a dozen entries, where
  * their control costs about as much as their arithmetic): unrolled by 4, or as LEVEL_LOOP
@@ -33,17 +36,6 @@
 #define INV_ITER_MAX 24
 #define JACOBI_SWEEPS 40
 
-/* The small kernels below are inlined into gram_level, which runs once more with its sizes
- * fixed to the task's largest block (BLK_MAXQ, known when the task's runtime is compiled):
- * a block of independent arms then has its loops unrolled at that size (levels_fixed.c). */
-#if BLK_MAXQ <= 12
-#define GRAM_FIXED BLK_MAXQ
-#else
-#define GRAM_FIXED 0
-#endif
-/* gram_level of a square first level of GRAM_FIXED rows and joints (Z = I) */
-int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, double* wl,
-                            double* xs, itascc_level_diag* d);
 #if defined(__GNUC__)
 #define KERNEL static inline __attribute__((always_inline))
 #else
