@@ -314,3 +314,20 @@ def test_task_independent_objects_are_compiled_once_and_shared(tmp_path, monkeyp
         assert np.all(np.isfinite(qd)) and c.diagnostics()["level_rank"][0] > 0
         dofs.add(t.dims["n_q"])
     assert len(dofs) == 2  # two sizes, one object
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_the_extension_wrapper_compiles_without_warnings(task, tmp_path):
+    """The CPython wrapper of a task, with the build's flags and -Wextra -Werror: its names
+    clash with no system header's (MAX_INPUT is <linux/limits.h>'s)."""
+    import sysconfig
+
+    from itascc.build import EXTRA_FLAGS, _compiler
+
+    src = GENERATED / task / f"{task}_module.c"
+    inc = [sysconfig.get_paths()["include"], np.get_include(), str(src.parent)]
+    flags = [f for f in EXTRA_FLAGS if f != "-shared"]
+    proc = subprocess.run([_compiler(), "-O2", *flags, "-Wextra", "-Werror",
+                           *(f"-I{i}" for i in inc), "-c", str(src), "-o",
+                           str(tmp_path / "module.o")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
