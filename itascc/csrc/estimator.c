@@ -104,10 +104,26 @@ static void chol_solve(const double* L, int m, double* x) {
 /* The innovation variance of row i at the current P: H_i P H_i' + R_i. */
 static double row_var(const itascc_estimator* e, int i) {
     double s = e->z_sigma[i] * e->z_sigma[i];
-    for (int a = 0; a < NU; ++a)
-        for (int b = 0; b < NU; ++b)
+    const int* nz = e->hnz + (size_t)i * NU;
+    for (int ka = 0; ka < e->hn[i]; ++ka) {
+        const int a = nz[ka];
+        for (int kb = 0; kb < e->hn[i]; ++kb) {
+            const int b = nz[kb];
             s += e->H[i + (size_t)a * NZ] * e->P[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
+        }
+    }
     return s;
+}
+
+/* Each row's nonzero columns of H (a measurement reads a few of chi_u): the products with H
+ * below run over them alone, the same sums without their zero terms. */
+static void h_pattern(itascc_estimator* e) {
+    for (int i = 0; i < NZ; ++i) {
+        int n = 0;
+        for (int b = 0; b < NU; ++b)
+            if (e->H[i + (size_t)b * NZ] != 0.0) e->hnz[(size_t)i * NU + n++] = b;
+        e->hn[i] = n;
+    }
 }
 
 /* Whether rows i and j inform a common group (nonzero H_u columns of the same group). */
@@ -148,6 +164,7 @@ int itascc_est_correct(itascc_estimator* e, double* chi_u, const double* z, doub
     int rows[NZ + 1], cand[NZ + 1];
     int m = 0, nc = 0;
     e->nis = 0.0;
+    h_pattern(e);
     for (int i = 0; i < NZ; ++i) {
         e->innov[i] = NAN;
         if (isnan(z[i])) { e->used[i] = 0; continue; }
@@ -225,18 +242,28 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
     if (m == 0) return 0;
     /* PHt = P H_m' (NX x m); S = H_m P H_m' + R */
     double PHt[NX * NZ + 1], S[NZ * NZ + 1], L[NZ * NZ + 1], K[NX * NZ + 1], nu[NZ + 1];
-    for (int k = 0; k < m; ++k)
+    for (int k = 0; k < m; ++k) {
+        const int i = rows[k], *nz = e->hnz + (size_t)i * NU;
         for (int a = 0; a < NX; ++a) {
             double s = 0.0;
-            for (int b = 0; b < NU; ++b) s += e->P[a + (size_t)b * NX] * e->H[rows[k] + (size_t)b * NZ];
+            for (int kb = 0; kb < e->hn[i]; ++kb) {
+                const int b = nz[kb];
+                s += e->P[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
+            }
             PHt[a + (size_t)k * NX] = s;
         }
-    for (int k = 0; k < m; ++k)
+    }
+    for (int k = 0; k < m; ++k) {
+        const int i = rows[k], *nz = e->hnz + (size_t)i * NU;
         for (int l = 0; l < m; ++l) {
-            double s = (k == l) ? e->z_sigma[rows[k]] * e->z_sigma[rows[k]] : 0.0;
-            for (int b = 0; b < NU; ++b) s += e->H[rows[k] + (size_t)b * NZ] * PHt[b + (size_t)l * NX];
+            double s = (k == l) ? e->z_sigma[i] * e->z_sigma[i] : 0.0;
+            for (int kb = 0; kb < e->hn[i]; ++kb) {
+                const int b = nz[kb];
+                s += e->H[i + (size_t)b * NZ] * PHt[b + (size_t)l * NX];
+            }
             S[k + l * m] = s;
         }
+    }
     memcpy(e->S, S, sizeof(double) * m * m);
     memcpy(L, S, sizeof(double) * m * m);
     if (chol(L, m) < 0) {
@@ -271,12 +298,17 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
             for (int k = 0; k < m; ++k) s -= K[a + (size_t)k * NX] * PHt[b + (size_t)k * NX];
             T[a + (size_t)b * NX] = s;
         }
-    for (int l = 0; l < m; ++l)
+    for (int l = 0; l < m; ++l) {
+        const int i = rows[l], *nz = e->hnz + (size_t)i * NU;
         for (int a = 0; a < NX; ++a) {
             double s = 0.0;
-            for (int b = 0; b < NU; ++b) s += T[a + (size_t)b * NX] * e->H[rows[l] + (size_t)b * NZ];
+            for (int kb = 0; kb < e->hn[i]; ++kb) {
+                const int b = nz[kb];
+                s += T[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
+            }
             TH[a + (size_t)l * NX] = s;
         }
+    }
     for (int a = 0; a < NX; ++a)
         for (int b = 0; b <= a; ++b) {
             double s = T[a + (size_t)b * NX];

@@ -154,6 +154,7 @@ typedef struct {
     int have_t;
     /* the last correction */
     double zhat[NZ + 1], H[NZ * NU + 1], innov[NZ + 1], S[NZ * NZ + 1], nis;
+    int hn[NZ + 1], hnz[NZ * NU + 1];  /* per row of H: its nonzero columns (hnz[i NU ..]) */
     int used[NZ + 1], n_used, resets;
     int undone;             /* corrections undone: the loops did not close after them */
     /* contour trails: (arc length, x, y, angle) in the plane of o1 */
