@@ -370,6 +370,40 @@ def test_controller_pinv_matches_numpy(tasks):
     np.testing.assert_allclose(qd, x1 + N1 @ x2, atol=1e-10)
 
 
+def test_sigma_min_away_from_the_damping_is_the_svds(tasks):
+    """Where the lower bound excludes damping, sigma_min is a diagnostic, estimated warm from
+    the last cycle's vector: along a closed loop (the vector moves), each level's sigma_min
+    within 1e-7 of the SVD of its scaled rows in the null space of the levels above."""
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    ctrl.set_estimation(False)
+    ctrl.set_joint_weights(np.linspace(0.5, 2.0, 12))
+    lev = np.array([c["level_index"] for c in sorted(t.manifest["constraints"],
+                                                     key=lambda c: c["row"])])
+    q = t.q_nominal + 0.02
+    ctrl.reset(q)
+    sq = 1.0 / np.sqrt(ctrl.joint_weights)
+    checked = 0
+    for k in range(60):
+        qd = ctrl.step(q, np.full(6, np.nan), 0.002 * k)
+        d = ctrl.diagnostics()
+        if k % 6 == 5:
+            w = d["weight_used"]
+            N = np.eye(12)
+            for level in (0, 1):
+                rows = (lev == level) & (w > 0)
+                G = np.sqrt(w[rows])[:, None] * d["A"][rows] * sq[None, :] @ N
+                sv = np.linalg.svd(G, compute_uv=False)
+                sv = sv[sv > 1e-10 * sv[0]]
+                assert d["level_rank"][level] == sv.size
+                assert d["level_damping"][level] == 0.0
+                assert d["level_sigma_min"][level] == pytest.approx(sv.min(), rel=1e-7)
+                N = N @ np.linalg.svd(G)[2][sv.size:].T
+            checked += 1
+        q = q + 0.002 * qd
+    assert checked == 10
+
+
 def test_qp_level_matches_osqp_python(tasks):
     """Level 1 of the paper task rebuilt from the diagnostics and solved by OSQP's Python
     interface with the same settings. OSQP's generated C has no polishing, so both are

@@ -199,17 +199,24 @@ KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, i
         for (int i = 0; i < k; ++i) mu += u[i] * u[i];
         *iters = it;
         if (!(mu < INFINITY)) return 0.0;  /* S singular to rounding */
-        if (fabs(mu - mu_prev) <= rtol * mu) return 1.0 / sqrt(mu);
+        if (exact && fabs(mu - mu_prev) <= rtol * mu) return 1.0 / sqrt(mu);
         mu_prev = mu;
         copy(x, u, k);
         trsv(S, d, k, lower, 0, x);   /* x = S^-1 u */
-        double nx = 0.0;
+        double nx2 = 0.0;
         LEVEL_LOOP
-        for (int i = 0; i < k; ++i) nx += x[i] * x[i];
-        nx = sqrt(nx);
+        for (int i = 0; i < k; ++i) nx2 += x[i] * x[i];
+        double nx = sqrt(nx2);
         if (!(nx > 0.0 && nx < INFINITY)) return 0.0;
         LEVEL_LOOP
         for (int i = 0; i < k; ++i) x[i] /= nx;
+        if (!exact) {  /* nu = ||M x||^2 / x'Mx (M = (S'S)^-1, x before this step): between mu
+                        * and 1 / sigma_min^2; its distance to mu bounds its own error (times
+                        * lambda_2 / (lambda_1 - lambda_2) of M), one step before mu settles */
+            double nu = nx2 / mu;
+            if (nu - mu <= rtol * nu) return 1.0 / sqrt(nu);
+            mu_prev = nu;
+        }
     }
     if (!exact) return 1.0 / sqrt(mu_prev);  /* settled to 1e-5 or better at this point */
     memcpy(Sc, S, sizeof(double) * k * k);
