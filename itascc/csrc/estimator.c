@@ -242,15 +242,14 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
     if (m == 0) return 0;
     /* PHt = P H_m' (NX x m); S = H_m P H_m' + R */
     double PHt[NX * NZ + 1], S[NZ * NZ + 1], L[NZ * NZ + 1], K[NX * NZ + 1], nu[NZ + 1];
-    for (int k = 0; k < m; ++k) {
+    for (int k = 0; k < m; ++k) {  /* by columns of P: the sums' order as by rows */
         const int i = rows[k], *nz = e->hnz + (size_t)i * NU;
-        for (int a = 0; a < NX; ++a) {
-            double s = 0.0;
-            for (int kb = 0; kb < e->hn[i]; ++kb) {
-                const int b = nz[kb];
-                s += e->P[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
-            }
-            PHt[a + (size_t)k * NX] = s;
+        double* pk = PHt + (size_t)k * NX;
+        for (int a = 0; a < NX; ++a) pk[a] = 0.0;
+        for (int kb = 0; kb < e->hn[i]; ++kb) {
+            const int b = nz[kb];
+            const double h = e->H[i + (size_t)b * NZ], *pb = e->P + (size_t)b * NX;
+            for (int a = 0; a < NX; ++a) pk[a] += pb[a] * h;
         }
     }
     for (int k = 0; k < m; ++k) {
@@ -275,12 +274,29 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
     memcpy(w, nu, sizeof(double) * m);
     chol_solve(L, m, w);
     for (int k = 0; k < m; ++k) e->nis += nu[k] * w[k];
-    /* K = PHt S^-1, row by row */
-    for (int a = 0; a < NX; ++a) {
-        double r[NZ + 1];
-        for (int k = 0; k < m; ++k) r[k] = PHt[a + (size_t)k * NX];
-        chol_solve(L, m, r);
-        for (int k = 0; k < m; ++k) K[a + (size_t)k * NX] = r[k];
+    /* K = PHt S^-1 = PHt L^-T L^-1, its NX rows at once: each row as chol_solve would solve
+     * it (the same operations in the same order), the rows innermost */
+    for (int i = 0; i < m; ++i) {  /* Y L' = PHt, Y in K */
+        double* ki = K + (size_t)i * NX;
+        const double* pi = PHt + (size_t)i * NX;
+        for (int a = 0; a < NX; ++a) ki[a] = pi[a];
+        for (int k = 0; k < i; ++k) {
+            const double lik = L[i + k * m];
+            const double* kk = K + (size_t)k * NX;
+            for (int a = 0; a < NX; ++a) ki[a] -= lik * kk[a];
+        }
+        const double lii = L[i + i * m];
+        for (int a = 0; a < NX; ++a) ki[a] /= lii;
+    }
+    for (int i = m - 1; i >= 0; --i) {  /* K L = Y */
+        double* ki = K + (size_t)i * NX;
+        for (int k = i + 1; k < m; ++k) {
+            const double lki = L[k + i * m];
+            const double* kk = K + (size_t)k * NX;
+            for (int a = 0; a < NX; ++a) ki[a] -= lki * kk[a];
+        }
+        const double lii = L[i + i * m];
+        for (int a = 0; a < NX; ++a) ki[a] /= lii;
     }
     for (int a = 0; a < NX; ++a) {
         double dx = 0.0;
@@ -292,33 +308,41 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
      * rank-m term: T = (I - K H) P = P - K (P H')' and T (I - K H)' = T - (T H') K', each an
      * O(NX^2 m) update where the full products were O(NX^3) */
     double T[NX * NX + 1], TH[NX * NZ + 1];
-    for (int b = 0; b < NX; ++b)
-        for (int a = 0; a < NX; ++a) {
-            double s = e->P[a + (size_t)b * NX];
-            for (int k = 0; k < m; ++k) s -= K[a + (size_t)k * NX] * PHt[b + (size_t)k * NX];
-            T[a + (size_t)b * NX] = s;
-        }
-    for (int l = 0; l < m; ++l) {
-        const int i = rows[l], *nz = e->hnz + (size_t)i * NU;
-        for (int a = 0; a < NX; ++a) {
-            double s = 0.0;
-            for (int kb = 0; kb < e->hn[i]; ++kb) {
-                const int b = nz[kb];
-                s += T[a + (size_t)b * NX] * e->H[i + (size_t)b * NZ];
-            }
-            TH[a + (size_t)l * NX] = s;
+    for (int b = 0; b < NX; ++b) {  /* column by column, each entry's sum in k's order */
+        double* tb = T + (size_t)b * NX;
+        const double* pb = e->P + (size_t)b * NX;
+        for (int a = 0; a < NX; ++a) tb[a] = pb[a];
+        for (int k = 0; k < m; ++k) {
+            const double g = PHt[b + (size_t)k * NX], *kk = K + (size_t)k * NX;
+            for (int a = 0; a < NX; ++a) tb[a] -= kk[a] * g;
         }
     }
-    for (int a = 0; a < NX; ++a)
-        for (int b = 0; b <= a; ++b) {
-            double s = T[a + (size_t)b * NX];
-            for (int k = 0; k < m; ++k) {
-                double r2 = e->z_sigma[rows[k]] * e->z_sigma[rows[k]];
-                s += (K[a + (size_t)k * NX] * r2 - TH[a + (size_t)k * NX]) * K[b + (size_t)k * NX];
-            }
-            e->P[a + (size_t)b * NX] = s;
-            e->P[b + (size_t)a * NX] = s;
+    for (int l = 0; l < m; ++l) {
+        const int i = rows[l], *nz = e->hnz + (size_t)i * NU;
+        double* tl = TH + (size_t)l * NX;
+        for (int a = 0; a < NX; ++a) tl[a] = 0.0;
+        for (int kb = 0; kb < e->hn[i]; ++kb) {
+            const int b = nz[kb];
+            const double h = e->H[i + (size_t)b * NZ], *tb = T + (size_t)b * NX;
+            for (int a = 0; a < NX; ++a) tl[a] += tb[a] * h;
         }
+    }
+    double KR[NX * NZ + 1];  /* K R - T H' */
+    for (int k = 0; k < m; ++k) {
+        const double r2 = e->z_sigma[rows[k]] * e->z_sigma[rows[k]];
+        for (int a = 0; a < NX; ++a)
+            KR[a + (size_t)k * NX] = K[a + (size_t)k * NX] * r2 - TH[a + (size_t)k * NX];
+    }
+    for (int b = 0; b < NX; ++b) {  /* the lower triangle by columns, mirrored */
+        double* pb = e->P + (size_t)b * NX;
+        const double* tb = T + (size_t)b * NX;
+        for (int a = b; a < NX; ++a) pb[a] = tb[a];
+        for (int k = 0; k < m; ++k) {
+            const double g = K[b + (size_t)k * NX], *kr = KR + (size_t)k * NX;
+            for (int a = b; a < NX; ++a) pb[a] += kr[a] * g;
+        }
+        for (int a = b + 1; a < NX; ++a) e->P[b + (size_t)a * NX] = pb[a];
+    }
     /* which groups this correction informed */
     for (int k = 0; k < m; ++k)
         for (int b = 0; b < NU; ++b)
