@@ -8,6 +8,8 @@
   of both solvers from Python, side by side with placo and mink on the same URDF and targets
   (itascc/bench_peers.py, run by the peers' own venv in its own process when it exists:
   ``make bench`` makes it);
+- the repository's other task specs (two arms coupled through a held object, a 7-DOF arm,
+  the laser task): the same closed-loop step of both solvers;
 - the acceleration level: one UR5 with a 6-D pose task and the posture, the cycle of TSID
   (itascc/bench_tsid.py, in its own venv ``.venv-tsid``) on the same URDF and targets.
 
@@ -183,12 +185,13 @@ def bench_step(res: itascc.CompileResult, n: int) -> list[tuple[str, float, floa
     return out
 
 
-def closed_loop_step(task: itascc.Task, solver: str, n: int) -> float:
+def closed_loop_step(task: itascc.Task, solver: str, n: int, estimation: bool = True) -> float:
     """Best mean seconds of ``ctrl.step`` from Python along a closed kinematic loop (q
     integrates the command at 500 Hz, as the peers' own loops do): the loop is run once and
     recorded, then its steps are timed on the recorded q (the same work per step, without
     the numpy arithmetic of the integration in the timing)."""
     ctrl = task.controller(solver)
+    ctrl.set_estimation(estimation)
     z = np.full(task.dims["n_z"], np.nan)
     qs = np.empty((n + 100, task.dims["n_q"]))
     q = task.q_nominal.copy()
@@ -293,6 +296,31 @@ def bench_scaling(tmp: Path, n: int, peers: bool) -> None:
                       f"{r['final_position_error_m'] * 1e3:.2f} mm after its timed cycles)")
 
 
+OTHER_SPECS = ("two_arm_carry", "panda_figure", "laser_tracing")
+
+
+def bench_specs(tmp: Path, n: int, compiled: dict[str, itascc.CompileResult]) -> None:
+    """The repository's other task specs, the same closed-loop step as the scaling table:
+    two arms coupled through the object they hold (a first level that is not square, three
+    levels: the pivoted QR path), a 7-DOF arm on an uncertain surface, the laser task."""
+    print("\nother task specs: closed-loop step from Python, control only (estimation off), "
+          "best of 5:")
+    print(f"  {'spec':<16} {'DOF':>4} {'levels':>6} {'blocks':>6} {'compile':>8} {'pinv':>9} "
+          f"{'per 6':>7} {'qp':>9} {'qp/pinv':>7}")
+    for name in OTHER_SPECS:
+        t0 = time.perf_counter()
+        res = compiled.get(name) or itascc.compile(ROOT / "task_specs" / f"{name}.yaml", tmp)
+        total = time.perf_counter() - t0 if name not in compiled else sum(res.seconds.values())
+        task = itascc.load(res.path)
+        mf = task.manifest
+        nq = task.dims["n_q"]
+        t_pinv = closed_loop_step(task, "pinv", n, estimation=False)
+        t_qp = closed_loop_step(task, "qp", n, estimation=False)
+        print(f"  {name:<16} {nq:>4} {mf['levels']:>6} {len(mf['structure']['blocks']):>6} "
+              f"{total:6.2f} s {t_pinv * 1e6:6.2f} us {t_pinv * 1e6 * 6 / nq:5.2f}us "
+              f"{t_qp * 1e6:6.2f} us {t_qp / t_pinv:6.2f}x")
+
+
 def bench_acceleration(tmp: Path, n: int, peers: bool) -> None:
     print("\nacceleration level: one UR5, 6-D pose of tool0 (kp 100, kd 20) and the posture "
           "(weight 0.01),\njoint velocity bounds, 500 Hz, the N-arm targets; per cycle from "
@@ -359,6 +387,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {label:<56} {ext * 1e6:8.2f} us {ref * 1e6:10.1f} us "
                       f"{ref / ext:6.1f}x")
         bench_scaling(Path(tmp), args.n // 4, not args.no_peers)
+        bench_specs(Path(tmp), args.n // 4, results)
         bench_acceleration(Path(tmp), args.n // 4, not args.no_peers)
     return 0
 
