@@ -196,9 +196,16 @@ def _object_key(cmd: list[str], src: Path) -> str:
     for header in _runtime_files():  # whatever header it includes
         if header.suffix == ".h":
             h.update(header.name.encode() + b"\0" + header.read_bytes())
-    for part in (*cmd[1:], _compiler_id(cmd[0])):  # the flags, not the paths (-I, -o, files)
-        if not part.startswith(("-o", "-I", "/")) or part.startswith("-O"):
-            h.update(part.encode() + b"\0")
+    flags, skip = [], False
+    for part in cmd[1:]:  # the flags, not the paths: -I, the source after -c, the object after -o
+        if skip:
+            skip = False
+        elif part in ("-c", "-o"):
+            skip = True
+        elif not part.startswith("-I"):
+            flags.append(part)
+    for part in (*flags, _compiler_id(cmd[0])):
+        h.update(part.encode() + b"\0")
     return h.hexdigest()[:16]
 
 

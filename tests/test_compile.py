@@ -300,11 +300,13 @@ def test_task_independent_objects_are_compiled_once_and_shared(tmp_path, monkeyp
     the machine's cache serves tasks of other sizes, and each task runs with it."""
     cache = tmp_path / "cache"
     monkeypatch.setenv("ITASCC_CACHE", str(cache))
-    paths = [itascc.compile(spec, tmp_path / name).path
+    monkeypatch.chdir(tmp_path)  # output folders given relative, as `itascc compile` defaults
+    paths = [itascc.compile(spec, name).path
              for name, spec in (("a", SPECS / "laser_tracing.yaml"),
-                                ("b", ROOT / "tests" / "specs" / "odd_shapes.yaml"))]
+                                ("b", ROOT / "tests" / "specs" / "odd_shapes.yaml"),
+                                ("c", ROOT / "tests" / "specs" / "odd_shapes.yaml"))]
     objects = sorted(p.name.split("-")[0] for p in cache.glob("*.o"))
-    assert objects == ["levels", "qp_dense"]
+    assert objects == ["levels", "qp_dense"]  # one each: the build folders' names not in the key
     dofs = set()
     for path in paths:
         t = itascc.load(path)
