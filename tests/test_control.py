@@ -186,6 +186,36 @@ def test_many_levels_against_a_level_by_level_reference(tasks, rng, sizes):
     np.testing.assert_allclose(A[lev == 0] @ x, b[lev == 0], atol=1e-12)
 
 
+@pytest.mark.parametrize("case", ["wide", "tall", "square"])
+def test_rows_the_levels_above_span_are_rank_zero_without_damping(tasks, rng, case):
+    """With eps 0 (no damping), a level whose rows the levels above already span projects to
+    rounding noise: it is rank 0 and changes nothing, as the pivoted QR finds it; the Gram
+    paths (Cholesky of G G' or G'G) must not solve the noise (a command of 1e15 did)."""
+    f = kernel(tasks)
+    n = 4 if case != "square" else 6
+    if case == "wide":  # one row, then one, then a multiple of the first
+        a = rng.standard_normal(n)
+        A = np.vstack([a, rng.standard_normal(n), 2.0 * a])
+        lev = np.array([0, 1, 2], np.int32)
+    elif case == "tall":  # three rows, then two more rows of their span in the 1 left
+        A0 = rng.standard_normal((3, n))
+        A = np.vstack([A0, 2.0 * A0[0], A0[1] - A0[2]])
+        lev = np.array([0, 0, 0, 1, 1], np.int32)
+    else:  # a square first level of rows at rounding's scale: numerically zero
+        A = 1e-17 * rng.standard_normal((n, n))
+        lev = np.zeros(n, np.int32)
+    b = rng.standard_normal(lev.size)
+    w, wq = np.ones(lev.size), np.ones(n)
+    x = f(A, b, lev, w, wq, 0.0, 0.0)
+    assert np.all(np.isfinite(x)) and np.abs(x).max() < 10.0
+    top = lev < lev.max() if case != "square" else np.zeros(lev.size, bool)
+    if top.any():  # the levels above alone give the same command
+        np.testing.assert_allclose(x, f(A[top], b[top], lev[top], w[top], wq, 0.0, 0.0),
+                                   atol=1e-12)
+    else:
+        np.testing.assert_array_equal(x, np.zeros(n))
+
+
 def test_lower_levels_never_change_the_primary(tasks, rng):
     f = kernel(tasks)
     n = 12

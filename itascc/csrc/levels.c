@@ -172,7 +172,7 @@ static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r,
     double* dinv = ws->tau;
     for (int i = 0; i < r; ++i) dinv[i] = 1.0 / S[i + (size_t)i * r];
     double lb = sigma_lower_bound(S, dinv, r, 0, ws->v);
-    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax))) return 0;
+    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax)) || !gram_rank_full(lb, gmax)) return 0;
     double* c = ws->v + r;  /* G' bt, before sigma_min_of takes bt as work */
     gt_times(GT, r, m, ws->bt, c);
     double* x1 = ws->xs + 2 * n;

@@ -302,6 +302,14 @@ KERNEL int gram_cholesky(const double* GT, int k, int len, int si, int st, int u
     return 1;
 }
 
+/* The Gram paths' rank test, the QR's: sigma_min's lower bound lb above RANK_RTOL times
+ * max(G's largest row (or column) norm, 1), where the pivoted QR would find full rank. Without
+ * its absolute floor a level whose rows the levels above already span, projected to rounding
+ * noise, passed the relative tests with eps 0 and was solved as full rank (a command of 1e15). */
+KERNEL int gram_rank_full(double lb, double gmax) {
+    return lb > RANK_RTOL * fmax(sqrt(gmax), 1.0);
+}
+
 /* The common level: G (m x r, m <= r; GT = G' as itascc_solve_levels builds it) of full row
  * rank and well conditioned, with no null space needed after it (m == r, or the last level).
  * Then G G' = L L' (Cholesky, L lower m x m) gives what the pivoted QR would, for less: the
@@ -323,7 +331,7 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
     double* c = ws->v + m;  /* bt, kept: sigma_min_of works in ws->bt */
     copy(c, ws->bt, m);
     double lb = sigma_lower_bound(L, dinv, m, 1, ws->v);
-    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax))) return 0;
+    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax)) || !gram_rank_full(lb, gmax)) return 0;
     double* x1 = ws->xs + 2 * n;
     double* u1 = x1 + n;
     double* t = ws->t;
