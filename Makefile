@@ -38,7 +38,7 @@ demo: setup
 
 # The runtime fuzz, control and estimator tests against extensions built with AddressSanitizer
 # (a separate build key). CPython leaks by design: leak detection off.
-ASAN_TESTS := tests/test_fuzz_runtime.py tests/test_control.py tests/test_estimate.py tests/test_qp_dense.py tests/test_c_api.py
+ASAN_TESTS := tests/test_fuzz_runtime.py tests/test_control.py tests/test_estimate.py tests/test_qp_dense.py tests/test_levels.py tests/test_c_api.py
 asan: setup
 	ITASCC_SANITIZE=address LD_PRELOAD=$$(gcc -print-file-name=libasan.so) \
 	  ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 MUJOCO_GL=egl $(PY) -m pytest -q -p no:cacheprovider $(ASAN_TESTS)

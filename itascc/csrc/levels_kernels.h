@@ -172,7 +172,7 @@ KERNEL double sigma_lower_bound(const double* S, const double* d, int k, int low
  * 1 / sigma_min^2 (so the estimate is an upper bound), from x as given (warm: the last cycle's
  * vector) or a generic start. It stops when the quotient settles to rtol; rtol is tightened
  * to rounding when sigma_min may be below eps (the damping needs it), and a one-sided Jacobi
- * SVD of S takes over when the iteration is slow there (close singular values).
+ * SVD of S takes over when the iteration is slow (close singular values).
  * u, col: k doubles of work; Sc: k x k work. */
 KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double lb,
                            double* x, double* u, double* col, double* Sc, int* iters) {
@@ -218,7 +218,8 @@ KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, i
             mu_prev = nu;
         }
     }
-    if (!exact) return 1.0 / sqrt(mu_prev);  /* settled to 1e-5 or better at this point */
+    /* slow (sigma_min and the next close together): the singular values themselves, whether
+     * the damping depends on sigma_min or only the diagnostic does */
     memcpy(Sc, S, sizeof(double) * k * k);
     return jacobi_sigma_min(Sc, k, iters);
 }
