@@ -185,11 +185,12 @@ def bench_step(res: itascc.CompileResult, n: int) -> list[tuple[str, float, floa
     return out
 
 
-def closed_loop_step(task: itascc.Task, solver: str, n: int, estimation: bool = True) -> float:
-    """Best mean seconds of ``ctrl.step`` from Python along a closed kinematic loop (q
-    integrates the command at 500 Hz, as the peers' own loops do): the loop is run once and
-    recorded, then its steps are timed on the recorded q (the same work per step, without
-    the numpy arithmetic of the integration in the timing)."""
+def closed_loop_timer(task: itascc.Task, solver: str, n: int,
+                      estimation: bool = True) -> Callable[[], float]:
+    """A closed kinematic loop of ``ctrl.step`` from Python (q integrates the command at 500
+    Hz, as the peers' own loops do), run once and recorded; returns a function that times one
+    run of its steps on the recorded q (the same work per step, without the numpy arithmetic
+    of the integration in the timing): mean seconds per step."""
     ctrl = task.controller(solver)
     ctrl.set_estimation(estimation)
     z = np.full(task.dims["n_z"], np.nan)
@@ -200,16 +201,33 @@ def closed_loop_step(task: itascc.Task, solver: str, n: int, estimation: bool = 
         q = q + 0.002 * ctrl.step(q, z, 0.002 * k)
     out = np.empty(task.dims["n_q"])
     step = ctrl.step
-    best = np.inf
-    for _ in range(5):
+
+    def run() -> float:
         ctrl.reset(qs[0])
         for k in range(100):
             step(qs[k], z, 0.002 * k, out)
         t0 = time.perf_counter()
         for k in range(100, n + 100):
             step(qs[k], z, 0.002 * k, out)
-        best = min(best, (time.perf_counter() - t0) / n)
+        return (time.perf_counter() - t0) / n
+
+    return run
+
+
+def best_interleaved(runs: list[Callable[[], float]], repeats: int = 5) -> list[float]:
+    """Each timer's best of ``repeats``, the timers taken in turn: a transient slowdown of
+    the shared machine (a few hundred ms, now and then) falls on one repeat of several cells,
+    not on every repeat of one."""
+    best = [np.inf] * len(runs)
+    for _ in range(repeats):
+        for i, run in enumerate(runs):
+            best[i] = min(best[i], run())
     return best
+
+
+def closed_loop_step(task: itascc.Task, solver: str, n: int, estimation: bool = True) -> float:
+    """Best of 5 runs of closed_loop_timer's loop."""
+    return best_interleaved([closed_loop_timer(task, solver, n, estimation)])[0]
 
 
 def _run_in_venv(python: Path, script: str, job: Path, n: int) -> dict:
@@ -263,20 +281,24 @@ def run_tsid(job: Path, n: int) -> dict:
 
 def bench_scaling(tmp: Path, n: int, peers: bool) -> None:
     print("\nscaling: N UR5 arms, a 6-D pose loop each (level 1) and the posture (level 2), "
-          "velocity limits;\nclosed-loop cycle from Python, best of 5; peers on the same URDF, "
-          "targets and posture weight:")
+          "velocity limits;\nclosed-loop cycle from Python, best of 5 (taken in turn across "
+          "the table); peers on the same URDF,\ntargets and posture weight:")
     head = (f"  {'DOF':>4} {'compile':>8} {'instr':>7} {'blocks':>6} {'pinv':>9} {'per 6':>7} "
             f"{'qp':>9} {'qp/pinv':>7} {'placo':>9} {'mink':>9}")
     print(head)
-    rows = []
+    cases = []
     for arms in ARMS:
         spec = write_n_arm(arms, tmp / f"n_arm_{arms}")
         t0 = time.perf_counter()
         res = itascc.compile(spec, tmp / "out")
         tc = time.perf_counter() - t0
         task = itascc.load(res.path)
-        tp = closed_loop_step(task, "pinv", n)
-        tq = closed_loop_step(task, "qp", n)
+        timers = [closed_loop_timer(task, "pinv", n), closed_loop_timer(task, "qp", n)]
+        cases.append((arms, spec, res, task, tc, timers))
+    times = best_interleaved([t for case in cases for t in case[5]])
+    rows = []
+    for i, (arms, spec, res, task, tc, _) in enumerate(cases):
+        tp, tq = times[2 * i], times[2 * i + 1]
         peer = run_peers(spec.with_suffix(".json"), max(n // 10, 200)) if peers else {}
         cells = []
         for name in ("placo", "mink"):
@@ -307,15 +329,19 @@ def bench_specs(tmp: Path, n: int, compiled: dict[str, itascc.CompileResult]) ->
           "best of 5:")
     print(f"  {'spec':<16} {'DOF':>4} {'levels':>6} {'blocks':>6} {'compile':>8} {'pinv':>9} "
           f"{'per 6':>7} {'qp':>9} {'qp/pinv':>7}")
+    cases = []
     for name in OTHER_SPECS:
         t0 = time.perf_counter()
         res = compiled.get(name) or itascc.compile(ROOT / "task_specs" / f"{name}.yaml", tmp)
         total = time.perf_counter() - t0 if name not in compiled else sum(res.seconds.values())
         task = itascc.load(res.path)
+        timers = [closed_loop_timer(task, s, n, estimation=False) for s in ("pinv", "qp")]
+        cases.append((name, task, total, timers))
+    times = best_interleaved([t for case in cases for t in case[3]])
+    for i, (name, task, total, _) in enumerate(cases):
         mf = task.manifest
         nq = task.dims["n_q"]
-        t_pinv = closed_loop_step(task, "pinv", n, estimation=False)
-        t_qp = closed_loop_step(task, "qp", n, estimation=False)
+        t_pinv, t_qp = times[2 * i], times[2 * i + 1]
         print(f"  {name:<16} {nq:>4} {mf['levels']:>6} {len(mf['structure']['blocks']):>6} "
               f"{total:6.2f} s {t_pinv * 1e6:6.2f} us {t_pinv * 1e6 * 6 / nq:5.2f}us "
               f"{t_qp * 1e6:6.2f} us {t_qp / t_pinv:6.2f}x")
