@@ -16,6 +16,7 @@ $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -c "from itascc.build import warm_cache; warm_cache()"  # the runtime's task-independent objects
 	@touch $(STAMP)
 
 system-deps:

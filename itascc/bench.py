@@ -386,7 +386,12 @@ def main(argv: list[str] | None = None) -> int:
             bench_scaling(Path(tmp), args.n // 4, not args.no_peers)
             bench_acceleration(Path(tmp), args.n // 4, not args.no_peers)
             return 0
-        print("compile time per task spec (parse, model, lower, emit, build with gcc):")
+        from itascc.build import warm_cache
+
+        t_warm = warm_cache()
+        print("compile time per task spec (parse, model, lower, emit, build with gcc; the "
+              "task-independent runtime\nobjects, built once per machine, "
+              + (f"built now in {t_warm:.2f} s):" if t_warm > 0.05 else "cached):"))
         for name in SPECS:
             t0 = time.perf_counter()
             r = itascc.compile(ROOT / "task_specs" / f"{name}.yaml", Path(tmp))

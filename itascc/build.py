@@ -209,6 +209,31 @@ def _object_key(cmd: list[str], src: Path) -> str:
     return h.hexdigest()[:16]
 
 
+def _independent_cmd(cc: str, src: Path, obj: Path) -> list[str]:
+    return [cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), f"-I{CSRC}", "-c", str(src),
+            "-o", str(obj)]
+
+
+def warm_cache() -> float:
+    """Compile the task-independent runtime objects into the machine's cache where they are
+    not there yet (with the flags a task's build would use; ``make setup`` does it once, and
+    ``make bench`` before it times the compiles). Returns the seconds it took."""
+    if _cache_dir() is None:
+        return 0.0
+    cc = _compiler()
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="itascc-warm-") as tmp:
+        for p in runtime_sources():
+            if p.name not in TASK_INDEPENDENT:
+                continue
+            o = Path(tmp) / f"rt_{p.stem}.o"
+            cmd = _independent_cmd(cc, p, o)
+            if not _cached_object(cmd, p, o):
+                _run(cmd, f"compiling {p.name}")
+                _store_object(cmd, p, o)
+    return time.perf_counter() - t0
+
+
 def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> list[Path]:
     """Compile the runtime, the task's tables, its CasADi functions (one unit each) and the
     extension's wrapper, in parallel, the largest first. Returns the library's objects (the
@@ -220,8 +245,7 @@ def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> lis
     for p in [*runtime_sources(), src_dir / f"{task}_task.c"]:
         o = work / f"rt_{p.stem}.o"
         if p.name in TASK_INDEPENDENT:
-            cmd = [cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), f"-I{CSRC}", "-c",
-                   str(p), "-o", str(o)]
+            cmd = _independent_cmd(cc, p, o)
             if not _cached_object(cmd, p, o):
                 cached.append((cmd, p, o))
                 lib.append((cmd, o, p.stat().st_size))

@@ -301,12 +301,17 @@ def test_task_independent_objects_are_compiled_once_and_shared(tmp_path, monkeyp
     cache = tmp_path / "cache"
     monkeypatch.setenv("ITASCC_CACHE", str(cache))
     monkeypatch.chdir(tmp_path)  # output folders given relative, as `itascc compile` defaults
+    from itascc.build import warm_cache
+
+    assert warm_cache() > 0.0  # what `make setup` does: the objects a task's build then finds
+    warmed = sorted(p.name for p in cache.glob("*.o"))
     paths = [itascc.compile(spec, name).path
              for name, spec in (("a", SPECS / "laser_tracing.yaml"),
                                 ("b", ROOT / "tests" / "specs" / "odd_shapes.yaml"),
                                 ("c", ROOT / "tests" / "specs" / "odd_shapes.yaml"))]
     objects = sorted(p.name.split("-")[0] for p in cache.glob("*.o"))
     assert objects == ["levels", "qp_dense"]  # one each: the build folders' names not in the key
+    assert sorted(p.name for p in cache.glob("*.o")) == warmed
     dofs = set()
     for path in paths:
         t = itascc.load(path)
