@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -337,4 +338,18 @@ def test_the_extension_wrapper_compiles_without_warnings(task, tmp_path):
     proc = subprocess.run([_compiler(), "-O2", *flags, "-Wextra", "-Werror",
                            *(f"-I{i}" for i in inc), "-c", str(src), "-o",
                            str(tmp_path / "module.o")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_a_spec_with_few_moving_coordinates_builds_under_the_sanitizer(tmp_path, monkeypatch):
+    """The runtime compiles with -Werror under -fsanitize=address as well, where gcc's flow
+    analysis is different (odd_shapes: an uncertainty coordinate the spec never moves made it
+    warn 'may be used uninitialized' on an array written before it is read)."""
+    monkeypatch.setenv("ITASCC_SANITIZE", "address")
+    monkeypatch.setenv("ITASCC_CACHE", str(tmp_path / "cache"))
+    code = "import sys, itascc; itascc.compile(sys.argv[1], sys.argv[2], build=True)"
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    proc = subprocess.run([sys.executable, "-c", code, str(ROOT / "tests" / "specs" /
+                                                           "odd_shapes.yaml"), str(tmp_path)],
+                          env=env, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-2000:]

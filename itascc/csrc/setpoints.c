@@ -80,7 +80,7 @@ static void row_off(itascc_controller* c, int i) {
 /* Right-hand sides b_i and the rows in play this cycle (pinv: inequality rows switched on
  * and off with a hysteresis band, as in the paper). */
 void itascc_setpoints(itascc_controller* c, double t) {
-    int nzu[NU + 1];
+    int nzu[NU + 1] = {0};  /* written before read; zeroed for gcc's flow analysis under -fsanitize */
     const int nu = moving_u(c, nzu);
     for (int i = 0; i < NY; ++i) {
         double ff = b_udot(c, i, nzu, nu);  /* (B chi_u_dot)_i */
@@ -154,7 +154,7 @@ void itascc_velocity_bounds(itascc_controller* c) {
         c->xlo[j] = lo;
         c->xhi[j] = hi;
     }
-    int nzu[NU + 1];
+    int nzu[NU + 1] = {0};  /* written before read; zeroed for gcc's flow analysis under -fsanitize */
     const int nu = moving_u(c, nzu);
     for (int r = 0; r < NY; ++r) {
         if (c->kind[r] != ITASCC_ROW_INEQUALITY) continue;
