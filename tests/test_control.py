@@ -186,7 +186,7 @@ def test_many_levels_against_a_level_by_level_reference(tasks, rng, sizes):
     np.testing.assert_allclose(A[lev == 0] @ x, b[lev == 0], atol=1e-12)
 
 
-@pytest.mark.parametrize("case", ["wide", "tall", "square"])
+@pytest.mark.parametrize("case", ["wide", "tall", "square", "tall_small_rows"])
 def test_rows_the_levels_above_span_are_rank_zero_without_damping(tasks, rng, case):
     """With eps 0 (no damping), a level whose rows the levels above already span projects to
     rounding noise: it is rank 0 and changes nothing, as the pivoted QR finds it; the Gram
@@ -201,9 +201,13 @@ def test_rows_the_levels_above_span_are_rank_zero_without_damping(tasks, rng, ca
         A0 = rng.standard_normal((3, n))
         A = np.vstack([A0, 2.0 * A0[0], A0[1] - A0[2]])
         lev = np.array([0, 0, 0, 1, 1], np.int32)
-    else:  # a square first level of rows at rounding's scale: numerically zero
+    elif case == "square":  # a square first level of rows at rounding's scale: numerically zero
         A = 1e-17 * rng.standard_normal((n, n))
         lev = np.zeros(n, np.int32)
+    else:  # many rows each under the QR's floor, their column's norm above it (a review's case)
+        n = 2
+        A = np.vstack([[1.0, 0.0], *([[0.0, 5e-11]] * 16)])
+        lev = np.r_[0, np.ones(16)].astype(np.int32)
     b = rng.standard_normal(lev.size)
     w, wq = np.ones(lev.size), np.ones(n)
     x = f(A, b, lev, w, wq, 0.0, 0.0)

@@ -172,7 +172,19 @@ static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r,
     double* dinv = ws->tau;
     for (int i = 0; i < r; ++i) dinv[i] = 1.0 / S[i + (size_t)i * r];
     double lb = sigma_lower_bound(S, dinv, r, 0, ws->v);
-    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax)) || !gram_rank_full(lb, gmax)) return 0;
+    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax))) return 0;
+    /* the QR on G' would find full rank: its floor scales with G's largest row norm (rmax,
+     * squared), and its pivots, each the largest column norm of a trailing block of G', are
+     * at least sigma_min / sqrt(m) (m > r rows: unlike the wide levels', the pivots of this
+     * trapezoid can fall below sigma_min, many small rows making a larger one together) */
+    double rmax = 0.0;
+    for (int i = 0; i < m; ++i) {
+        const double* gi = GT + (size_t)i * r;
+        double s2 = 0.0;
+        for (int t = 0; t < r; ++t) s2 += gi[t] * gi[t];
+        rmax = fmax(rmax, s2);
+    }
+    if (!gram_rank_full(lb / sqrt((double)m), rmax)) return 0;
     double* c = ws->v + r;  /* G' bt, before sigma_min_of takes bt as work */
     gt_times(GT, r, m, ws->bt, c);
     double* x1 = ws->xs + 2 * n;

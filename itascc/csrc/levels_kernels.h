@@ -304,7 +304,8 @@ KERNEL int gram_cholesky(const double* GT, int k, int len, int si, int st, int u
 }
 
 /* The Gram paths' rank test, the QR's: sigma_min's lower bound lb above RANK_RTOL times
- * max(G's largest row (or column) norm, 1), where the pivoted QR would find full rank. Without
+ * max(G's largest row norm, 1) (gmax: its square; the QR runs on G'), where the pivoted QR
+ * would find full rank. Without
  * its absolute floor a level whose rows the levels above already span, projected to rounding
  * noise, passed the relative tests with eps 0 and was solved as full rank (a command of 1e15). */
 KERNEL int gram_rank_full(double lb, double gmax) {
