@@ -381,17 +381,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"itascc {itascc.__version__} benchmark (best of 5 runs, one process, ratios within "
           "this run)\n")
     results = {}
+    from itascc.build import _cache_dir, warm_cache
+
+    t_warm = warm_cache()  # before any compile is timed: once per machine, not per task
+    warm = ("no object cache (not writable): built with every task" if _cache_dir() is None
+            else f"built now in {t_warm:.2f} s" if t_warm > 0.05 else "cached")
     with tempfile.TemporaryDirectory(prefix="itascc-bench-") as tmp:
         if args.only_scaling:
             bench_scaling(Path(tmp), args.n // 4, not args.no_peers)
             bench_acceleration(Path(tmp), args.n // 4, not args.no_peers)
             return 0
-        from itascc.build import warm_cache
-
-        t_warm = warm_cache()
         print("compile time per task spec (parse, model, lower, emit, build with gcc; the "
-              "task-independent runtime\nobjects, built once per machine, "
-              + (f"built now in {t_warm:.2f} s):" if t_warm > 0.05 else "cached):"))
+              f"task-independent runtime\nobjects, built once per machine: {warm}):")
         for name in SPECS:
             t0 = time.perf_counter()
             r = itascc.compile(ROOT / "task_specs" / f"{name}.yaml", Path(tmp))
