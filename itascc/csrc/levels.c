@@ -236,7 +236,6 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
     double* xs = ws->xs;        /* scaled solution x' = W_q^(1/2) qdot */
     double* isq = ws->as + n;   /* W_q^(-1/2) */
     for (int j = 0; j < n; ++j) { xs[j] = 0.0; isq[j] = 1.0 / sqrt(wq[j]); }
-    int xs_zero = 1;            /* x' = 0 until a level has moved it (nothing to subtract) */
     int last = -1;  /* the last level with rows: no null space is needed after it */
     for (int i = 0; i < rows; ++i)
         if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0 && lev[i] > last) last = lev[i];
@@ -256,18 +255,13 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             double sw = sqrt(w[i]);
             double* as = ws->as;
             double ax = 0.0;
-            if (xs_zero) {
-                for (int j = 0; j < n; ++j) as[j] = sw * A[i + (size_t)j * lda] * isq[j];
-            } else {
-                for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] * isq[j]; ax += as[j] * xs[j]; }
-            }
+            for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] * isq[j]; ax += as[j] * xs[j]; }
             ws->bt[m] = sw * b[i] - ax;
             z_project(Z, n, r, z_identity, as, GT + (size_t)m * r, ws->nz);
             ++m;
         }
         d->rows = m;
         if (m == 0 || r == 0) continue;
-        xs_zero = 0;  /* this level moves x': the right-hand sides below subtract it */
         if (m <= r && (m == r || l >= last)
             && gram_level_dispatch(ws, Z, n, r, z_identity, m, eps,
                                    warm != NULL ? warm + (size_t)l * n : NULL, xs, d)) {

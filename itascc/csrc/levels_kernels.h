@@ -30,8 +30,8 @@
 #define RANK_RTOL 1e-10   /* |R_kk| below this times max(|R_00|, 1): numerically zero */
 /* The Gram paths square the level's condition: they are taken only where sigma_min is at
  * least this times the largest row (or column) norm of G, a condition of at most 1e4 (the
- * Gram matrix's 1e8 costs no more than 1e-8 relative; a rank-deficient level, or one with eps
- * 0, goes to the rank-revealing QR) */
+ * Gram matrix's 1e8 costs no more than 1e-8 relative), and above the QR's rank floor
+ * (gram_rank_full): a rank-deficient level goes to the rank-revealing QR */
 #define GRAM_RTOL 1e-4
 #define INV_ITER_MAX 24
 #define JACOBI_SWEEPS 40
@@ -215,7 +215,6 @@ KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, i
                         * lambda_2 / (lambda_1 - lambda_2) of M), one step before mu settles */
             double nu = nx2 / mu;
             if (nu - mu <= rtol * nu) return 1.0 / sqrt(nu);
-            mu_prev = nu;
         }
     }
     /* slow (sigma_min and the next close together): the singular values themselves, whether
