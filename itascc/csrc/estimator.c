@@ -87,17 +87,27 @@ static int chol(double* A, int m) {
     return 0;
 }
 
-/* x <- (L L')^-1 x */
-static void chol_solve(const double* L, int m, double* x) {
-    for (int i = 0; i < m; ++i) {
-        double s = x[i];
-        for (int k = 0; k < i; ++k) s -= L[i + k * m] * x[k];
-        x[i] = s / L[i + i * m];
+/* X <- (L L')^-1 X for p right-hand sides, entry (i, a) at X[a + i ld] (a vector: p = ld =
+ * 1), the right-hand sides innermost: each solved by the same operations in the same order
+ * as alone */
+static void chol_solve(const double* L, int m, double* X, int ld, int p) {
+    for (int i = 0; i < m; ++i) {  /* L Y = X */
+        double* xi = X + (size_t)i * ld;
+        for (int k = 0; k < i; ++k) {
+            const double lik = L[i + k * m], *xk = X + (size_t)k * ld;
+            for (int a = 0; a < p; ++a) xi[a] -= lik * xk[a];
+        }
+        const double lii = L[i + i * m];
+        for (int a = 0; a < p; ++a) xi[a] /= lii;
     }
-    for (int i = m - 1; i >= 0; --i) {
-        double s = x[i];
-        for (int k = i + 1; k < m; ++k) s -= L[k + i * m] * x[k];
-        x[i] = s / L[i + i * m];
+    for (int i = m - 1; i >= 0; --i) {  /* L' X = Y */
+        double* xi = X + (size_t)i * ld;
+        for (int k = i + 1; k < m; ++k) {
+            const double lki = L[k + i * m], *xk = X + (size_t)k * ld;
+            for (int a = 0; a < p; ++a) xi[a] -= lki * xk[a];
+        }
+        const double lii = L[i + i * m];
+        for (int a = 0; a < p; ++a) xi[a] /= lii;
     }
 }
 
@@ -128,18 +138,16 @@ static void h_pattern(itascc_estimator* e) {
 
 /* Whether rows i and j inform a common group (nonzero H_u columns of the same group). */
 static int share_group(const itascc_estimator* e, int i, int j) {
-    for (int a = 0; a < NU; ++a) {
-        if (e->H[i + (size_t)a * NZ] == 0.0) continue;
-        for (int b = 0; b < NU; ++b)
-            if (e->H[j + (size_t)b * NZ] != 0.0
-                && itascc_task.group_of[a] == itascc_task.group_of[b]) return 1;
-    }
+    const int *ni = e->hnz + (size_t)i * NU, *nj = e->hnz + (size_t)j * NU;
+    for (int ka = 0; ka < e->hn[i]; ++ka)
+        for (int kb = 0; kb < e->hn[j]; ++kb)
+            if (itascc_task.group_of[ni[ka]] == itascc_task.group_of[nj[kb]]) return 1;
     return 0;
 }
 
 static void inflate_row_groups(itascc_estimator* e, int i) {
-    for (int b = 0; b < NU; ++b)
-        if (e->H[i + (size_t)b * NZ] != 0.0) itascc_est_inflate(e, itascc_task.group_of[b]);
+    for (int kb = 0; kb < e->hn[i]; ++kb)
+        itascc_est_inflate(e, itascc_task.group_of[e->hnz[(size_t)i * NU + kb]]);
 }
 
 static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int m, double t);
@@ -272,32 +280,11 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
     for (int k = 0; k < m; ++k) nu[k] = e->innov[rows[k]];
     double w[NZ + 1];
     memcpy(w, nu, sizeof(double) * m);
-    chol_solve(L, m, w);
+    chol_solve(L, m, w, 1, 1);
     for (int k = 0; k < m; ++k) e->nis += nu[k] * w[k];
-    /* K = PHt S^-1 = PHt L^-T L^-1, its NX rows at once: each row as chol_solve would solve
-     * it (the same operations in the same order), the rows innermost */
-    for (int i = 0; i < m; ++i) {  /* Y L' = PHt, Y in K */
-        double* ki = K + (size_t)i * NX;
-        const double* pi = PHt + (size_t)i * NX;
-        for (int a = 0; a < NX; ++a) ki[a] = pi[a];
-        for (int k = 0; k < i; ++k) {
-            const double lik = L[i + k * m];
-            const double* kk = K + (size_t)k * NX;
-            for (int a = 0; a < NX; ++a) ki[a] -= lik * kk[a];
-        }
-        const double lii = L[i + i * m];
-        for (int a = 0; a < NX; ++a) ki[a] /= lii;
-    }
-    for (int i = m - 1; i >= 0; --i) {  /* K L = Y */
-        double* ki = K + (size_t)i * NX;
-        for (int k = i + 1; k < m; ++k) {
-            const double lki = L[k + i * m];
-            const double* kk = K + (size_t)k * NX;
-            for (int a = 0; a < NX; ++a) ki[a] -= lki * kk[a];
-        }
-        const double lii = L[i + i * m];
-        for (int a = 0; a < NX; ++a) ki[a] /= lii;
-    }
+    /* K = PHt S^-1, S K' = PHt': the NX right-hand sides (PHt's rows) at once */
+    memcpy(K, PHt, sizeof(double) * NX * (size_t)m);
+    chol_solve(L, m, K, NX, NX);
     for (int a = 0; a < NX; ++a) {
         double dx = 0.0;
         for (int k = 0; k < m; ++k) dx += K[a + (size_t)k * NX] * nu[k];
@@ -345,7 +332,7 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
     }
     /* which groups this correction informed */
     for (int k = 0; k < m; ++k)
-        for (int b = 0; b < NU; ++b)
-            if (e->H[rows[k] + (size_t)b * NZ] != 0.0) e->last_info[itascc_task.group_of[b]] = t;
+        for (int kb = 0; kb < e->hn[rows[k]]; ++kb)
+            e->last_info[itascc_task.group_of[e->hnz[(size_t)rows[k] * NU + kb]]] = t;
     return 0;
 }
