@@ -24,8 +24,8 @@
 #define NLEV LASER_TRACING_NLEV
 #define NX LASER_TRACING_NX
 #define NCONT LASER_TRACING_NCONT
-#define ITASCC_INPUT_MAX 1000000000000.0
-#define ITASCC_INPUT_MAX_TEXT "1e+12"
+#define ITASCC_MAX_INPUT 1000000000000.0
+#define ITASCC_MAX_INPUT_TEXT "1e+12"
 
 static const char SPEC_HASH[] = "4d7e4dd75afef050cce0c8af8de0c8ab3f6979834e245210892f98f4d120a4c3";
 static const char ITASCC_VERSION[] = "0.1.0";
@@ -99,7 +99,7 @@ static int bad_vec(PyObject* obj, PyArrayObject* converted, npy_intp n, const ch
 /* Copy a length-n float vector into dst. Accepts any 1-D array-like that converts safely to
  * float64 (any strides, byte order, alignment); raises InputError naming the argument, the
  * expected shape and what it got for anything else, for an infinite value, a NaN (unless
- * nan == NAN_ABSENT: z marks an absent measurement by NaN) or a magnitude above ITASCC_INPUT_MAX.
+ * nan == NAN_ABSENT: z marks an absent measurement by NaN) or a magnitude above ITASCC_MAX_INPUT.
  * dst may be written when an entry is bad (the callers pass scratch). */
 static int read_vec_slow(PyObject* obj, double* dst, npy_intp n, const char* name, int nan);
 
@@ -115,7 +115,7 @@ static int read_vec(PyObject* obj, double* dst, npy_intp n, const char* name, in
             int ok = 1;
             for (npy_intp i = 0; i < n; ++i) {
                 double x = v[i];
-                ok &= (fabs(x) <= ITASCC_INPUT_MAX) | (nan == NAN_ABSENT && isnan(x));
+                ok &= (fabs(x) <= ITASCC_MAX_INPUT) | (nan == NAN_ABSENT && isnan(x));
                 dst[i] = x;
             }
             if (ok) return 0;
@@ -150,11 +150,11 @@ static int read_vec_slow(PyObject* obj, double* dst, npy_intp n, const char* nam
                 Py_DECREF(arr);
                 return -1;
             }
-            if (fabs(v) > ITASCC_INPUT_MAX) {
+            if (fabs(v) > ITASCC_MAX_INPUT) {
                 char num[32];
                 snprintf(num, sizeof num, "%.6g", v);
                 PyErr_Format(InputError, "%s[%zd] = %s is out of range (at most "
-                             ITASCC_INPUT_MAX_TEXT " in magnitude)", name, (Py_ssize_t)i, num);
+                             ITASCC_MAX_INPUT_TEXT " in magnitude)", name, (Py_ssize_t)i, num);
                 Py_DECREF(arr);
                 return -1;
             }
@@ -408,8 +408,8 @@ static int read_time(PyObject* o, double* t) {
         return -1;
     }
     if (!isfinite(*t)) { PyErr_SetString(InputError, "t is not finite"); return -1; }
-    if (fabs(*t) > ITASCC_INPUT_MAX) {
-        PyErr_SetString(InputError, "t is out of range (at most " ITASCC_INPUT_MAX_TEXT " s in magnitude)");
+    if (fabs(*t) > ITASCC_MAX_INPUT) {
+        PyErr_SetString(InputError, "t is out of range (at most " ITASCC_MAX_INPUT_TEXT " s in magnitude)");
         return -1;
     }
     return 0;
@@ -521,7 +521,7 @@ static PyObject* Controller_set(ControllerObject* self, PyObject* const* args, P
         Py_DECREF(a);
         if (e != 0 && bad >= 0 && !SETTINGS[k].integer)
             return PyErr_Format(InputError, "%s[%d] is %s", key, bad, isnan(v) ? "NaN"
-                                : "out of range (finite, at most " ITASCC_INPUT_MAX_TEXT " in magnitude)");
+                                : "out of range (finite, at most " ITASCC_MAX_INPUT_TEXT " in magnitude)");
     }
     if (e != 0)
         return PyErr_Format(InputError, "%s: value %d refused", key, bad);
