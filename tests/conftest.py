@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import os
 import subprocess
 import sys
@@ -12,11 +13,25 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+CSRC = ROOT / "itascc" / "csrc"
 SPECS = ROOT / "task_specs"
 GENERATED = ROOT / "generated"
 TASKS = ("contour_following", "laser_tracing")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def runtime_library(out: Path, *sources: Path) -> ctypes.CDLL:
+    """A runtime source that reads no task configuration (itascc/csrc/qp_dense.c, levels.c),
+    built alone into the shared library out as strict C99 with every warning an error (and
+    ITASCC_SANITIZE's sanitizer, as `make asan` builds the extensions), and loaded."""
+    cmd = [os.environ.get("CC", "gcc"), "-std=c99", "-O2", "-fPIC", "-shared", "-Wall",
+           "-Wextra", "-Werror", "-pedantic", f"-I{CSRC}"]
+    if os.environ.get("ITASCC_SANITIZE"):
+        cmd += [f"-fsanitize={os.environ['ITASCC_SANITIZE']}", "-fno-sanitize-recover=all",
+                "-fno-omit-frame-pointer", "-g"]
+    subprocess.run([*cmd, *map(str, sources), "-o", str(out), "-lm"], check=True)
+    return ctypes.CDLL(str(out))
 
 
 def _compile_in_a_child(spec, out="generated"):

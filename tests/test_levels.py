@@ -5,14 +5,11 @@ which the controller reports per level, against numpy's SVD."""
 from __future__ import annotations
 
 import ctypes
-import os
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import CSRC, runtime_library
 
-CSRC = Path(__file__).resolve().parents[1] / "itascc" / "csrc"
 # levels.c calls the task's fixed-size first level where a task compiles one (levels_fixed.c);
 # here no size is fixed, so that every level runs through levels.c itself
 NO_FIXED = """#include "levels.h"
@@ -40,15 +37,7 @@ class Work(ctypes.Structure):
 def lib(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("levels")
     (tmp / "no_fixed.c").write_text(NO_FIXED)
-    out = tmp / "liblevels.so"
-    cmd = [os.environ.get("CC", "gcc"), "-std=c99", "-O2", "-fPIC", "-shared", "-Wall",
-           "-Wextra", "-Werror", "-pedantic", f"-I{CSRC}"]
-    if os.environ.get("ITASCC_SANITIZE"):
-        cmd += [f"-fsanitize={os.environ['ITASCC_SANITIZE']}", "-fno-sanitize-recover=all",
-                "-fno-omit-frame-pointer", "-g"]
-    subprocess.run([*cmd, str(CSRC / "levels.c"), str(tmp / "no_fixed.c"), "-o", str(out),
-                    "-lm"], check=True)
-    so = ctypes.CDLL(str(out))
+    so = runtime_library(tmp / "liblevels.so", CSRC / "levels.c", tmp / "no_fixed.c")
     so.itascc_level_work_doubles.restype = ctypes.c_size_t
     so.itascc_level_work_doubles.argtypes = [ctypes.c_int, ctypes.c_int]
     p, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double

@@ -9,19 +9,17 @@ limit, and that it never writes past its buffers nor reads uninitialised work sp
 from __future__ import annotations
 
 import ctypes
-import os
-import subprocess
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import osqp
 import pytest
 import scipy.sparse as sp
+from conftest import CSRC, runtime_library
 from scipy.optimize import lsq_linear
 
-SRC = Path(__file__).resolve().parents[1] / "itascc" / "csrc" / "qp_dense.c"
+SRC = CSRC / "qp_dense.c"
 UNSOLVED, SOLVED, INFEASIBLE, MAX_ITER, NOT_CONVEX = range(5)
 GUARD = 16  # entries past the end of every buffer the solver writes, checked after each call
 SENTINEL = 1.2345678901234567e-300  # in the guard zones of the double buffers
@@ -32,14 +30,7 @@ INF = np.inf
 
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
-    out = tmp_path_factory.mktemp("qp_dense") / "libqp_dense.so"
-    cmd = [os.environ.get("CC", "gcc"), "-std=c99", "-O2", "-fPIC", "-shared", "-Wall",
-           "-Wextra", "-Werror", "-pedantic"]
-    if os.environ.get("ITASCC_SANITIZE"):
-        cmd += [f"-fsanitize={os.environ['ITASCC_SANITIZE']}", "-fno-sanitize-recover=all",
-                "-fno-omit-frame-pointer", "-g"]
-    subprocess.run([*cmd, str(SRC), "-o", str(out), "-lm"], check=True)
-    so = ctypes.CDLL(str(out))
+    so = runtime_library(tmp_path_factory.mktemp("qp_dense") / "libqp_dense.so", SRC)
     so.itascc_qp_work_doubles.restype = ctypes.c_size_t
     so.itascc_qp_work_doubles.argtypes = [ctypes.c_int, ctypes.c_int]
     so.itascc_qp_work_ints.restype = ctypes.c_size_t
