@@ -162,6 +162,45 @@ def test_the_control_cycles_last_newton_step_is_checked(compiled, tasks, task):
         assert stepped > 30
 
 
+@pytest.mark.parametrize("task", TASKS)
+def test_a_start_on_the_rounding_floor_is_checked_by_yABs_r(compiled, tasks, task):
+    """A control cycle whose closure started below GN_FLOOR / 4 the cycle before takes its
+    start unevaluated (no gn, 0 iterations): yAB's r checks it. Along a closed loop settling
+    on its setpoints (the starts reach the floor as the motion slows), with a jump in q that
+    puts the start far off: the residual reported is CasADi's r at the chi_f the controller
+    used, below GN_FLOOR, its y and A are CasADi's there, and A is that of the loops closed
+    exactly to 1e-9; the jump's cycle takes Gauss-Newton steps again."""
+    t = tasks[task]
+    fns = compiled[task].lowered.functions
+    gn, yAB = fns["gn"], fns["yAB"]
+    c = t.controller("pinv")
+    c.set_estimation(False)
+    z = np.full(t.dims["n_z"], np.nan)
+    u, p = t.chi_u0, t.p0
+    q = t.q_nominal + 0.01  # not where init closed the loops
+    jump, cycles = 2400, 2600
+    its = []
+    for k in range(cycles):
+        if k == jump:
+            q = q + 0.01
+        qd = np.asarray(c.step(q, z, 0.002 * k))
+        d = c.diagnostics()
+        its.append(d["gn_iterations"])
+        assert d["gn_residual"] < GN_FLOOR
+        if its[-1] == 0 or k % 100 == 0 or k == jump:
+            f = d["chi_f"]
+            r = np.abs(np.asarray(gn(q, f, u, p)[0])).max()
+            assert d["gn_residual"] == pytest.approx(r, abs=1e-15)
+            y, A, _ = (np.asarray(v) for v in yAB(q, f, u, p))
+            np.testing.assert_allclose(d["y"], y.ravel(), rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(d["A"], A, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(d["A"], t.jacobians(q, u)[0], atol=1e-9)
+        q = q + 0.002 * qd
+    its = np.array(its)
+    assert (its[:jump] == 0).sum() > 100
+    assert its[jump] >= 1 and (its[jump:] == 0).sum() < cycles - jump
+
+
 def test_dims_and_names(tasks):
     t = tasks["contour_following"]
     assert t.dims == {"n_q": 12, "n_f": 24, "n_u": 8, "n_p": 3, "n_y": 22, "n_z": 6,

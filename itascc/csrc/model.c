@@ -28,6 +28,7 @@ void itascc_model_reset(itascc_model* s) {
     memcpy(s->p, itascc_task.p0, sizeof(double) * NP);
     s->solved = 0;
     s->unchecked = 0;
+    s->start_on_floor = 0;
     s->gn_iterations = 0;
     s->gn_residual = 0.0;
     s->fail_loop = -1;
@@ -119,6 +120,14 @@ static double residual_max(const double* r, int* worst) {
     return m;
 }
 
+/* A deferred closure whose start was below this (a quarter of GN_FLOOR) starts the next one
+ * unevaluated: the prediction of a slow or settling motion lands on the rounding floor, and
+ * gn and the Newton step would change nothing the controller can see. The caller's r checks
+ * that start (below GN_FLOOR: taken, the contract of every closure); one that is not is
+ * followed by Gauss-Newton from it and the caller's function again, and the next closure
+ * evaluates gn first. */
+#define START_FLOOR (0.25 * GN_FLOOR)
+
 /* Gauss-Newton on the position loop closure, warm-started from the last solution:
  * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
  * rounding floor), or, below `trust`, after one more step (quadratic convergence puts it on
@@ -127,12 +136,20 @@ static double residual_max(const double* r, int* worst) {
  * chi_f_prev, saved here unless `resume`), fail_loop names the loop with the largest residual
  * and ITASCC_E_CLOSURE is returned. With `check`, a last step taken unevaluated is marked
  * unchecked: the function the caller evaluates next, with an output r, checks it
- * (itascc_model_call_checked). A failed evaluation leaves the mark for the next one. */
+ * (itascc_model_call_checked). A failed evaluation leaves the mark for the next one. With
+ * `check` after a start below START_FLOOR, the start itself is so marked (no gn, 0
+ * iterations). */
 static int close_loops(itascc_model* s, double trust, int check, int resume) {
     if (itascc_model_is_closed(s)) return 0;
     s->unchecked = 0;
     if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
     if (!resume) memcpy(s->chi_f_prev, s->chi_f, sizeof(double) * NF);
+    if (check && s->start_on_floor) {  /* the start, unevaluated: checked by the caller's r */
+        itascc_model_mark_solved(s);
+        s->gn_iterations = 0;
+        s->unchecked = 2;
+        return 0;
+    }
     s->gn_residual = INFINITY;
     s->gn_iterations = 0;
     int worst = 0;
@@ -145,6 +162,7 @@ static int close_loops(itascc_model* s, double trust, int check, int resume) {
         double m = residual_max(s->r, &worst);
         s->gn_residual = m;
         s->gn_iterations = it;
+        if (check && it == 0) s->start_on_floor = m < START_FLOOR;
         if (m < GN_TOL || (m < GN_FLOOR && m > 0.5 * prev)) {
             itascc_model_mark_solved(s);
             return 0;
@@ -204,26 +222,30 @@ static void scatter(const casadi_int* sp, const double* nz, double* out) {
 }
 
 /* f at the model's state (s->res set by the caller, f's output ir being r, into s->r), with
- * the check of a closure's last Newton step taken unevaluated (itascc_model_close_deferred):
- * r is its residual. One that did not land is followed by Gauss-Newton from there, and f is
- * evaluated again. */
+ * the check of a closure's last Newton step, or of its start, taken unevaluated
+ * (itascc_model_close_deferred): r is its residual. One not below GN_FLOOR is followed by
+ * Gauss-Newton from there, and f is evaluated again. */
 int itascc_model_call_checked(itascc_model* s, itascc_casadi_fn f, int ir) {
     casadi_real* res[SZ_RES + 1];
     memcpy(res, s->res, sizeof res);
-    s->res[ir] = s->r;
-    int e = itascc_model_call(s, f);
-    if (e != 0 || !s->unchecked) return e;
-    s->unchecked = 0;
-    int worst = 0;
-    double m = residual_max(s->r, &worst);
-    s->gn_residual = m;
-    if (m < GN_FLOOR) return 0;
-    s->solved = 0;
-    e = close_loops(s, GN_ACCEPT, 0, 1);
-    if (e != 0) return e;
-    memcpy(s->res, res, sizeof res);
-    s->res[ir] = s->r;
-    return itascc_model_call(s, f);
+    for (;;) {  /* at most three evaluations of f: a start, a last step, and unchecked */
+        memcpy(s->res, res, sizeof res);
+        s->res[ir] = s->r;
+        int e = itascc_model_call(s, f);
+        if (e != 0 || !s->unchecked) return e;
+        const int start = s->unchecked == 2;
+        s->unchecked = 0;
+        int worst = 0;
+        double m = residual_max(s->r, &worst);
+        s->gn_residual = m;
+        if (start) s->start_on_floor = m < START_FLOOR;
+        if (m < GN_FLOOR) return 0;
+        s->solved = 0;
+        /* from a start: Gauss-Newton as the closure would have run it, its last step checked
+         * here again; from a last step: to the end, unchecked */
+        e = start ? close_loops(s, GN_TRUST, 1, 1) : close_loops(s, GN_ACCEPT, 0, 1);
+        if (e != 0) return e;
+    }
 }
 
 int itascc_model_yab(itascc_model* s, double* y, double* A, double* B) {
