@@ -54,33 +54,42 @@ void itascc_model_mark_solved(itascc_model* s) {
 
 /* x <- M^-1 x for the k x k M (column-major, destroyed) by an LU with partial pivoting;
  * returns 0 if a pivot is zero or not finite (M singular). Inlined with k = 6 as well as
- * generic: a 6-D loop's block then runs with its loops unrolled. */
+ * generic: a 6-D loop's block then runs with every loop unrolled (its bounds constants). */
 static inline int lu_solve(double* M, double* x, int k) {
 #if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC unroll 6
+#define LU_UNROLL _Pragma("GCC unroll 6")
+#else
+#define LU_UNROLL
 #endif
+    LU_UNROLL
     for (int j = 0; j < k; ++j) {
         int piv = j;
         double big = fabs(M[j + j * k]);
+        LU_UNROLL
         for (int i = j + 1; i < k; ++i)
             if (fabs(M[i + j * k]) > big) { big = fabs(M[i + j * k]); piv = i; }
         if (!(big > 0.0) || !isfinite(big)) return 0;
         if (piv != j) {
+            LU_UNROLL
             for (int c = j; c < k; ++c) {
                 double t = M[j + c * k]; M[j + c * k] = M[piv + c * k]; M[piv + c * k] = t;
             }
             double t = x[j]; x[j] = x[piv]; x[piv] = t;
         }
         const double d = M[j + j * k];
+        LU_UNROLL
         for (int i = j + 1; i < k; ++i) {
             if (M[i + j * k] == 0.0) continue;  /* a loop's J_f is sparse */
             const double f = M[i + j * k] / d;
+            LU_UNROLL
             for (int c = j + 1; c < k; ++c) M[i + c * k] -= f * M[j + c * k];
             x[i] -= f * x[j];
         }
     }
+    LU_UNROLL
     for (int i = k - 1; i >= 0; --i) {
         double v = x[i];
+        LU_UNROLL
         for (int c = i + 1; c < k; ++c) v -= M[i + c * k] * x[c];
         x[i] = v / M[i + i * k];
     }
