@@ -734,6 +734,7 @@ static int run_cycle(itascc_controller* c, const double* z, double t) {
     if (err != 0) {
         if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);  /* last solution */
         c->m.solved = 0;
+        c->m.start_on_floor = 0;  /* the next start is the last solution: gn first */
         c->have_pred = 0;
         c->have_off = 0;
         if (err != ITASCC_E_CLOSURE) { publish(c); return err; }
