@@ -103,8 +103,8 @@ typedef struct {
     double jfb[NJFB + 1];  /* gn's blocks of J_f: loop by loop, column-major */
     double solved_q[NQ + 1], solved_u[NU + 1], solved_p[NP + 1];
     int solved;        /* chi_f is the closure solution for solved_{q,u,p} */
-    int unchecked;     /* ... after a Newton step whose residual yAB's r will check (1), or at
-                        * a start taken unevaluated (2) */
+    int unchecked;     /* ... after a Newton step whose residual yAB's r will check, or at a
+                        * start taken unevaluated (model.c: UNCHECKED_STEP, UNCHECKED_START) */
     int start_on_floor;  /* the deferred closure's last start was below START_FLOOR */
     int gn_iterations;
     double gn_residual;

@@ -137,6 +137,9 @@ static double residual_max(const double* r, int* worst) {
  * evaluates gn first. */
 #define START_FLOOR (0.25 * GN_FLOOR)
 
+/* what an unchecked mark (itascc_model.unchecked) waits to have checked */
+enum { UNCHECKED_STEP = 1, UNCHECKED_START = 2 };
+
 /* Gauss-Newton on the position loop closure, warm-started from the last solution:
  * chi_f <- chi_f - J_f^-1 r until max|r| < GN_TOL, or < GN_FLOOR and no longer halving (the
  * rounding floor), or, below `trust`, after one more step (quadratic convergence puts it on
@@ -156,7 +159,7 @@ static int close_loops(itascc_model* s, double trust, int check, int resume) {
     if (check && s->start_on_floor) {  /* the start, unevaluated: checked by the caller's r */
         itascc_model_mark_solved(s);
         s->gn_iterations = 0;
-        s->unchecked = 2;
+        s->unchecked = UNCHECKED_START;
         return 0;
     }
     s->gn_residual = INFINITY;
@@ -185,7 +188,7 @@ static int close_loops(itascc_model* s, double trust, int check, int resume) {
             if (finite) {
                 itascc_model_mark_solved(s);
                 s->gn_iterations = it + 1;
-                s->unchecked = check;
+                s->unchecked = check ? UNCHECKED_STEP : 0;
                 return 0;
             }
         }
@@ -242,7 +245,7 @@ int itascc_model_call_checked(itascc_model* s, itascc_casadi_fn f, int ir) {
         s->res[ir] = s->r;
         int e = itascc_model_call(s, f);
         if (e != 0 || !s->unchecked) return e;
-        const int start = s->unchecked == 2;
+        const int start = s->unchecked == UNCHECKED_START;
         s->unchecked = 0;
         int worst = 0;
         double m = residual_max(s->r, &worst);
