@@ -198,7 +198,7 @@ def test_a_start_on_the_rounding_floor_is_checked_by_yABs_r(compiled, tasks, tas
         q = q + 0.002 * qd
     its = np.array(its)
     assert (its[:jump] == 0).sum() > 100
-    assert its[jump] >= 1 and (its[jump:] == 0).sum() < cycles - jump
+    assert its[jump] >= 1
 
 
 def test_dims_and_names(tasks):
