@@ -251,6 +251,29 @@ def test_the_camera_band_is_all_the_tracker_reads(cell):
     np.testing.assert_array_equal(a.knots_px, b.knots_px)
 
 
+def test_the_spline_is_scipys_natural_cubic_spline(cell):
+    """EdgeSpline solves its natural spline itself: points, derivatives and curvature are
+    scipy's CubicSpline(bc_type="natural") on the chord-length parameter, to rounding, inside
+    the span and at its knots; beyond the ends it extends linearly."""
+    from scipy.interpolate import CubicSpline
+
+    from itascc.vision.spline import EdgeSpline
+
+    rng = np.random.default_rng(2)
+    for n in (3, 4, 7, 12, 25):
+        knots = np.cumsum(rng.uniform(1.0, 15.0, (n, 2)) * rng.choice([-1, 1], (n, 2)), axis=0)
+        sp = EdgeSpline(knots)
+        ref = CubicSpline(sp.s, knots, bc_type="natural")
+        s = np.r_[np.linspace(0.0, sp.length, 97), sp.s]
+        scale = np.max(np.abs(knots))
+        np.testing.assert_allclose(sp.point(s), ref(s), rtol=0, atol=1e-11 * scale)
+        np.testing.assert_allclose(sp.d1(s), ref(s, 1), rtol=0, atol=1e-11 * scale)
+        np.testing.assert_allclose(sp.d2(s), ref(s, 2), rtol=0, atol=1e-9 * scale)
+        assert sp.point(1.0).shape == (2,) and sp.curvature(1.0).shape == ()
+        t1 = sp.tangent(sp.length)
+        np.testing.assert_allclose(sp.point(sp.length + 2.0), knots[-1] + 2.0 * t1)
+
+
 def far_edge_frames(cell, n: int = 32, rate: float = 0.4):
     """Frames of a moving plate (as in the tracker test) with a far object of the plate's own
     mean colour right behind the lower half of its edge, out of focus (blurred), that grows
