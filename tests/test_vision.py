@@ -251,6 +251,66 @@ def test_the_camera_band_is_all_the_tracker_reads(cell):
     np.testing.assert_array_equal(a.knots_px, b.knots_px)
 
 
+def test_geoms_outside_the_frustum_are_culled_and_the_frame_is_the_same(cell):
+    """The renderer leaves out of the scene the geoms and sites whose bounding spheres lie
+    outside the camera's frustum (the persons, robot 2's base, the scanner): the frame and its
+    depth are the same bit for bit at several poses, with fewer geoms drawn; a window of the
+    frame culls more. The model is as it was after each frame."""
+    scene, cam, rend, rep, q0 = cell
+    rng = np.random.default_rng(11)
+    groups = scene.model.geom_group.copy()
+    for k in range(4):
+        d = rep.set(q0 + (0.0 if k == 0 else 0.1) * rng.standard_normal(q0.shape))
+        rend.cull.enabled = False
+        rgb, depth = rend.render(d)
+        n_all = rend.renderer.scene.ngeom
+        rend.cull.enabled = True
+        rgb_c, depth_c = rend.render(d)
+        n_seen = rend.renderer.scene.ngeom
+        np.testing.assert_array_equal(rgb_c, rgb)
+        np.testing.assert_array_equal(depth_c, depth)
+        assert n_seen < n_all
+        rend.render(d, (140, 40, 197, 207))
+        assert rend.renderer.scene.ngeom < n_seen
+        np.testing.assert_array_equal(scene.model.geom_group, groups)
+
+
+def test_a_window_of_the_frame_is_rendered_alone(cell):
+    """capture(roi) renders only the band and the blur's reach around it, through that window
+    of the frustum: its pixels are the whole frame's to the rasteriser's rounding (a few in a
+    hundred differ by a grey level, a pixel centre on a silhouette may fall to the other
+    side), the rest is black with no depth, and the tracker's tangent is the same to a small
+    fraction of a degree."""
+    scene, cam, rend, rep, q0 = cell
+    est = VisionContourEstimator(cam, VisionConfig())
+    d, img, T, p, R = frame(cell, q0)
+    assert est.process(img, T, p, R, seed_pixel(cam, T, p, R)).ok
+    q = q0.copy()
+    q[5] += 0.01
+    d = rep.set(q)
+    T, p, R = camera_geometry(scene.model, d, camera_rig(scene))
+    roi = est.roi(T)
+    r = cam.blur_radius
+    u0, v0, u1, v1 = box = (max(roi[0] - r, 0), max(roi[1] - r, 0),
+                            min(roi[2] + r, cam.width), min(roi[3] + r, cam.height))
+    rgb, depth = rend.render(d)
+    rgb_w, depth_w = rend.render(d, box)
+    diff = np.abs(rgb_w[v0:v1, u0:u1].astype(int) - rgb[v0:v1, u0:u1].astype(int)).max(axis=2)
+    assert np.mean(diff > 0) < 0.1 and np.mean(diff > 2) < 0.005
+    zd = np.abs(depth_w[v0:v1, u0:u1] / depth[v0:v1, u0:u1] - 1.0)
+    assert np.mean(zd > 1e-5) < 0.005
+    outside = np.ones(depth.shape, bool)
+    outside[v0:v1, u0:u1] = False
+    assert not rgb_w[outside].any() and np.isnan(depth_w[outside]).all()
+    est2 = copy.deepcopy(est)
+    a = est.process(cam.apply(rgb, depth, None, roi), T, p, R)
+    b = est2.process(cam.apply(rgb_w, depth_w, None, roi), T, p, R)
+    assert a.ok and b.ok
+    assert abs(np.degrees(a.theta - b.theta)) < 0.05
+    rgb_e, depth_e = rend.render(d, (10, 10, 10, 20))  # an empty window: nothing rendered
+    assert not rgb_e.any() and np.isnan(depth_e).all()
+
+
 def test_the_spline_is_scipys_natural_cubic_spline(cell):
     """EdgeSpline solves its natural spline itself: points, derivatives and curvature are
     scipy's CubicSpline(bc_type="natural") on the chord-length parameter, to rounding, inside

@@ -21,6 +21,8 @@ Sec. VI-B (camera 2 estimates the contour tangent at the contact point).
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import mujoco
@@ -165,27 +167,58 @@ class CameraRenderer:
             model.vis.quality.offsamples = samples
         self.option = mujoco.MjvOption()
         self.option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0
+        self.cull = _FrustumCull(model, camera, cam, self.option)
         self.rng = np.random.default_rng(seed) if seed is not None else None
         fovy = float(model.cam_fovy[model.camera(camera).id])
         if abs(fovy - cam.fovy_deg) > 1e-6:
             raise ValueError(f"camera {camera} has fovy {fovy} deg, the model {cam.fovy_deg}")
 
-    def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    def render(self, data: mujoco.MjData, box: tuple[int, int, int, int] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
         """(H, W, 3) uint8 ideal image and (H, W) depth in m along the optical axis, both read
-        from one rendering pass (the OpenGL depth buffer undone as mujoco.Renderer does)."""
+        from one rendering pass (the OpenGL depth buffer undone as mujoco.Renderer does).
+
+        With ``box`` (u0, v0, u1, v1; end-exclusive, clipped to the image) only those pixels
+        are rendered: the same projection restricted to that window of the frustum (its
+        pixels are the whole frame's to the rasteriser's rounding: a pixel centre on a
+        silhouette may fall to the other side), and the geoms outside that smaller frustum
+        are culled; the rest of the image is black and its depth NaN."""
+        H, W = self.cam.height, self.cam.width
+        u0, v0, u1, v1 = (0, 0, W, H) if box is None else (int(x) for x in box)
+        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, W), min(v1, H)
+        rgb = np.zeros((H, W, 3), np.uint8)
+        depth = np.full((H, W), np.nan, np.float32)
+        if u1 <= u0 or v1 <= v0:
+            return rgb, depth
+        window = (u0, v0, u1, v1) != (0, 0, W, H)
         r = self.renderer
-        r.update_scene(data, camera=self.camera, scene_option=self.option)
+        with self.cull.hidden(data, (u0, v0, u1, v1)):
+            r.update_scene(data, camera=self.camera, scene_option=self.option)
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         ctx = r._mjr_context  # mujoco.Renderer keeps its context and viewport private
         if r._gl_context:
             r._gl_context.make_current()
         if r.scene.camera[0].orthographic:
             raise ValueError(f"camera {self.camera} is orthographic: the depth is perspective")
-        mujoco.mjr_render(r._rect, r.scene, ctx)
-        rgb = np.empty((self.cam.height, self.cam.width, 3), np.uint8)
-        zbuf = np.empty((self.cam.height, self.cam.width), np.float32)
-        mujoco.mjr_readPixels(rgb, zbuf, r._rect, ctx)
-        return np.flipud(rgb), np.flipud(self._metric_depth(zbuf))
+        rect = r._rect
+        if window:  # the window's part of the frustum, on a viewport of its size
+            for c in (r.scene.camera[0], r.scene.camera[1]):  # mono: mjr_render averages
+                top, bottom = c.frustum_top, c.frustum_bottom
+                half = c.frustum_width or 0.5 * W / H * (top - bottom)  # what mjr_render takes
+                left = c.frustum_center - half
+                dx, dy = 2.0 * half / W, (top - bottom) / H
+                c.frustum_center = left + 0.5 * (u0 + u1) * dx
+                c.frustum_width = 0.5 * (u1 - u0) * dx
+                # image rows grow downwards, OpenGL's upwards
+                c.frustum_bottom, c.frustum_top = bottom + (H - v1) * dy, bottom + (H - v0) * dy
+            rect = mujoco.MjrRect(0, 0, u1 - u0, v1 - v0)
+        mujoco.mjr_render(rect, r.scene, ctx)
+        a = np.empty((v1 - v0, u1 - u0, 3), np.uint8)
+        zbuf = np.empty((v1 - v0, u1 - u0), np.float32)
+        mujoco.mjr_readPixels(a, zbuf, rect, ctx)
+        rgb[v0:v1, u0:u1] = a[::-1]
+        depth[v0:v1, u0:u1] = self._metric_depth(zbuf)[::-1]
+        return rgb, depth
 
     def _metric_depth(self, zbuf: np.ndarray) -> np.ndarray:
         """OpenGL depth (reversed Z, perspective) -> metric depth along the axis, in float32
@@ -201,9 +234,94 @@ class CameraRenderer:
 
     def capture(self, data: mujoco.MjData,
                 roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
-        """The camera's image; with ``roi``, modelled only in that band (CameraModel.apply)."""
-        rgb, depth = self.render(data)
+        """The camera's image; with ``roi``, rendered and modelled only in that band and the
+        blur's reach around it (CameraModel.apply), the rest black."""
+        box = None
+        if roi is not None:
+            r = self.cam.blur_radius
+            box = (roi[0] - r, roi[1] - r, roi[2] + r, roi[3] + r)
+        rgb, depth = self.render(data, box)
         return self.cam.apply(rgb, depth, self.rng, roi)
 
     def close(self) -> None:
         self.renderer.close()
+
+
+class _FrustumCull:
+    """The geoms and sites wholly outside the camera's view frustum left out of its scene.
+
+    The software rasteriser (EGL without a GPU: Mesa's llvmpipe) spends most of a frame on
+    the vertices of every geom in the scene, seen or not, about 0.1 ms each: the persons, the
+    other arm, the pillar are behind or beside camera 2. A geom is left out where its bounding
+    sphere (MuJoCo's ``geom_rbound`` about ``geom_xpos``, grown by a margin) lies beyond one
+    of the frustum's six planes, so nothing it would draw can reach the image: with no shadows
+    and no reflections (refused below) the frame is the same pixel for pixel, which the tests
+    check. Planes and other unbounded geoms are always drawn. The geoms are left out through a
+    visualisation group the model does not use (hidden in this camera's option): their group
+    is moved there for mjv_updateScene and moved back at once, so the model is unchanged for
+    the physics and the other renderers. Without a free group nothing is culled."""
+
+    MARGIN = 1.01  # the radius grown by 1 % and 1 mm
+    BOUNDED = {int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_CAPSULE),
+               int(mujoco.mjtGeom.mjGEOM_ELLIPSOID), int(mujoco.mjtGeom.mjGEOM_CYLINDER),
+               int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_MESH)}
+
+    def __init__(self, model: mujoco.MjModel, camera: str, cam: CameraModel,
+                 option: mujoco.MjvOption) -> None:
+        self.model = model
+        self.cam_id = model.camera(camera).id
+        groups = mujoco.mjNGROUP
+        free_g = [g for g in range(groups) if g not in set(model.geom_group.tolist())]
+        free_s = [g for g in range(groups) if g not in set(model.site_group.tolist())]
+        reflective = bool(np.any(model.mat_reflectance > 0))
+        self.enabled = bool(free_g and free_s) and not reflective
+        if not self.enabled:
+            return
+        self.g_free, self.s_free = free_g[-1], free_s[-1]
+        option.geomgroup[self.g_free] = 0
+        option.sitegroup[self.s_free] = 0
+        self.ty = np.tan(np.radians(float(model.cam_fovy[self.cam_id])) / 2)
+        self.tx = self.ty * cam.width / cam.height
+        self.size = (cam.width, cam.height)
+        extent = model.stat.extent
+        self.znear, self.zfar = model.vis.map.znear * extent, model.vis.map.zfar * extent
+        bounded = np.isin(model.geom_type, list(self.BOUNDED)) & (model.geom_rbound > 0)
+        self.geoms = np.flatnonzero(bounded)
+        self.geom_r = self.MARGIN * model.geom_rbound[self.geoms] + 1e-3
+        self.site_r = self.MARGIN * np.sum(np.abs(model.site_size), axis=1) + 1e-3
+
+    def outside(self, data: mujoco.MjData, pos: np.ndarray, r: np.ndarray,
+                box: tuple[int, int, int, int]) -> np.ndarray:
+        """Spheres (centres pos, radii r) wholly outside the frustum of the pixels in box."""
+        c = self.cam_id
+        p = (pos - data.cam_xpos[c]) @ data.cam_xmat[c].reshape(3, 3)  # camera axes, -z ahead
+        depth = -p[:, 2]
+        (W, H), (u0, v0, u1, v1) = self.size, box
+        # the window's side planes x = k depth (y = k depth), k the slopes of its edges
+        kl, kr = self.tx * (2.0 * u0 / W - 1.0), self.tx * (2.0 * u1 / W - 1.0)
+        kt, kb = self.ty * (1.0 - 2.0 * v0 / H), self.ty * (1.0 - 2.0 * v1 / H)
+        x, y = p[:, 0], p[:, 1]
+        return ((depth + r < self.znear) | (depth - r > self.zfar)
+                | (x - kr * depth > r * np.hypot(1.0, kr))
+                | (kl * depth - x > r * np.hypot(1.0, kl))
+                | (y - kt * depth > r * np.hypot(1.0, kt))
+                | (kb * depth - y > r * np.hypot(1.0, kb)))
+
+    @contextlib.contextmanager
+    def hidden(self, data: mujoco.MjData, box: tuple[int, int, int, int]) -> Iterator[None]:
+        """The geoms and sites outside the frustum of the pixels in box hidden for a
+        mjv_updateScene inside the block."""
+        if not self.enabled:
+            yield
+            return
+        m = self.model
+        g = self.geoms[self.outside(data, data.geom_xpos[self.geoms], self.geom_r, box)]
+        s = np.flatnonzero(self.outside(data, data.site_xpos, self.site_r, box))
+        g_was, s_was = m.geom_group[g].copy(), m.site_group[s].copy()
+        m.geom_group[g] = self.g_free
+        m.site_group[s] = self.s_free
+        try:
+            yield
+        finally:
+            m.geom_group[g] = g_was
+            m.site_group[s] = s_was
