@@ -17,7 +17,6 @@ workpiece, probe, laser and cameras sit at the spec's frames.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field
 
 import mujoco
@@ -84,11 +83,6 @@ class Scene:
     def read(self, data: mujoco.MjData, name: str) -> np.ndarray:
         adr, dim = self.sensors[name]
         return data.sensordata[adr:adr + dim].copy()
-
-    @functools.cached_property
-    def probe_plate(self) -> tuple[int, int]:
-        """The geom ids of the probe and the plate (their contact is the probe's force)."""
-        return self.model.geom("probe").id, self.model.geom("plate").id
 
 
 def _quat(R: np.ndarray) -> np.ndarray:

@@ -53,17 +53,13 @@ def plate_frame(scene: Scene, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarr
 
 
 def contact_force(scene: Scene, data: mujoco.MjData) -> float:
-    """The normal force of the probe's contacts with the plate (N); called after every
-    physics step, so the contacts are looked up in the arrays, not one by one."""
     m = scene.model
-    gp, gl = scene.probe_plate
-    total = 0.0
-    if data.ncon == 0:
-        return total
-    g = data.contact.geom[:data.ncon]
+    gp, gl = m.geom("probe").id, m.geom("plate").id
     f = np.zeros(6)
-    for i in np.flatnonzero(((g[:, 0] == gp) & (g[:, 1] == gl))
-                            | ((g[:, 0] == gl) & (g[:, 1] == gp))):
-        mujoco.mj_contactForce(m, data, int(i), f)
-        total += f[0]
+    total = 0.0
+    for i in range(data.ncon):
+        c = data.contact[i]
+        if {c.geom1, c.geom2} == {gp, gl}:
+            mujoco.mj_contactForce(m, data, i, f)
+            total += f[0]
     return total
