@@ -311,6 +311,46 @@ def test_a_window_of_the_frame_is_rendered_alone(cell):
     assert not rgb_e.any() and np.isnan(depth_e).all()
 
 
+def test_the_defocus_computes_only_the_levels_its_pixels_take(cell):
+    """CameraModel.defocus leaves out the blur levels that no pixel's hat weight takes and
+    filters the masked colour and the mask in one pass: the image is, bit for bit, the blend
+    of every level computed one by one (the model as first written), on a rendered band and
+    on random ones of every blur."""
+    from scipy import ndimage
+
+    scene, cam, rend, rep, q0 = cell
+
+    def every_level(rgb, depth):
+        img = rgb.astype(np.float32)
+        sig = np.linspace(0.0, cam.max_blur_sigma, cam.blur_levels)
+        sigma_px = 0.5 * cam.coc_px(depth)
+        levels = [img]
+        for sk in sig[1:]:
+            m = (sigma_px >= 0.5 * sk).astype(np.float32)
+            num = ndimage.gaussian_filter(img * m[..., None], (sk, sk, 0), truncate=2.5)
+            den = ndimage.gaussian_filter(m, sk, truncate=2.5)[..., None]
+            levels.append(np.where(den > 1e-3, num / np.maximum(den, 1e-3), img))
+        x = np.clip(sigma_px / (sig[1] - sig[0]), 0, cam.blur_levels - 1 - 1e-6).astype(
+            np.float32)
+        out = np.zeros_like(img)
+        for k, level in enumerate(levels):
+            out += np.maximum(0.0, 1.0 - np.abs(x - k))[..., None] * level
+        return out
+
+    rgb, depth = rend.render(rep.set(q0))
+    bands = [(rgb[40:207, 132:189], depth[40:207, 132:189]), (rgb, depth)]
+    rng = np.random.default_rng(4)
+    for k in range(12):
+        h, w = rng.integers(4, 90, 2)
+        dz = rng.choice([cam.focus_distance, 0.3, 0.6, 2.0, 6.0], (h, w)) * rng.uniform(
+            0.95, 1.05, (h, w))
+        bands.append((rng.integers(0, 256, (h, w, 3), dtype=np.uint8),
+                      (np.full((h, w), cam.focus_distance) if k % 4 == 0 else dz).astype(
+                          np.float32)))
+    for rgb_b, depth_b in bands:
+        np.testing.assert_array_equal(cam.defocus(rgb_b, depth_b), every_level(rgb_b, depth_b))
+
+
 def test_the_spline_is_scipys_natural_cubic_spline(cell):
     """EdgeSpline solves its natural spline itself: points, derivatives and curvature are
     scipy's CubicSpline(bc_type="natural") on the chord-length parameter, to rounding, inside

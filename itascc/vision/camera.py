@@ -94,20 +94,25 @@ class CameraModel:
         img = rgb.astype(np.float32)
         sig = np.linspace(0.0, self.max_blur_sigma, self.blur_levels)
         sigma_px = 0.5 * self.coc_px(depth)
-        levels = [img]
-        for sk in sig[1:]:
-            m = (sigma_px >= 0.5 * sk).astype(np.float32)
-            num = ndimage.gaussian_filter(img * m[..., None], (sk, sk, 0), truncate=2.5)
-            den = ndimage.gaussian_filter(m, sk, truncate=2.5)[..., None]
-            levels.append(np.where(den > 1e-3, num / np.maximum(den, 1e-3), img))
         step = sig[1] - sig[0]
         x = np.clip(sigma_px / step, 0, self.blur_levels - 1 - 1e-6).astype(np.float32)
-        # each pixel blends the two levels that bracket it: hat weights max(0, 1 - |x - k|)
+        # each pixel blends the two levels that bracket it: hat weights max(0, 1 - |x - k|);
+        # a level no pixel takes is not computed (the band of the tracker: the plate in focus
+        # and a background a level or two out of it)
         out = np.zeros_like(img)
-        for k, level in enumerate(levels):
+        for k, sk in enumerate(sig):
             w = np.maximum(0.0, 1.0 - np.abs(x - k))
-            if w.any():
-                out += w[..., None] * level
+            if not w.any():
+                continue
+            level = img
+            if k > 0:
+                m = (sigma_px >= 0.5 * sk).astype(np.float32)
+                # the masked colour and the mask in one pass (channel by channel the same)
+                f = ndimage.gaussian_filter(np.concatenate([img * m[..., None], m[..., None]],
+                                                           axis=2), (sk, sk, 0), truncate=2.5)
+                num, den = f[..., :3], f[..., 3:]
+                level = np.where(den > 1e-3, num / np.maximum(den, 1e-3), img)
+            out += w[..., None] * level
         return out
 
     def noise(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
