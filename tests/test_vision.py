@@ -275,6 +275,26 @@ def test_geoms_outside_the_frustum_are_culled_and_the_frame_is_the_same(cell):
         np.testing.assert_array_equal(scene.model.geom_group, groups)
 
 
+def test_only_a_fovy_camera_without_reflections_is_culled():
+    """The cull's frustum is the fovy camera's: a camera given by its sensor size, or a
+    scene with a reflective material (geoms out of view seen in a mirror), culls nothing."""
+    import mujoco
+
+    from itascc.vision.camera import _FrustumCull
+
+    def cull(camera: str, material: str = "") -> bool:
+        m = mujoco.MjModel.from_xml_string(f"""<mujoco><asset>{material}</asset><worldbody>
+            <camera name="fovy" fovy="50"/>
+            <camera name="sensor" sensorsize="0.01 0.0075" focal="0.01 0.01"
+                    resolution="320 240"/>
+            <geom size="0.1"/></worldbody></mujoco>""")
+        return _FrustumCull(m, camera, CameraModel(), mujoco.MjvOption()).enabled
+
+    assert cull("fovy")
+    assert not cull("sensor")
+    assert not cull("fovy", '<material name="mirror" reflectance="0.5"/>')
+
+
 def test_a_window_of_the_frame_is_rendered_alone(cell):
     """capture(roi) renders only the band and the blur's reach around it, through that window
     of the frustum: its pixels are the whole frame's to the rasteriser's rounding (a few in a

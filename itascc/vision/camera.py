@@ -264,7 +264,9 @@ class _FrustumCull:
     check. Planes and other unbounded geoms are always drawn. The geoms are left out through a
     visualisation group the model does not use (hidden in this camera's option): their group
     is moved there for mjv_updateScene and moved back at once, so the model is unchanged for
-    the physics and the other renderers. Without a free group nothing is culled."""
+    the physics and the other renderers. Without a free group, with a reflective material or
+    for a camera given by its sensor size (its frustum is not the fovy one) nothing is
+    culled."""
 
     MARGIN = 1.01  # the radius grown by 1 % and 1 mm
     BOUNDED = {int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_CAPSULE),
@@ -279,7 +281,10 @@ class _FrustumCull:
         free_g = [g for g in range(groups) if g not in set(model.geom_group.tolist())]
         free_s = [g for g in range(groups) if g not in set(model.site_group.tolist())]
         reflective = bool(np.any(model.mat_reflectance > 0))
-        self.enabled = bool(free_g and free_s) and not reflective
+        # the frustum below is the fovy camera's: a camera given by its sensor size and
+        # intrinsics (a shifted or other frustum) is not culled
+        intrinsic = bool(np.any(model.cam_sensorsize[self.cam_id] > 0))
+        self.enabled = bool(free_g and free_s) and not reflective and not intrinsic
         if not self.enabled:
             return
         self.g_free, self.s_free = free_g[-1], free_s[-1]
