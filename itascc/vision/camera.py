@@ -126,6 +126,14 @@ class CameraModel:
         """Pixels that the blur of one pixel reads around it (the Gaussians' truncation)."""
         return int(2.5 * self.max_blur_sigma + 0.5) + 1
 
+    def blur_box(self, roi: tuple[int, int, int, int], width: int, height: int
+                 ) -> tuple[int, int, int, int]:
+        """The pixels (u0, v0, u1, v1; end-exclusive) that the blur of the band ``roi`` reads:
+        the band grown by the blur's reach, clipped to a width x height image."""
+        r = self.blur_radius
+        u0, v0, u1, v1 = (int(x) for x in roi)
+        return max(u0 - r, 0), max(v0 - r, 0), min(u1 + r, width), min(v1 + r, height)
+
     def apply(self, rgb: np.ndarray, depth: np.ndarray, rng: np.random.Generator | None,
               roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """The camera's image of an ideal (pinhole, noiseless) rendering and its depth.
@@ -142,8 +150,7 @@ class CameraModel:
         out = rgb.copy()
         if u1 <= u0 or v1 <= v0:
             return out
-        r = self.blur_radius
-        a0, b0, a1, b1 = max(u0 - r, 0), max(v0 - r, 0), min(u1 + r, w), min(v1 + r, h)
+        a0, b0, a1, b1 = self.blur_box((u0, v0, u1, v1), w, h)
         img = self.defocus(rgb[b0:b1, a0:a1], depth[b0:b1, a0:a1])
         img = img[v0 - b0:v1 - b0, u0 - a0:u1 - a0]
         out[v0:v1, u0:u1] = self._digitise(img, rng)
@@ -241,10 +248,7 @@ class CameraRenderer:
                 roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """The camera's image; with ``roi``, rendered and modelled only in that band and the
         blur's reach around it (CameraModel.apply), the rest black."""
-        box = None
-        if roi is not None:
-            r = self.cam.blur_radius
-            box = (roi[0] - r, roi[1] - r, roi[2] + r, roi[3] + r)
+        box = None if roi is None else self.cam.blur_box(roi, self.cam.width, self.cam.height)
         rgb, depth = self.render(data, box)
         return self.cam.apply(rgb, depth, self.rng, roi)
 
@@ -277,9 +281,8 @@ class _FrustumCull:
                  option: mujoco.MjvOption) -> None:
         self.model = model
         self.cam_id = model.camera(camera).id
-        groups = mujoco.mjNGROUP
-        free_g = [g for g in range(groups) if g not in set(model.geom_group.tolist())]
-        free_s = [g for g in range(groups) if g not in set(model.site_group.tolist())]
+        free_g = sorted(set(range(mujoco.mjNGROUP)) - set(model.geom_group.tolist()))
+        free_s = sorted(set(range(mujoco.mjNGROUP)) - set(model.site_group.tolist()))
         reflective = bool(np.any(model.mat_reflectance > 0))
         # the frustum below is the fovy camera's: a camera given by its sensor size and
         # intrinsics (a shifted or other frustum) is not culled

@@ -29,14 +29,12 @@ class EdgeSpline:
         h = seg
         slope = np.diff(knots, axis=0) / h[:, None]
         n = len(knots)
-        m = np.zeros((n, 2))
-        if n > 2:
-            T = np.diag(2.0 * (h[:-1] + h[1:]))
-            if n > 3:
-                i = np.arange(n - 3)
-                T[i, i + 1] = h[1:-1]
-                T[i + 1, i] = h[1:-1]
-            m[1:-1] = np.linalg.solve(T, 6.0 * np.diff(slope, axis=0))
+        m = np.zeros((n, 2))  # n >= 3: at least one interior knot
+        T = np.diag(2.0 * (h[:-1] + h[1:]))
+        i = np.arange(n - 3)
+        T[i, i + 1] = h[1:-1]
+        T[i + 1, i] = h[1:-1]
+        m[1:-1] = np.linalg.solve(T, 6.0 * np.diff(slope, axis=0))
         # per interval: p(s_i + t) = knots[i] + b t + c t^2 + d t^3
         self._b = slope - h[:, None] * (2.0 * m[:-1] + m[1:]) / 6.0
         self._c = 0.5 * m[:-1]
@@ -55,8 +53,7 @@ class EdgeSpline:
 
     def point(self, s: np.ndarray | float) -> np.ndarray:
         s = np.asarray(s, dtype=float)
-        sc = np.clip(s, 0.0, self.length)
-        p = self._eval(sc)
+        p = self._eval(s)  # clipped to the span
         lo, hi = s < 0.0, s > self.length
         if np.any(lo) or np.any(hi):  # linear beyond the ends
             p = np.array(p, copy=True)
