@@ -151,9 +151,11 @@ def bench_step(res: itascc.CompileResult, n: int) -> list[tuple[str, float, floa
     task = itascc.load(res.path)
     qs = trajectory(task.q_nominal, n)
     none = np.full(task.dims["n_z"], np.nan)
-    # measurements as the sensors would give them (laser distance and camera tangent absent)
+    # measurements as the sensors would give them at each cycle's q, with noise (laser
+    # distance and camera tangent absent); before the ninth speed session's bench, 200 of them
+    # were taken in turn along the trajectory, each from a q up to 2 s of it away
     rng = np.random.default_rng(0)
-    zs = np.array([task.measurements(q, task.chi_u0) for q in qs[:: max(n // 200, 1)]])
+    zs = np.array([task.measurements(q, task.chi_u0) for q in qs])
     zs = zs + 0.001 * rng.standard_normal(zs.shape)
     zs[:, [2, 5]] = np.nan
     out = []
@@ -168,7 +170,7 @@ def bench_step(res: itascc.CompileResult, n: int) -> list[tuple[str, float, floa
         ctrl = task.controller(solver)
         step = ctrl.step
         t_cycle = best_per_call(
-            lambda k, step=step: step(qs[k], zs[k % len(zs)], 0.002 * k), n)
+            lambda k, step=step: step(qs[k], zs[k], 0.002 * k), n)
         out.append((f"{solver}, whole cycle: EKF (4 of 6 z) + model update + control",
                     t_cycle, None))
     ref = PythonReference(res, task)

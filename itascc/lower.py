@@ -202,7 +202,9 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     # runtime took without evaluating gn again (itascc_model_close_deferred, in C only)
     yAB, A = fewest("yAB", ["y", "A", "B", "r"], [y], C_f, C_q, C_u, sparse=("A", "B"),
                     post=(r,))
-    Hu, _ = fewest("Hu", ["H_u"], [], -D_f, None, -D_u)
+    # and J_u, dr/dchi_u: the runtime's start of the closure after the estimator's correction,
+    # chi_f - J_f^-1 J_u (chi_u - chi_u_predicted), from Hu's point (in C only)
+    Hu, _ = fewest("Hu", ["H_u", "J_u"], [], -D_f, None, -D_u, post=(J_u,))
     c_fns = {
         "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],
                            ["L", "J_b"], opts),
@@ -246,9 +248,10 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
             continue
         outs = c(q, Lq, Jq, f, u, p)
         outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]
-        # r (the closure's residual: the C runtime's check of its last Newton step) is not
-        # the Python function's: it closes the loops itself
-        keep = [i for i, name in enumerate(c.name_out()) if name != "r"]
+        # r (the closure's residual: the C runtime's check of its last Newton step) and J_u
+        # (its start of the closure after a correction) are not the Python functions': they
+        # close the loops themselves
+        keep = [i for i, name in enumerate(c.name_out()) if name not in ("r", "J_u")]
         py_fns[short] = ca.Function(f"{task}_{short}_q", [q, f, u, p], [outs[i] for i in keep],
                                     ["q", "chi_f", "chi_u", "p"],
                                     [c.name_out()[i] for i in keep], opts)

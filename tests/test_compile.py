@@ -201,6 +201,42 @@ def test_a_start_on_the_rounding_floor_is_checked_by_yABs_r(compiled, tasks, tas
     assert its[jump] >= 1
 
 
+@pytest.mark.parametrize("task", TASKS)
+def test_the_closure_after_a_correction_starts_from_its_first_order_step(compiled, tasks, task):
+    """The estimator's correction moves chi_u; the loops are re-closed from chi_f - J_f^-1
+    J_u (chi_u - chi_u predicted), J_u from Hu where H_u was evaluated: once the estimate has
+    settled, one or two Newton steps (two or three from the first closure's solution), to the
+    loops closed as exactly as before: CasADi's r at the chi_f the controller used below
+    GN_FLOOR, chi_f that of the loops closed in Python to 1e-9, and A that of the closed
+    loops. Measurements consistent with q, with noise."""
+    t = tasks[task]
+    fns = compiled[task].lowered.functions
+    gn, yAB = fns["gn"], fns["yAB"]
+    c = t.controller("pinv")
+    rng = np.random.default_rng(1)
+    its = []
+    for k in range(400):
+        q = t.q_nominal + 0.05 * np.sin(4.0 * 0.002 * k + np.arange(t.dims["n_q"]))
+        z = np.asarray(t.measurements(q, t.chi_u0)) + 1e-3 * rng.standard_normal(t.dims["n_z"])
+        c.step(q, z, 0.002 * k)
+        e = c.estimate()
+        if e["n_used"] > 0:  # a correction (none where every measurement was gated)
+            its.append(e["closure_steps"][1] if k >= 200 else -1)
+        if k % 20:
+            continue
+        d = c.diagnostics()
+        u, p = e["chi_u"], e["p"]  # after the contours' frames absorbed their slide
+        r = np.abs(np.asarray(gn(q, d["chi_f"], u, p)[0])).max()
+        assert r < GN_FLOOR
+        f, _, _ = solve_features(gn, q, d["chi_f"], u, p)
+        np.testing.assert_allclose(d["chi_f"], f, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(d["A"], np.asarray(yAB(q, f, u, p)[1]), atol=1e-9)
+    settled = np.array([i for i in its if i >= 0])
+    assert len(settled) > 100
+    # from the first closure's solution: two or three steps, none of one (both tasks)
+    assert np.all(settled <= 2) and np.mean(settled == 1) >= 0.25, np.bincount(settled)
+
+
 def test_dims_and_names(tasks):
     t = tasks["contour_following"]
     assert t.dims == {"n_q": 12, "n_f": 24, "n_u": 8, "n_p": 3, "n_y": 22, "n_z": 6,

@@ -183,6 +183,9 @@ typedef struct {
     int used[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NZ)];   /* 0 absent, 1 used, 2 gated */
     int n_used, resets, undone;
     int reacquired, refused;  /* re-acquisitions after a gated run: taken, refused (check) */
+    /* the Newton steps of this cycle's two closures: after the prediction, after the
+     * correction (-1: not run) */
+    int closure_steps[2];
     double s_total[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NCONT)], curvature[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NCONT)];
     double s_rate[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NCONT)], p[CONTOUR_FOLLOWING_DIM(CONTOUR_FOLLOWING_NP)];
     int enabled;

@@ -609,6 +609,7 @@ static PyObject* Controller_raw_estimate(ControllerObject* self, PyObject* Py_UN
         {"resets", PyLong_FromLong(e.resets)}, {"undone", PyLong_FromLong(e.undone)},
         {"reacquired", PyLong_FromLong(e.reacquired)},
         {"refused", PyLong_FromLong(e.refused)},
+        {"closure_steps", ivec(e.closure_steps, 2)},
         {"s_total", get_vec(e.s_total, NCONT)}, {"curvature", get_vec(e.curvature, NCONT)},
         {"s_rate", get_vec(e.s_rate, NCONT)}, {"p", get_vec(e.p, NP)},
         {"enabled", PyBool_FromLong(e.enabled)},

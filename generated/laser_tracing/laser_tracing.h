@@ -183,6 +183,9 @@ typedef struct {
     int used[LASER_TRACING_DIM(LASER_TRACING_NZ)];   /* 0 absent, 1 used, 2 gated */
     int n_used, resets, undone;
     int reacquired, refused;  /* re-acquisitions after a gated run: taken, refused (check) */
+    /* the Newton steps of this cycle's two closures: after the prediction, after the
+     * correction (-1: not run) */
+    int closure_steps[2];
     double s_total[LASER_TRACING_DIM(LASER_TRACING_NCONT)], curvature[LASER_TRACING_DIM(LASER_TRACING_NCONT)];
     double s_rate[LASER_TRACING_DIM(LASER_TRACING_NCONT)], p[LASER_TRACING_DIM(LASER_TRACING_NP)];
     int enabled;

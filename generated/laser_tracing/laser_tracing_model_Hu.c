@@ -37,6 +37,7 @@ extern "C" {
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
+#define casadi_s6 CASADI_PREFIX(s6)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -86,8 +87,9 @@ static const casadi_int casadi_s2[41] =
 static const casadi_int casadi_s3[3] = {3, 1, 1};
 static const casadi_int casadi_s4[3] = {0, 1, 1};
 static const casadi_int casadi_s5[3] = {1, 3, 1};
+static const casadi_int casadi_s6[3] = {6, 3, 1};
 
-/* laser_tracing_Hu:(q[6],L[12],J_b[6x6,32nz],chi_f[6],chi_u[3],p[0])->(H_u[1x3]) */
+/* laser_tracing_Hu:(q[6],L[12],J_b[6x6,32nz],chi_f[6],chi_u[3],p[0])->(H_u[1x3],J_u[6x3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1082,20 +1084,20 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a18=(a18/a49);
   a19=(a28*a18);
   a64=(a64-a19);
-  a64=(a20*a64);
+  a19=(a20*a64);
   a03=(a03/a04);
   a61=(a14*a61);
   a60=(a27*a60);
   a61=(a61+a60);
   a60=(a50*a21);
-  a19=(a52*a58);
-  a60=(a60+a19);
+  a30=(a52*a58);
+  a60=(a60+a30);
   a61=(a61+a60);
   a61=(a61/a65);
   a60=(a47*a18);
   a61=(a61-a60);
-  a61=(a03*a61);
-  a64=(a64+a61);
+  a60=(a03*a61);
+  a19=(a19+a60);
   a41=(a41/a04);
   a21=(a46*a21);
   a58=(a48*a58);
@@ -1107,181 +1109,208 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a21=(a21/a65);
   a18=(a59*a18);
   a21=(a21-a18);
-  a21=(a41*a21);
-  a64=(a64-a21);
-  a21=(a07*a33);
-  a18=(a21*a13);
+  a18=(a41*a21);
+  a19=(a19-a18);
+  a18=(a07*a33);
+  a08=(a18*a13);
   a22=(a22*a33);
-  a08=(a22*a16);
-  a18=(a18-a08);
+  a42=(a22*a16);
+  a08=(a08-a42);
   a33=(a12*a33);
   a68=(a33*a68);
-  a18=(a18-a68);
+  a08=(a08-a68);
   a68=arg[3]? arg[3][0] : 0;
   a13=(a68*a13);
-  a08=arg[3]? arg[3][1] : 0;
-  a16=(a08*a16);
+  a42=arg[3]? arg[3][1] : 0;
+  a16=(a42*a16);
   a13=(a13-a16);
-  a18=(a18+a13);
-  a13=(a14*a18);
+  a08=(a08+a13);
+  a13=(a14*a08);
   a22=(a22*a15);
-  a16=(a21*a11);
+  a16=(a18*a11);
   a22=(a22+a16);
   a45=(a33*a45);
   a22=(a22-a45);
-  a08=(a08*a15);
+  a42=(a42*a15);
   a11=(a68*a11);
-  a08=(a08+a11);
-  a22=(a22+a08);
-  a08=(a27*a22);
-  a13=(a13+a08);
-  a13=(a26*a13);
-  a64=(a64+a13);
-  a13=(a46*a18);
-  a08=(a48*a22);
-  a13=(a13+a08);
-  a13=(a25*a13);
-  a64=(a64-a13);
-  a18=(a50*a18);
+  a42=(a42+a11);
+  a22=(a22+a42);
+  a42=(a27*a22);
+  a13=(a13+a42);
+  a42=(a26*a13);
+  a19=(a19+a42);
+  a42=(a46*a08);
+  a11=(a48*a22);
+  a42=(a42+a11);
+  a11=(a25*a42);
+  a19=(a19-a11);
+  a08=(a50*a08);
   a22=(a52*a22);
-  a18=(a18+a22);
-  a18=(a44*a18);
-  a64=(a64-a18);
-  a64=(a64/a04);
-  a64=(-a64);
-  if (res[0]!=0) res[0][1]=a64;
-  a64=(a12*a02);
-  a18=(a07*a01);
-  a64=(a64-a18);
-  a18=(a39*a64);
-  a22=(a07*a24);
-  a13=(a12*a17);
-  a22=(a22+a13);
-  a13=(a46*a22);
-  a18=(a18+a13);
+  a08=(a08+a22);
+  a22=(a44*a08);
+  a19=(a19-a22);
+  a19=(a19/a04);
+  a19=(-a19);
+  if (res[0]!=0) res[0][1]=a19;
+  a19=(a12*a02);
+  a22=(a07*a01);
+  a19=(a19-a22);
+  a22=(a39*a19);
+  a11=(a07*a24);
+  a15=(a12*a17);
+  a11=(a11+a15);
+  a15=(a46*a11);
+  a22=(a22+a15);
   a07=(a07*a31);
   a12=(a12*a29);
   a07=(a07+a12);
   a12=(a48*a07);
-  a18=(a18-a12);
+  a22=(a22-a12);
   a12=(a09*a02);
-  a13=(a34*a01);
-  a12=(a12+a13);
-  a13=(a38*a12);
-  a08=(a09*a17);
-  a11=(a34*a24);
-  a08=(a08-a11);
-  a11=(a50*a08);
-  a13=(a13+a11);
+  a15=(a34*a01);
+  a12=(a12+a15);
+  a15=(a38*a12);
+  a45=(a09*a17);
+  a16=(a34*a24);
+  a45=(a45-a16);
+  a16=(a50*a45);
+  a15=(a15+a16);
   a34=(a34*a31);
   a09=(a09*a29);
   a34=(a34-a09);
   a09=(a52*a34);
-  a13=(a13+a09);
-  a18=(a18-a13);
-  a18=(a18/a65);
-  a13=(a54*a24);
+  a15=(a15+a09);
+  a22=(a22-a15);
+  a22=(a22/a65);
+  a15=(a54*a24);
   a09=(a55*a17);
-  a13=(a13-a09);
-  a09=(a14*a13);
-  a11=(a54*a01);
-  a15=(a55*a02);
-  a11=(a11+a15);
-  a15=(a00*a11);
-  a09=(a09-a15);
+  a15=(a15-a09);
+  a09=(a14*a15);
+  a16=(a54*a01);
+  a58=(a55*a02);
+  a16=(a16+a58);
+  a58=(a00*a16);
+  a09=(a09-a58);
   a55=(a55*a29);
   a54=(a54*a31);
   a55=(a55-a54);
   a54=(a27*a55);
   a09=(a09+a54);
   a54=(a39*a12);
-  a15=(a46*a08);
-  a54=(a54+a15);
-  a15=(a48*a34);
-  a54=(a54+a15);
+  a58=(a46*a45);
+  a54=(a54+a58);
+  a58=(a48*a34);
+  a54=(a54+a58);
   a09=(a09-a54);
-  a54=(a38*a64);
-  a15=(a50*a22);
-  a54=(a54+a15);
-  a15=(a52*a07);
-  a54=(a54-a15);
+  a54=(a38*a19);
+  a58=(a50*a11);
+  a54=(a54+a58);
+  a58=(a52*a07);
+  a54=(a54-a58);
   a09=(a09-a54);
   a66=(a66*a09);
   a66=(a66/a49);
   a28=(a28*a66);
-  a18=(a18-a28);
-  a20=(a20*a18);
-  a64=(a00*a64);
-  a22=(a14*a22);
-  a64=(a64+a22);
+  a22=(a22-a28);
+  a20=(a20*a22);
+  a19=(a00*a19);
+  a11=(a14*a11);
+  a19=(a19+a11);
   a07=(a27*a07);
-  a64=(a64-a07);
-  a07=(a50*a13);
-  a22=(a38*a11);
-  a07=(a07-a22);
-  a22=(a52*a55);
-  a07=(a07+a22);
-  a64=(a64+a07);
-  a64=(a64/a65);
+  a19=(a19-a07);
+  a07=(a50*a15);
+  a11=(a38*a16);
+  a07=(a07-a11);
+  a11=(a52*a55);
+  a07=(a07+a11);
+  a19=(a19+a07);
+  a19=(a19/a65);
   a47=(a47*a66);
-  a64=(a64-a47);
-  a03=(a03*a64);
+  a19=(a19-a47);
+  a03=(a03*a19);
   a20=(a20+a03);
-  a13=(a46*a13);
-  a11=(a39*a11);
-  a13=(a13-a11);
+  a15=(a46*a15);
+  a16=(a39*a16);
+  a15=(a15-a16);
   a55=(a48*a55);
-  a13=(a13+a55);
+  a15=(a15+a55);
   a12=(a00*a12);
-  a08=(a14*a08);
-  a12=(a12+a08);
+  a45=(a14*a45);
+  a12=(a12+a45);
   a34=(a27*a34);
   a12=(a12+a34);
-  a13=(a13+a12);
-  a13=(a13/a65);
+  a15=(a15+a12);
+  a15=(a15/a65);
   a59=(a59*a66);
-  a13=(a13-a59);
-  a41=(a41*a13);
+  a15=(a15-a59);
+  a41=(a41*a15);
   a20=(a20-a41);
   a02=(a33*a02);
-  a41=(a21*a01);
+  a41=(a18*a01);
   a02=(a02-a41);
   a01=(a68*a01);
   a02=(a02-a01);
   a00=(a00*a02);
-  a01=(a21*a24);
+  a01=(a18*a24);
   a17=(a33*a17);
   a01=(a01+a17);
   a24=(a68*a24);
   a01=(a01+a24);
   a14=(a14*a01);
   a00=(a00+a14);
-  a21=(a21*a31);
+  a18=(a18*a31);
   a33=(a33*a29);
-  a21=(a21+a33);
+  a18=(a18+a33);
   a68=(a68*a31);
-  a21=(a21+a68);
-  a27=(a27*a21);
-  a00=(a00-a27);
+  a18=(a18+a68);
+  a68=(a27*a18);
+  a00=(a00-a68);
   a26=(a26*a00);
   a20=(a20+a26);
   a39=(a39*a02);
   a46=(a46*a01);
   a39=(a39+a46);
-  a48=(a48*a21);
-  a39=(a39-a48);
+  a46=(a48*a18);
+  a39=(a39-a46);
   a25=(a25*a39);
   a20=(a20-a25);
   a38=(a38*a02);
   a50=(a50*a01);
   a38=(a38+a50);
-  a52=(a52*a21);
-  a38=(a38-a52);
+  a18=(a52*a18);
+  a38=(a38-a18);
   a44=(a44*a38);
   a20=(a20-a44);
   a20=(a20/a04);
   a20=(-a20);
   if (res[0]!=0) res[0][2]=a20;
+  if (res[1]!=0) res[1][0]=a27;
+  a48=(-a48);
+  if (res[1]!=0) res[1][1]=a48;
+  a52=(-a52);
+  if (res[1]!=0) res[1][2]=a52;
+  a52=0.;
+  if (res[1]!=0) res[1][3]=a52;
+  if (res[1]!=0) res[1][4]=a52;
+  if (res[1]!=0) res[1][5]=a52;
+  if (res[1]!=0) res[1][6]=a13;
+  a42=(-a42);
+  if (res[1]!=0) res[1][7]=a42;
+  a08=(-a08);
+  if (res[1]!=0) res[1][8]=a08;
+  if (res[1]!=0) res[1][9]=a64;
+  if (res[1]!=0) res[1][10]=a61;
+  a21=(-a21);
+  if (res[1]!=0) res[1][11]=a21;
+  if (res[1]!=0) res[1][12]=a00;
+  a39=(-a39);
+  if (res[1]!=0) res[1][13]=a39;
+  a38=(-a38);
+  if (res[1]!=0) res[1][14]=a38;
+  if (res[1]!=0) res[1][15]=a22;
+  if (res[1]!=0) res[1][16]=a19;
+  a15=(-a15);
+  if (res[1]!=0) res[1][17]=a15;
   return 0;
 }
 
@@ -1304,7 +1333,7 @@ CASADI_SYMBOL_EXPORT void laser_tracing_Hu_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int laser_tracing_Hu_n_in(void) { return 6;}
 
-CASADI_SYMBOL_EXPORT casadi_int laser_tracing_Hu_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int laser_tracing_Hu_n_out(void) { return 2;}
 
 CASADI_SYMBOL_EXPORT casadi_real laser_tracing_Hu_default_in(casadi_int i) {
   switch (i) {
@@ -1327,6 +1356,7 @@ CASADI_SYMBOL_EXPORT const char* laser_tracing_Hu_name_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const char* laser_tracing_Hu_name_out(casadi_int i) {
   switch (i) {
     case 0: return "H_u";
+    case 1: return "J_u";
     default: return 0;
   }
 }
@@ -1346,13 +1376,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* laser_tracing_Hu_sparsity_in(casadi_int i
 CASADI_SYMBOL_EXPORT const casadi_int* laser_tracing_Hu_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
+    case 1: return casadi_s6;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int laser_tracing_Hu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 6;
-  if (sz_res) *sz_res = 1;
+  if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -1360,7 +1391,7 @@ CASADI_SYMBOL_EXPORT int laser_tracing_Hu_work(casadi_int *sz_arg, casadi_int* s
 
 CASADI_SYMBOL_EXPORT int laser_tracing_Hu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

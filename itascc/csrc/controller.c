@@ -121,10 +121,37 @@ static int close_with_offset(itascc_controller* c, const double* off, const doub
     return itascc_model_close(s);
 }
 
+/* The start of the closure after the estimator's correction moved chi_u from u_pred: the
+ * first-order step chi_f - J_f^-1 J_u (chi_u - u_pred), J_u from Hu's evaluation at the first
+ * closure's solution and J_f factored at its last Newton step. The step is the correction's
+ * own (a noise-driven one does not repeat: the offsets of close_with_offset cannot follow
+ * it), and it leaves the closure its second-order error: on the paper task below GN_ACCEPT,
+ * so one Newton step instead of two. base <- chi_f before it. 0 (chi_f unchanged) where there
+ * are no factors, or the step is not finite or larger than PRED_MAX_STEP. */
+static int correction_start(itascc_controller* c, const double* u_pred, double* base) {
+    itascc_model* s = &c->m;
+    memcpy(base, s->chi_f, sizeof(double) * NF);
+    if (NU == 0 || !s->jlu_valid) return 0;
+    double du[NU + 1], d[NF + 1];
+    for (int j = 0; j < NU; ++j) du[j] = c->chi_u[j] - u_pred[j];
+    for (int i = 0; i < NF; ++i) d[i] = 0.0;
+    for (int j = 0; j < NU; ++j) {
+        if (du[j] == 0.0) continue;
+        const double* col = c->ju + (size_t)j * NF;
+        for (int i = 0; i < NF; ++i) d[i] += col[i] * du[j];
+    }
+    if (!itascc_model_solve_jf(s, d)) return 0;
+    for (int i = 0; i < NF; ++i)
+        if (!(fabs(d[i]) < PRED_MAX_STEP)) return 0;
+    for (int i = 0; i < NF; ++i) s->chi_f[i] -= d[i];
+    return 1;
+}
+
 /* Predict, correct, re-close the loops, absorb the contour frames. */
 static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     itascc_estimator* e = &c->est;
     itascc_model* s = &c->m;
+    e->closure_steps[0] = e->closure_steps[1] = -1;
     if (!e->enabled) return 0;
     if (NZ == 0 && NU == 0 && NCONT == 0) return 0;  /* nothing to estimate or absorb */
     if (!e->have_t) {
@@ -145,13 +172,16 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
         }
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
     double base[NF + 1];
+    int was_closed = itascc_model_is_closed(s);
     int err = close_with_offset(c, c->f_off1, c->f_off1_prev, base);
     if (err != 0) return err;
+    e->closure_steps[0] = was_closed ? 0 : s->gn_iterations;
     double off1[NF + 1];  /* this closure's step, kept for the next cycle once this one is done */
     for (int i = 0; i < NF; ++i) off1[i] = s->chi_f[i] - base[i];
     s->res[0] = e->zhat;
     if (itascc_model_call(s, ITASCC_FN_Z) != 0) return ITASCC_E_FUNCTION;
     s->res[0] = e->H;
+    s->res[1] = c->ju;
     if (itascc_model_call(s, ITASCC_FN_HU) != 0) return ITASCC_E_FUNCTION;
     double u_pred[NU + 1], xv_pred[NU + 1], P_pred[NX * NX + 1];
     memcpy(u_pred, c->chi_u, sizeof(double) * NU);
@@ -160,7 +190,12 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     if (itascc_est_correct(e, c->chi_u, z, t) < 0) e->n_used = -1;  /* S singular: prediction only */
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
     double sol1[NF + 1];
-    if (close_with_offset(c, c->f_off2, c->f_off2_prev, sol1) < 0) {
+    was_closed = itascc_model_is_closed(s);
+    const int closed2 = correction_start(c, u_pred, sol1)
+                            ? itascc_model_close(s)
+                            : close_with_offset(c, c->f_off2, c->f_off2_prev, sol1);
+    e->closure_steps[1] = was_closed ? 0 : s->gn_iterations;
+    if (closed2 < 0) {
         /* the correction took chi_u where the loops do not close (an outlier taken again after
          * a run of gated cycles): undo it and keep the prediction, or the controller would
          * stay on the safe command with every later measurement unused */
@@ -691,6 +726,7 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     e->n_used = 0;
     e->resets = 0;
     e->undone = 0;
+    e->closure_steps[0] = e->closure_steps[1] = -1;
     e->reacquired = 0;
     e->refused = 0;
     e->nis = 0.0;
@@ -1088,6 +1124,8 @@ int ITASCC_API(estimate)(const ITASCC_CONTROLLER_T* c, ITASCC_ESTIMATE_T* out) {
     out->undone = e->undone;
     out->reacquired = e->reacquired;
     out->refused = e->refused;
+    out->closure_steps[0] = e->closure_steps[0];
+    out->closure_steps[1] = e->closure_steps[1];
     memcpy(out->s_total, e->s_total, sizeof(double) * NCONT);
     memcpy(out->curvature, c->curv, sizeof(double) * NCONT);
     memcpy(out->s_rate, c->s_rate, sizeof(double) * NCONT);

@@ -101,6 +101,9 @@ typedef struct {
     int kin_valid;     /* L and J_b are kin(kin_q) */
     double r[NF + 1], chi_f_next[NF + 1], chi_f_prev[NF + 1];
     double jfb[NJFB + 1];  /* gn's blocks of J_f: loop by loop, column-major */
+    double jlu[NJFB + 1];  /* their LU factors at the last Newton step */
+    int jpiv[NF + 1];      /* and the LU's row swaps, loop by loop */
+    int jlu_valid;         /* jlu and jpiv are a Newton step's (every block regular) */
     double solved_q[NQ + 1], solved_u[NU + 1], solved_p[NP + 1];
     int solved;        /* chi_f is the closure solution for solved_{q,u,p} */
     int unchecked;     /* ... after a Newton step whose residual yAB's r will check, or at a
@@ -126,6 +129,7 @@ int itascc_model_close(itascc_model* s);   /* 0, or ITASCC_E_CLOSURE (chi_f rest
 int itascc_model_close_deferred(itascc_model* s);
 int itascc_model_call_checked(itascc_model* s, itascc_casadi_fn f, int ir);
 int itascc_model_call(itascc_model* s, itascc_casadi_fn f);  /* 0 or ITASCC_E_FUNCTION */
+int itascc_model_solve_jf(const itascc_model* s, double* x);  /* J_f^-1 x at the last step */
 int itascc_model_kin(itascc_model* s);    /* L, J_b for the current q: 0 or ITASCC_E_FUNCTION */
 /* y, A, B at the model's state; A and B get their structural nonzeros only (their zeros must
  * be zero already): 0 or ITASCC_E_FUNCTION */
@@ -159,6 +163,7 @@ typedef struct {
     int hn[NZ + 1], hnz[NZ * NU + 1];  /* per row of H: its nonzero columns (hnz[i NU ..]) */
     int used[NZ + 1], n_used, resets;
     int undone;             /* corrections undone: the loops did not close after them */
+    int closure_steps[2];   /* this cycle's closures' Newton steps (-1: not run) */
     /* contour trails: (arc length, x, y, angle) in the plane of o1 */
     double s_total[NCONT + 1];
     double trail[4 * TRAIL_MAX + 4];
@@ -199,6 +204,7 @@ struct ITASCC_CONTROLLER_STRUCT {
      * the extrapolation, the second's from the first's solution; have_off: cycles recorded) */
     int have_off;
     double f_off1[NF + 1], f_off2[NF + 1], f_off1_prev[NF + 1], f_off2_prev[NF + 1];
+    double ju[NF * NU + 1];  /* dr/dchi_u where the estimator's H_u was evaluated (Hu's J_u) */
     double qdot[NQ + 1], qdot_good[NQ + 1];
     /* this cycle's bounds on the solved variable (qdot, or qdd in the acceleration scheme):
      * the joints', and the inequality rows' on a_i x */

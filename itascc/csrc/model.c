@@ -33,6 +33,7 @@ void itascc_model_reset(itascc_model* s) {
     s->gn_residual = 0.0;
     s->fail_loop = -1;
     s->kin_valid = 0;
+    s->jlu_valid = 0;
 }
 
 /* 1 if the loops are closed at the model's q, chi_u and p (closed there last, and none has
@@ -52,39 +53,55 @@ void itascc_model_mark_solved(itascc_model* s) {
     s->solved = 1;
 }
 
-/* x <- M^-1 x for the k x k M (column-major, destroyed) by an LU with partial pivoting;
- * returns 0 if a pivot is zero or not finite (M singular). Inlined with k = 6 as well as
- * generic: a 6-D loop's block then runs with every loop unrolled (its bounds constants). */
-static inline int lu_solve(double* M, double* x, int k) {
 #if defined(__GNUC__) && !defined(__clang__)
 #define LU_UNROLL _Pragma("GCC unroll 6")
 #else
 #define LU_UNROLL
 #endif
+
+/* M (k x k, column-major) <- its LU with partial pivoting, in place (the multipliers below
+ * the diagonal, U on and above it; piv[j] the row swapped with j at step j); returns 0 if a
+ * pivot is zero or not finite (M singular). Inlined with k = 6 as well as generic: a 6-D
+ * loop's block then runs with every loop unrolled (its bounds constants). */
+static inline int lu_factor(double* M, int* piv, int k) {
     LU_UNROLL
     for (int j = 0; j < k; ++j) {
-        int piv = j;
+        int p = j;
         double big = fabs(M[j + j * k]);
         LU_UNROLL
         for (int i = j + 1; i < k; ++i)
-            if (fabs(M[i + j * k]) > big) { big = fabs(M[i + j * k]); piv = i; }
+            if (fabs(M[i + j * k]) > big) { big = fabs(M[i + j * k]); p = i; }
         if (!(big > 0.0) || !isfinite(big)) return 0;
-        if (piv != j) {
+        piv[j] = p;
+        if (p != j) {
             LU_UNROLL
             for (int c = j; c < k; ++c) {
-                double t = M[j + c * k]; M[j + c * k] = M[piv + c * k]; M[piv + c * k] = t;
+                double t = M[j + c * k]; M[j + c * k] = M[p + c * k]; M[p + c * k] = t;
             }
-            double t = x[j]; x[j] = x[piv]; x[piv] = t;
         }
         const double d = M[j + j * k];
         LU_UNROLL
         for (int i = j + 1; i < k; ++i) {
             if (M[i + j * k] == 0.0) continue;  /* a loop's J_f is sparse */
             const double f = M[i + j * k] / d;
+            M[i + j * k] = f;
             LU_UNROLL
             for (int c = j + 1; c < k; ++c) M[i + c * k] -= f * M[j + c * k];
-            x[i] -= f * x[j];
         }
+    }
+    return 1;
+}
+
+/* x <- M^-1 x with M's LU from lu_factor: the operations of an elimination that carries x
+ * along, in its order */
+static inline void lu_apply(const double* M, const int* piv, double* x, int k) {
+    LU_UNROLL
+    for (int j = 0; j < k; ++j) {
+        const int p = piv[j];
+        if (p != j) { double t = x[j]; x[j] = x[p]; x[p] = t; }
+        LU_UNROLL
+        for (int i = j + 1; i < k; ++i)
+            if (M[i + j * k] != 0.0) x[i] -= M[i + j * k] * x[j];
     }
     LU_UNROLL
     for (int i = k - 1; i >= 0; --i) {
@@ -93,29 +110,53 @@ static inline int lu_solve(double* M, double* x, int k) {
         for (int c = i + 1; c < k; ++c) v -= M[i + c * k] * x[c];
         x[i] = v / M[i + i * k];
     }
-    return 1;
 }
 
 /* The Newton step chi_f_next = chi_f - J_f^-1 r, loop by loop: gn gives each loop's square
- * block of J_f (s->jfb, column-major, in loop order), solved here by an LU with partial
- * pivoting. A singular block (a zero or non-finite pivot) makes its loop's chi_f_next NaN:
- * the closure then fails, as it did with the symbolic solve's division by zero. */
+ * block of J_f (s->jfb, column-major, in loop order), factored here by an LU with partial
+ * pivoting into s->jlu (kept: itascc_model_solve_jf). A singular block (a zero or non-finite
+ * pivot) makes its loop's chi_f_next NaN: the closure then fails, as it did with the
+ * symbolic solve's division by zero. */
 static void gn_newton_step(itascc_model* s) {
-    const double* J = s->jfb;
+    int valid = 1, o = 0;
     for (int l = 0; l < NLOOPS; ++l) {
         const int r0 = itascc_task.loop_row0[l], k = itascc_task.loop_nf[l];
-        double M[NJF_MAX * NJF_MAX + 1], x[NJF_MAX + 1];
-        memcpy(M, J, sizeof(double) * (size_t)(k * k));
+        double* M = s->jlu + o;
+        int* piv = s->jpiv + r0;
+        double x[NJF_MAX + 1];
+        memcpy(M, s->jfb + o, sizeof(double) * (size_t)(k * k));
         memcpy(x, s->r + r0, sizeof(double) * (size_t)k);
-        J += k * k;
+        o += k * k;
 #if NJF_MAX >= 6
-        const int ok = k == 6 ? lu_solve(M, x, 6) : lu_solve(M, x, k);
+        const int ok = k == 6 ? lu_factor(M, piv, 6) : lu_factor(M, piv, k);
+        if (ok) { if (k == 6) lu_apply(M, piv, x, 6); else lu_apply(M, piv, x, k); }
 #else
-        const int ok = lu_solve(M, x, k);
+        const int ok = lu_factor(M, piv, k);
+        if (ok) lu_apply(M, piv, x, k);
 #endif
+        valid &= ok;
         for (int i = 0; i < k; ++i)
             s->chi_f_next[r0 + i] = ok ? s->chi_f[r0 + i] - x[i] : NAN;
     }
+    s->jlu_valid = valid;
+}
+
+/* x (NF) <- J_f^-1 x with the blocks of J_f factored at the last Newton step (near the last
+ * closure's solution); 0 if there are none (no step since the reset, or a block singular) */
+int itascc_model_solve_jf(const itascc_model* s, double* x) {
+    if (!s->jlu_valid) return 0;
+    int o = 0;
+    for (int l = 0; l < NLOOPS; ++l) {
+        const int r0 = itascc_task.loop_row0[l], k = itascc_task.loop_nf[l];
+        const double* M = s->jlu + o;
+        o += k * k;
+#if NJF_MAX >= 6
+        if (k == 6) lu_apply(M, s->jpiv + r0, x + r0, 6); else lu_apply(M, s->jpiv + r0, x + r0, k);
+#else
+        lu_apply(M, s->jpiv + r0, x + r0, k);
+#endif
+    }
+    return 1;
 }
 
 /* max |r_i| over the closure residual (INFINITY if one is not finite); worst: its index (the
