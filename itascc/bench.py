@@ -26,6 +26,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +49,24 @@ def best_per_call(fn: Callable[[int], None], n: int, repeats: int = 5) -> float:
         for k in range(n):
             fn(k)
         best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def best_steps(ctrl: Any, qs: np.ndarray, zs: np.ndarray, ts: np.ndarray,
+               repeats: int = 5) -> float:
+    """Best mean seconds per ``ctrl.step(q, z, t, out)`` over ``repeats`` runs along the rows
+    of qs and zs at the times ts, the controller going on from run to run. The rows are made
+    before the clock starts, and out is preallocated: the loop times the call, not numpy's
+    indexing of the arrays (a view made and freed a call: 0.2 to 0.4 us of the 6-DOF step's
+    1.8 us before the ninth speed session)."""
+    step, out = ctrl.step, np.empty(qs.shape[1])
+    rows = list(zip(list(qs), list(zs), ts.tolist()))
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for q, z, t in rows:
+            step(q, z, t, out)
+        best = min(best, (time.perf_counter() - t0) / len(rows))
     return best
 
 
@@ -159,18 +178,17 @@ def bench_step(res: itascc.CompileResult, n: int) -> list[tuple[str, float, floa
     zs = zs + 0.001 * rng.standard_normal(zs.shape)
     zs[:, [2, 5]] = np.nan
     out = []
+    ts = 0.002 * np.arange(n)
     for solver in ("pinv", "qp"):
         ctrl = task.controller(solver)
         ctrl.set_estimation(False)
-        step = ctrl.step
-        t_moving = best_per_call(lambda k, step=step: step(qs[k], none, 0.002 * k), n)
-        t_fixed = best_per_call(lambda k, step=step: step(qs[0], none, 0.0), n)
+        t_moving = best_steps(ctrl, qs, np.broadcast_to(none, zs.shape), ts)
+        t_fixed = best_steps(ctrl, np.broadcast_to(qs[0], qs.shape),
+                             np.broadcast_to(none, zs.shape), np.zeros(n))
         out.append((f"{solver}, control only, moving q", t_moving, None))
         out.append((f"{solver}, control only, fixed q", t_fixed, None))
         ctrl = task.controller(solver)
-        step = ctrl.step
-        t_cycle = best_per_call(
-            lambda k, step=step: step(qs[k], zs[k], 0.002 * k), n)
+        t_cycle = best_steps(ctrl, qs, zs, ts)
         out.append((f"{solver}, whole cycle: EKF (4 of 6 z) + model update + control",
                     t_cycle, None))
     ref = PythonReference(res, task)
@@ -203,14 +221,16 @@ def closed_loop_timer(task: itascc.Task, solver: str, n: int,
         q = q + 0.002 * ctrl.step(q, z, 0.002 * k)
     out = np.empty(task.dims["n_q"])
     step = ctrl.step
+    rows = [(qk, 0.002 * k) for k, qk in enumerate(list(qs))]  # made before the clock starts
 
     def run() -> float:
         ctrl.reset(qs[0])
-        for k in range(100):
-            step(qs[k], z, 0.002 * k, out)
+        for q, t in rows[:100]:
+            step(q, z, t, out)
+        timed = rows[100:]
         t0 = time.perf_counter()
-        for k in range(100, n + 100):
-            step(qs[k], z, 0.002 * k, out)
+        for q, t in timed:
+            step(q, z, t, out)
         return (time.perf_counter() - t0) / n
 
     return run
@@ -257,14 +277,16 @@ def closed_loop_step_acc(task: itascc.Task, solver: str, n: int) -> float:
         q, qd = q + dt * qd + 0.5 * dt * dt * qdd, qd + dt * qdd
     out = np.empty(nq)
     step = ctrl.step_acc
+    rows = [(qk, qdk, dt * k) for k, (qk, qdk) in enumerate(zip(list(qs), list(qds)))]
     best = np.inf
     for _ in range(5):
         ctrl.reset(qs[0])
-        for k in range(100):
-            step(qs[k], qds[k], z, dt * k, out)
+        for q, qd, t in rows[:100]:
+            step(q, qd, z, t, out)
+        timed = rows[100:]
         t0 = time.perf_counter()
-        for k in range(100, n + 100):
-            step(qs[k], qds[k], z, dt * k, out)
+        for q, qd, t in timed:
+            step(q, qd, z, t, out)
         best = min(best, (time.perf_counter() - t0) / n)
     return best
 
