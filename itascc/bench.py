@@ -342,6 +342,69 @@ def bench_scaling(tmp: Path, n: int, peers: bool) -> None:
                       f"{r['final_position_error_m'] * 1e3:.2f} mm after its timed cycles)")
 
 
+def steps_timer(ctrl: Any, qs: np.ndarray, zs: np.ndarray, ts: np.ndarray
+                ) -> Callable[[], float]:
+    """best_steps' loop as a function that times one run (for best_interleaved)."""
+    step, out = ctrl.step, np.empty(qs.shape[1])
+    rows = list(zip(list(qs), list(zs), ts.tolist()))
+
+    def run() -> float:
+        t0 = time.perf_counter()
+        for q, z, t in rows:
+            step(q, z, t, out)
+        return (time.perf_counter() - t0) / len(rows)
+
+    return run
+
+
+def bench_native(tmp: Path, n: int) -> None:
+    """The paper task and the N-arm task at 6 and 48 DOF built for this processor
+    (ITASCC_MARCH=native) against the default, portable build, timed in turn."""
+    from itascc.build import MARCH_ENV
+
+    print(f"\nbuilt for this processor ({MARCH_ENV}=native: not portable to another "
+          "machine) against the\ndefault build, timed in turn, best of 5:")
+    prev = os.environ.get(MARCH_ENV)
+    builds = {}
+    try:
+        for march in ("", "native"):
+            os.environ[MARCH_ENV] = march
+            paper = itascc.load(itascc.compile(ROOT / "task_specs" / "contour_following.yaml",
+                                               tmp / f"native{march}").path)
+            arms = [itascc.load(itascc.compile(write_n_arm(a, tmp / f"n_arm_{a}"),
+                                               tmp / f"native{march}").path) for a in (1, 8)]
+            builds[march] = (paper, arms)
+    finally:
+        if prev is None:
+            os.environ.pop(MARCH_ENV, None)
+        else:
+            os.environ[MARCH_ENV] = prev
+    paper = builds[""][0]
+    qs = trajectory(paper.q_nominal, n)
+    rng = np.random.default_rng(0)
+    zs = np.array([paper.measurements(q, paper.chi_u0) for q in qs])
+    zs = zs + 0.001 * rng.standard_normal(zs.shape)
+    zs[:, [2, 5]] = np.nan
+    none = np.full(zs.shape, np.nan)
+    ts = 0.002 * np.arange(n)
+    cases = ("paper task, pinv, control only, moving q", "paper task, pinv, whole cycle",
+             "N-arm 6 DOF, pinv", "N-arm 48 DOF, pinv")
+    timers = []
+    for march in ("", "native"):
+        paper, arms = builds[march]
+        ctrl = paper.controller("pinv")
+        ctrl.set_estimation(False)
+        timers += [steps_timer(ctrl, qs, none, ts),
+                   steps_timer(paper.controller("pinv"), qs, zs, ts),
+                   closed_loop_timer(arms[0], "pinv", n), closed_loop_timer(arms[1], "pinv", n)]
+    times = best_interleaved(timers)
+    k = len(cases)
+    print(f"  {'case':<42} {'default':>10} {'native':>10} {'ratio':>7}")
+    for i, label in enumerate(cases):
+        print(f"  {label:<42} {times[i] * 1e6:7.2f} us {times[k + i] * 1e6:7.2f} us "
+              f"{times[i] / times[k + i]:6.3f}x")
+
+
 OTHER_SPECS = ("two_arm_carry", "panda_figure", "laser_tracing")
 
 
@@ -445,6 +508,7 @@ def main(argv: list[str] | None = None) -> int:
         bench_scaling(Path(tmp), args.n // 4, not args.no_peers)
         bench_specs(Path(tmp), args.n // 4, results)
         bench_acceleration(Path(tmp), args.n // 4, not args.no_peers)
+        bench_native(Path(tmp), args.n // 4)
     return 0
 
 

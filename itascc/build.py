@@ -14,6 +14,7 @@ import fcntl
 import hashlib
 import logging
 import os
+import re
 import shutil
 import subprocess
 import sysconfig
@@ -44,13 +45,36 @@ RUNTIME_OPT = "-O2"
 
 SANITIZERS = ("address", "undefined", "address,undefined")
 
+# ITASCC_MARCH=native (or a gcc -march name) compiles every unit for that processor's
+# instruction set: about 5 % faster here (AVX2, BMI: fewer instructions for the same code;
+# the floating-point operations and their order are unchanged, -ffp-contract being off in
+# ISO C). Off by default: the library build/lib<task>.a is then portable to any machine of
+# the compiler's default target, the one to deploy on another robot computer.
+MARCH_ENV = "ITASCC_MARCH"
+MARCH_EXAMPLES = ("native", "x86-64-v2", "x86-64-v3", "x86-64-v4", "znver3", "armv8-a")
+_MARCH_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,63}")
+
+
+def march_flags() -> tuple[str, ...]:
+    """``-march=<ITASCC_MARCH>``, or nothing where it is unset or empty; a value that is not a
+    processor name raises BuildError (gcc itself rejects a name it does not know, listing
+    the ones it does)."""
+    v = os.environ.get(MARCH_ENV, "").strip()
+    if not v:
+        return ()
+    if not _MARCH_NAME.fullmatch(v):
+        raise BuildError(f"{MARCH_ENV}={v!r}: expected a processor name for gcc's -march, "
+                         f"e.g. {', '.join(MARCH_EXAMPLES)}", value=v, choices=MARCH_EXAMPLES)
+    return (f"-march={v}",)
+
 
 def _flags(compile_only: bool = False) -> tuple[str, ...]:
-    """The extension's compiler flags (``compile_only``: the sanitizer's alone, for the
-    library's objects); ``ITASCC_SANITIZE=address`` (or undefined, address,undefined) adds a
-    sanitizer, and being part of the build key, a separate build (``make asan``)."""
+    """The extension's compiler flags (``compile_only``: the sanitizer's and -march alone,
+    for the library's objects); ``ITASCC_SANITIZE=address`` (or undefined, address,undefined)
+    adds a sanitizer, and ``ITASCC_MARCH`` a target processor; being part of the build key,
+    each is a separate build (``make asan``)."""
     san = os.environ.get("ITASCC_SANITIZE", "")
-    base = () if compile_only else EXTRA_FLAGS
+    base = (*(() if compile_only else EXTRA_FLAGS), *march_flags())
     if not san:
         return base
     if san not in SANITIZERS:

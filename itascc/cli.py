@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 
@@ -23,6 +24,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("spec")
     c.add_argument("-o", "--out", default="generated", help="output folder (default generated/)")
     c.add_argument("--no-build", action="store_true", help="emit sources only")
+    c.add_argument("--march", metavar="CPU",
+                   help="build for this processor (gcc -march: native, x86-64-v3, ...); the "
+                   "same as ITASCC_MARCH=CPU, which a later load must set too to reuse the "
+                   "build (default: the compiler's portable target)")
     k = sub.add_parser("check", help="report the degree-of-freedom budget and the rank check")
     k.add_argument("spec")
     k.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -67,6 +72,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             from itascc.check import format_report, report
             from itascc.compiler import compile_task
 
+            if args.march is not None:
+                os.environ["ITASCC_MARCH"] = args.march
             res = compile_task(args.spec, args.out, build=not args.no_build)
             print(format_report(report(res.lowered)))
             t = res.seconds
@@ -91,7 +98,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             return sweep_main(args)
         if args.command == "simulate":
-            import os
 
             os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
             from itascc import parse_spec

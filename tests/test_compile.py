@@ -7,9 +7,11 @@ from __future__ import annotations
 import difflib
 import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -428,3 +430,47 @@ def test_a_spec_with_few_moving_coordinates_builds_under_the_sanitizer(tmp_path,
                                                            "odd_shapes.yaml"), str(tmp_path)],
                           env=env, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_itascc_march_builds_for_the_processor_with_the_same_results(tmp_path, monkeypatch):
+    """ITASCC_MARCH=native compiles every unit with -march=native, a separate build (its own
+    key and cached objects); the controller's commands and estimates are the default build's
+    to rounding along a closed loop with measurements. A value that is not a processor name
+    is refused with the examples, and one gcc does not know fails the build with gcc's list."""
+    from itascc.build import MARCH_ENV, march_flags, task_built_path
+
+    monkeypatch.setenv("ITASCC_CACHE", str(tmp_path / "cache"))
+    spec = ROOT / "task_specs" / "laser_tracing.yaml"
+    runs = {}
+    for march in ("", "native"):
+        monkeypatch.setenv(MARCH_ENV, march)
+        res = itascc.compile(spec, tmp_path / (march or "default"))
+        assert march_flags() == ((f"-march={march}",) if march else ())
+        built = task_built_path(res.path, res.emitted.manifest)
+        assert built.exists()
+        t = itascc.load(res.path)
+        rng = np.random.default_rng(3)
+        c = t.controller("pinv")
+        out = []
+        for k in range(200):
+            q = t.q_nominal + 0.05 * np.sin(4.0 * 0.002 * k + np.arange(t.dims["n_q"]))
+            z = np.asarray(t.measurements(q, t.chi_u0)) + 1e-3 * rng.standard_normal(
+                t.dims["n_z"])
+            out.append(np.r_[c.step(q, z, 0.002 * k), c.estimate()["chi_u"]])
+        runs[march] = (built, np.array(out))
+    assert runs[""][0].name != runs["native"][0].name  # another build key
+    cpu = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    if platform.machine() == "x86_64" and " avx " in cpu and shutil.which("objdump"):
+        # this processor's AVX: the VEX forms of the scalar instructions (v...sd)
+        vex = [subprocess.run(["objdump", "-d", str(runs[m][0])], capture_output=True,
+                              text=True).stdout.count("vmovsd") for m in ("", "native")]
+        assert vex[0] == 0 and vex[1] > 100, vex
+    np.testing.assert_allclose(runs["native"][1], runs[""][1], rtol=0, atol=1e-10)
+    monkeypatch.setenv(MARCH_ENV, "native -O0")
+    with pytest.raises(itascc.BuildError, match=r"ITASCC_MARCH='native -O0': expected a "
+                       r"processor name .*x86-64-v3"):
+        march_flags()
+    monkeypatch.setenv(MARCH_ENV, "no-such-cpu")
+    with pytest.raises(itascc.BuildError, match="no-such-cpu"):
+        itascc.compile(spec, tmp_path / "bad")
+    assert not (tmp_path / "bad" / "laser_tracing").exists()  # nothing half-written
