@@ -213,7 +213,6 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
         "yAB": yAB,
         "z": fn("z", [z], ["z"]),
         "Hu": Hu,
-        "Jf": fn("Jf", [J_f], ["J_f"]),
     }
     acc_ins = []
     if model.spec.control.scheme == "acceleration":
@@ -255,6 +254,10 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
         py_fns[short] = ca.Function(f"{task}_{short}_q", [q, f, u, p], [outs[i] for i in keep],
                                     ["q", "chi_f", "chi_u", "p"],
                                     [c.name_out()[i] for i in keep], opts)
+    # J_f whole, for Python (the C assembles it from gn's blocks: block diagonal)
+    jf = fn("Jf", [J_f], ["J_f"])
+    py_fns["Jf"] = ca.Function(f"{task}_Jf_q", [q, f, u, p], [jf(q, Lq, Jq, f, u, p)],
+                               ["q", "chi_f", "chi_u", "p"], ["J_f"], opts)
     rows, cols = A.sparsity().get_triplet()
     return c_fns, py_fns, tuple(sorted(zip(rows, cols)))
 

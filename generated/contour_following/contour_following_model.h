@@ -6,4 +6,3 @@
 #include "contour_following_model_yAB.h"
 #include "contour_following_model_z.h"
 #include "contour_following_model_Hu.h"
-#include "contour_following_model_Jf.h"

@@ -65,7 +65,6 @@
 #define ITASCC_FN_YAB_SPARSITY laser_tracing_yAB_sparsity_out  /* A and B: structural nonzeros only */
 #define ITASCC_FN_Z laser_tracing_z
 #define ITASCC_FN_HU laser_tracing_Hu
-#define ITASCC_FN_JF laser_tracing_Jf
 /* the acceleration scheme (control.scheme): d/dt (A qdot - B chi_u_dot) and M(q), h(q, qdot) */
 #define ITASCC_SCHEME_ACC 0
 #endif

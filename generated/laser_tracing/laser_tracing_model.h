@@ -6,4 +6,3 @@
 #include "laser_tracing_model_yAB.h"
 #include "laser_tracing_model_z.h"
 #include "laser_tracing_model_Hu.h"
-#include "laser_tracing_model_Jf.h"

@@ -388,9 +388,30 @@ int ITASCC_API(measurement_jacobian)(ITASCC_MODEL_T* t, const double* q, const d
     return model_eval(t, q, chi_u, ITASCC_FN_HU, H_u, NULL, NULL);
 }
 
+/* J_f (NF x NF, column-major) at the loops' solution: gn's blocks there, evaluated again (the
+ * closure's last Newton step may have been taken unevaluated), on the diagonal; J_f is block
+ * diagonal by construction (a loop's residual reads its own features alone). */
 int ITASCC_API(feature_jacobian)(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
                                  double* J_f) {
-    return model_eval(t, q, chi_u, ITASCC_FN_JF, J_f, NULL, NULL);
+    int e = model_eval(t, q, chi_u, NULL, NULL, NULL, NULL);
+    if (e != 0) return e;
+    if (J_f == NULL) return ITASCC_E_ARGUMENT;
+    itascc_model* s = &t->m;
+    if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
+    itascc_model_args(s);
+    s->res[0] = s->r;
+    s->res[1] = s->jfb;
+    if (ITASCC_FN_GN(s->arg, s->res, s->iw, s->w, 0) != 0) return ITASCC_E_FUNCTION;
+    memset(J_f, 0, sizeof(double) * NF * NF);
+    int o = 0;
+    for (int l = 0; l < NLOOPS; ++l) {
+        const int r0 = itascc_task.loop_row0[l], k = itascc_task.loop_nf[l];
+        for (int c = 0; c < k; ++c)
+            for (int i = 0; i < k; ++i)
+                J_f[(size_t)(r0 + i) + (size_t)(r0 + c) * NF] = s->jfb[o + i + c * k];
+        o += k * k;
+    }
+    return 0;
 }
 
 int ITASCC_API(solve_features)(ITASCC_MODEL_T* t, const double* q, const double* chi_u,
