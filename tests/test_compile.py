@@ -474,3 +474,31 @@ def test_itascc_march_builds_for_the_processor_with_the_same_results(tmp_path, m
     with pytest.raises(itascc.BuildError, match="no-such-cpu"):
         itascc.compile(spec, tmp_path / "bad")
     assert not (tmp_path / "bad" / "laser_tracing").exists()  # nothing half-written
+
+
+def test_a_failed_closures_factors_are_not_the_next_corrections_start(tmp_path):
+    """A closure that fails (q jumped where the loops do not close) leaves J_f's factors of its
+    last iterate, wherever it wandered: they are dropped with it. The next cycle, back at the
+    q before the jump, closes its first loop at once (no Newton step, so no new factors) and
+    must not start its second closure from those factors (a step of 1e-2 instead of 1e-11,
+    and two Newton steps instead of one). panda_figure, whose loops cannot close 1 rad away."""
+    t = itascc.load(itascc.compile(ROOT / "task_specs" / "panda_figure.yaml", tmp_path).path)
+    nq, nz = t.dims["n_q"], t.dims["n_z"]
+    jump = np.random.default_rng(11).standard_normal((2, nq))[1]
+    c = t.controller("pinv")
+    rng = np.random.default_rng(5)
+
+    def q_at(k):
+        return t.q_nominal + 0.05 * np.sin(4.0 * 0.002 * k + np.arange(nq))
+
+    for k in range(20):
+        c.step(q_at(k), np.asarray(t.measurements(q_at(k), t.chi_u0))
+               + 1e-3 * rng.standard_normal(nz), 0.002 * k)
+    c.step(q_at(20) + jump, np.full(nz, np.nan), 0.002 * 20)
+    d, e = c.diagnostics(), c.estimate()
+    assert d["status"] == 2 and e["closure_steps"][0] == 30  # the loops did not close
+    q = q_at(19)
+    c.step(q, np.asarray(t.measurements(q, e["chi_u"])) + 1e-11, 0.002 * 21)
+    d, e = c.diagnostics(), c.estimate()
+    assert d["status"] == 0 and e["n_used"] > 0
+    assert list(e["closure_steps"]) == [0, 1]

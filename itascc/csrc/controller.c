@@ -174,8 +174,8 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     double base[NF + 1];
     int was_closed = itascc_model_is_closed(s);
     int err = close_with_offset(c, c->f_off1, c->f_off1_prev, base);
-    if (err != 0) return err;
     e->closure_steps[0] = was_closed ? 0 : s->gn_iterations;
+    if (err != 0) return err;
     double off1[NF + 1];  /* this closure's step, kept for the next cycle once this one is done */
     for (int i = 0; i < NF; ++i) off1[i] = s->chi_f[i] - base[i];
     s->res[0] = e->zhat;

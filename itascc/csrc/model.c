@@ -240,6 +240,7 @@ static int close_loops(itascc_model* s, double trust, int check, int resume) {
         if (worst >= itascc_task.loop_row0[l]) s->fail_loop = l;
     memcpy(s->chi_f, s->chi_f_prev, sizeof(double) * NF);
     s->solved = 0;
+    s->jlu_valid = 0;  /* its factors are of the last iterate, wherever it went */
     return ITASCC_E_CLOSURE;
 }
 
