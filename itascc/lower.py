@@ -17,6 +17,12 @@ which a symbolic 6x6 solve would make about 40 % of gn's instructions. Python's 
 (r, chi_f - J_f^-1 r) from the symbolic solve.
 
 where C_* and D_* are the partial derivatives of y and z.
+
+The J_* are not differentiated through the loops' chains of transforms: each factor's screw
+moved to the loop's end frame by an adjoint gives them (itascc.model.chain_closure). gn's
+J_f is the exact derivative of r; the functions evaluated at closure (yAB, Hu, acc) take the
+same with the residual's frame E = I, exact there and off by the order of the residual the
+closure leaves (GN_FLOOR), as A is already for a chi_f that far from the solution.
 """
 
 from __future__ import annotations
@@ -147,21 +153,25 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     ``kin`` gives once per cycle), the same composed over (q, chi_f, chi_u, p) for Python, and
     the structural nonzeros of A."""
     q, f, u, p = model.q, model.chi_f, model.chi_u, model.p
-    L, eps = model.L, model.eps
-    r_eps, y, z = model.residual_L, model.y, model.z
-    at0 = {"eps": ca.SX.zeros(eps.numel())}
-    r = ca.substitute(r_eps, eps, at0["eps"])
+    L, eps, y, z = model.L, model.eps, model.y, model.z
+    r = model.closure_r
     # the kinematics, once per cycle: link poses and their body Jacobians (sparse: a link
     # moves with its own robot's joints up its chain)
     J_b_q = ca.vertcat(*[body_jacobian(T, q) for T in model.link_q]) if model.link_q \
         else ca.SX(0, q.numel())
     J_b = ca.SX.sym("J_b", J_b_q.sparsity())
-    J_eps = ca.substitute(ca.jacobian(r_eps, eps), eps, at0["eps"])
+    # the loops' Jacobians over (eps, chi_f, chi_u): exact for the Newton step, which starts
+    # anywhere (J_f_gn); at closure (E = I: the same to the order of the residual that the
+    # closure leaves, GN_FLOOR, as A itself at that chi_f) for the functions evaluated there
+    ne, nf = eps.numel(), f.numel()
+    J_f_gn = model.closure_J[:, ne:ne + nf]
+    J_eps, J_f, J_u = (model.closure_J0[:, :ne], model.closure_J0[:, ne:ne + nf],
+                       model.closure_J0[:, ne + nf:])
     J_q = J_eps @ J_b if eps.numel() else ca.SX(r.numel(), q.numel())
-    J_f, J_u = ca.jacobian(r, f), ca.jacobian(r, u)
-    X = _block_solve(model, J_f, ca.horzcat(J_q, J_u, r))
+    X = _block_solve(model, J_f, ca.horzcat(J_q, J_u))
     nq, nu = q.numel(), u.numel()
-    X_q, X_u, dx = X[:, :nq], X[:, nq:nq + nu], X[:, nq + nu]
+    X_q, X_u = X[:, :nq], X[:, nq:nq + nu]
+    dx = _block_solve(model, J_f_gn, r)
     C_q, C_f, C_u = ca.jacobian(y, q), ca.jacobian(y, f), ca.jacobian(y, u)
     D_f, D_u = ca.jacobian(z, f), ca.jacobian(z, u)
 
@@ -208,7 +218,7 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     c_fns = {
         "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],
                            ["L", "J_b"], opts),
-        "gn": fn("gn", [r, jf_blocks(model, J_f)], ["r", "J_f_blocks"]),
+        "gn": fn("gn", [r, jf_blocks(model, J_f_gn)], ["r", "J_f_blocks"]),
         "y": fn("y", [y], ["y"]),
         "yAB": yAB,
         "z": fn("z", [z], ["z"]),
@@ -255,7 +265,7 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
                                     ["q", "chi_f", "chi_u", "p"],
                                     [c.name_out()[i] for i in keep], opts)
     # J_f whole, for Python (the C assembles it from gn's blocks: block diagonal)
-    jf = fn("Jf", [J_f], ["J_f"])
+    jf = fn("Jf", [J_f_gn], ["J_f"])
     py_fns["Jf"] = ca.Function(f"{task}_Jf_q", [q, f, u, p], [jf(q, Lq, Jq, f, u, p)],
                                ["q", "chi_f", "chi_u", "p"], ["J_f"], opts)
     rows, cols = A.sparsity().get_triplet()

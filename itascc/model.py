@@ -80,6 +80,11 @@ class TaskModel:
     link_fk: ca.SX  # (12 n_links,) L(q)
     link_q: list[ca.SX]  # per link, its pose T_base_link(q) (4 x 4)
     residual_L: ca.SX  # the closure over (L, eps, chi_f, chi_u, p)
+    # the same at eps = 0 over (L, chi_f, chi_u, p), from the loops' chains of factors, and
+    # its Jacobian over (eps, chi_f, chi_u) at eps = 0 (chain_closure)
+    closure_r: ca.SX
+    closure_J: ca.SX
+    closure_J0: ca.SX
     q_nominal: np.ndarray
     chi_f_guess: np.ndarray
     chi_u0: np.ndarray
@@ -97,9 +102,63 @@ class TaskModel:
                 "n_loops": len(self.loops)}
 
 
+@dataclass(frozen=True)
+class Factor:
+    """One factor of a chain of transforms, T(c + dc) = T(c) (I + hat(screw dc)) to first
+    order in its coordinates c: a link's pose (c its body twist eps, screw the identity), an
+    elementary motion (c its amount, screw its unit twist) or a constant (no screw)."""
+
+    T: ca.SX  # 4 x 4, at c (a link's at eps = 0)
+    screw: ca.SX | None = None  # 6 x m, rows v then w, in T's own frame
+    coords: ca.SX | None = None  # m: the symbols or expression c
+
+    def inverse(self) -> Factor:
+        """T^-1 (I + hat(-Ad(T) screw dc)): the same coordinates, the screw in T's base."""
+        screw = None if self.screw is None else -se3.ad_apply(self.T, self.screw)
+        return Factor(se3.inv(self.T), screw, self.coords)
+
+
+def _inverse_chain(fs: list[Factor]) -> list[Factor]:
+    return [f.inverse() for f in reversed(fs)]
+
+
+def chain_closure(left: list[Factor], right: list[Factor], V: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """The closure residual r of ``prod(left) = prod(right)`` (se3.closure_residual) and its
+    exact Jacobian over the symbols V, from the factors' screws moved by adjoints to the
+    loop's end frame: with E = prod(right)^-1 prod(left) and each left factor F_i followed by
+    S_i (the product of the factors after it), E^-1 dE = sum_i Ad(S_i^-1) screw_i dc_i minus
+    Ad(E^-1) of the same sum over the right factors; r's derivative is N(E) times that, N the
+    6 x 6 Jacobian of r(E (I + hat(zeta))) at zeta = 0. This avoids differentiating r through
+    the chain of products (the same Jacobian, to rounding, at a fraction of the
+    instructions)."""
+    def suffixes(fs: list[Factor]) -> tuple[ca.SX, ca.SX]:
+        S, twist = ca.SX.eye(4), ca.SX(6, V.numel())
+        for f in reversed(fs):
+            if f.screw is not None and f.coords is not None:
+                dc = ca.jacobian(f.coords, V)
+                if dc.nnz():
+                    twist = twist + se3.adinv_apply(S, f.screw) @ dc
+            S = f.T @ S
+        return S, twist
+
+    T_left, z_left = suffixes(left)
+    T_right, z_right = suffixes(right)
+    E = se3.inv(T_right) @ T_left
+    r = ca.vertcat(E[:3, 3], se3.rotation_error(E[:3, :3]))  # se3.closure_residual
+    zeta = ca.SX.sym("zeta", 6)
+    H = ca.SX.eye(4)
+    H[:3, :3] = H[:3, :3] + ca.skew(zeta[3:6])
+    H[:3, 3] = zeta[:3]
+    Ep = E @ H
+    r_zeta = ca.vertcat(Ep[:3, 3], se3.rotation_error(Ep[:3, :3]))
+    N = ca.substitute(ca.jacobian(r_zeta, zeta), zeta, ca.SX.zeros(6))
+    return r, N @ (z_left - se3.adinv_apply(E, z_right)), z_left - z_right
+
+
 class _FrameTree:
     """Nodes: 'world', each robot's base (its name), each robot link ('robot/link'), each
-    declared frame. ``edge(node)`` is (parent, T_parent_node)."""
+    declared frame. ``edge(node)`` is (parent, T_parent_node); ``factors(node)`` is the same
+    edge as a chain of Factor."""
 
     def __init__(self, spec: TaskSpec, robots: dict[str, RobotKinematics],
                  q_of: dict[str, ca.SX], env: dict[str, object]) -> None:
@@ -110,6 +169,7 @@ class _FrameTree:
         self.frames = {f.name: f for f in spec.frames}
         self.robot_spec = {r.name: r for r in spec.robots}
         self._edges: dict[str, tuple[str, ca.SX]] = {}
+        self._factors: dict[str, list[Factor]] = {}
         self.links: dict[str, tuple[ca.SX, ca.SX, ca.SX]] = {}  # node -> (L, eps, T(q))
 
     def edge(self, node: str, loc: Location | None = None) -> tuple[str, ca.SX]:
@@ -120,6 +180,7 @@ class _FrameTree:
         if node in self.robot_spec:
             r = self.robot_spec[node]
             e = (WORLD, se3.const(se3.pose_matrix(r.base.xyz, r.base.rpy)))
+            fs = [Factor(e[1])]
         elif "/" in node:
             rname, link = node.split("/", 1)
             T_q = self.robots[rname].link_pose(link, self.q_of[rname], loc)
@@ -127,15 +188,24 @@ class _FrameTree:
             L, eps = ca.SX.sym(f"L{safe}", 12), ca.SX.sym(f"eps{safe}", 6)
             self.links[node] = (L, eps, T_q)
             e = (rname, se3.perturbed(L, eps))
+            T_L = ca.SX.eye(4)
+            T_L[:3, :4] = ca.reshape(L, 3, 4)
+            fs = [Factor(T_L, ca.SX.eye(6), eps)]
         else:
             f = self.frames[node]
-            T = se3.const(se3.pose_matrix(f.offset.xyz, f.offset.rpy)) @ chain(f.motions,
-                                                                               self.env)
+            offset = se3.const(se3.pose_matrix(f.offset.xyz, f.offset.rpy))
+            T = offset @ chain(f.motions, self.env)
             e = (f.parent, T)
+            fs = [Factor(offset)] + chain_factors(f.motions, self.env)
             loc = f.parent_loc
             self.edge(f.parent, loc)  # resolve (and validate) the parent now, at its location
         self._edges[node] = e
+        self._factors[node] = fs
         return e
+
+    def factors(self, node: str) -> list[Factor]:
+        self.edge(node)
+        return self._factors.get(node, [])
 
     def ancestors(self, node: str) -> list[str]:
         out = [node]
@@ -152,6 +222,14 @@ class _FrameTree:
             node = parent
         return T
 
+    def pose_factors(self, top: str, node: str) -> list[Factor]:
+        """pose(top, node) as the chain of its edges' factors."""
+        fs: list[Factor] = []
+        while node != top:
+            fs = self.factors(node) + fs
+            node = self.edge(node)[0]
+        return fs
+
     def common(self, a: str, b: str) -> str:
         anc = set(self.ancestors(b))
         return next(n for n in self.ancestors(a) if n in anc)
@@ -160,6 +238,11 @@ class _FrameTree:
         """T_a^b through the lowest common ancestor (constant when both are on one link)."""
         c = self.common(a, b)
         return se3.inv(self.pose(c, a)) @ self.pose(c, b)
+
+
+    def relative_factors(self, a: str, b: str) -> list[Factor]:
+        c = self.common(a, b)
+        return _inverse_chain(self.pose_factors(c, a)) + self.pose_factors(c, b)
 
 
 def _motion_T(mo: Motion, env: dict[str, object], p: ca.SX | None = None) -> ca.SX:
@@ -177,6 +260,32 @@ def chain(motions: tuple[Motion, ...], env: dict[str, object], p: ca.SX | None =
     for mo in motions:
         T = T @ _motion_T(mo, env, p)
     return T
+
+
+def chain_factors(motions: tuple[Motion, ...], env: dict[str, object],
+                  p: ca.SX | None = None) -> list[Factor]:
+    """chain(motions) as factors: an elementary motion's screw is its unit twist (a contour's,
+    that of its slide along x after its planar pose p, which is not differentiated)."""
+    fs = []
+    for mo in motions:
+        amount = ca.SX(ex.evaluate(mo.amount.ast, env))
+        if mo.kind == "contour":
+            assert p is not None
+            fs.append(Factor(se3.trans(0, p[0]) @ se3.trans(1, p[1]) @ se3.rot(2, p[2])))
+            kind = "tx"
+        else:
+            kind = mo.kind
+        axis = "xyz".index(kind[1])
+        screw = np.zeros((6, 1))
+        screw[axis + (0 if kind[0] == "t" else 3)] = 1.0
+        T = se3.trans(axis, amount) if kind[0] == "t" else se3.rot(axis, amount)
+        fs.append(Factor(T, None if amount.is_constant() else ca.SX(screw), amount))
+    return fs
+
+
+def _sub_factors(sub: SubMotion, env: dict[str, object], p: ca.SX | None) -> list[Factor]:
+    fs = chain_factors(sub.motions, env, p)
+    return _inverse_chain(fs) if sub.inverse else fs
 
 
 def _sub(sub: SubMotion, env: dict[str, object], p: ca.SX | None) -> ca.SX:
@@ -222,6 +331,7 @@ def build_model(spec: TaskSpec) -> TaskModel:
         tree.edge(f.name)
 
     residuals = []
+    chains: list[tuple[list[Factor], list[Factor]]] = []
     loops = []
     contours = []
     for lp in spec.loops:
@@ -247,6 +357,13 @@ def build_model(spec: TaskSpec) -> TaskModel:
         T_right = tree.pose(c, lp.o2)
         r = se3.closure_residual(T_left, T_right)
         residuals.append(r)
+        F_o1_f1 = (tree.relative_factors(lp.o1, lp.f1) if lp.f1 is not None
+                   else _sub_factors(lp.sub[0], env, pl))
+        F_f2_o2 = (tree.relative_factors(lp.f2, lp.o2) if lp.f2 is not None
+                   else _sub_factors(lp.sub[2], env, None))
+        chains.append((tree.pose_factors(c, lp.o1) + F_o1_f1
+                       + _sub_factors(lp.sub[1], env, None) + F_f2_o2,
+                       tree.pose_factors(c, lp.o2)))
         fidx = tuple(f_names.index(n) for n, _ in lp.features)
         dep_u = tuple(i for i in range(len(u_names)) if ca.depends_on(r, chi_u[i]))
         loops.append(LoopInfo(lp.name, fidx, dep_u, (), lp.loc))  # joints: below, over q
@@ -259,6 +376,12 @@ def build_model(spec: TaskSpec) -> TaskModel:
     L = ca.vertcat(*[tree.links[n][0] for n in nodes]) if nodes else ca.SX(0, 1)
     eps = ca.vertcat(*[tree.links[n][1] for n in nodes]) if nodes else ca.SX(0, 1)
     link_q = [tree.links[n][2] for n in nodes]
+    closures = [chain_closure(left, right, ca.vertcat(eps, chi_f, chi_u))
+                for left, right in chains]
+    closure_r = ca.vertcat(*[c[0] for c in closures]) if closures else ca.SX(0, 1)
+    nv = eps.numel() + chi_f.numel() + chi_u.numel()
+    closure_J = ca.vertcat(*[c[1] for c in closures]) if closures else ca.SX(0, nv)
+    closure_J0 = ca.vertcat(*[c[2] for c in closures]) if closures else ca.SX(0, nv)
     link_fk = ca.vertcat(*[ca.vec(T[:3, :4]) for T in link_q]) if nodes else ca.SX(0, 1)
     residual = ca.substitute(residual_L, ca.vertcat(L, eps),
                              ca.vertcat(link_fk, ca.SX.zeros(eps.numel())))
@@ -280,6 +403,7 @@ def build_model(spec: TaskSpec) -> TaskModel:
         p_names=p_names, y_names=[o.name for o in spec.outputs],
         z_names=[m.name for m in spec.measurements], loops=loops, contours=contours,
         link_names=nodes, L=L, eps=eps, link_fk=link_fk, link_q=link_q, residual_L=residual_L,
+        closure_r=closure_r, closure_J=closure_J, closure_J0=closure_J0,
         q_nominal=np.array(qn, dtype=float),
         chi_f_guess=np.array([g for lp in spec.loops for _, g in lp.features], dtype=float),
         chi_u0=np.array(groups_mean, dtype=float), p0=np.array(p0, dtype=float), limits=limits,

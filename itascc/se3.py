@@ -138,3 +138,18 @@ def closure_residual(T_left: ca.SX, T_right: ca.SX) -> ca.SX:
     differential is the relative twist, so its Jacobians are the velocity loop closure."""
     E = inv(T_right) @ T_left
     return ca.vertcat(E[:3, 3], rotation_error(E[:3, :3]))
+
+
+def ad_apply(T: ca.SX, X: ca.SX) -> ca.SX:
+    """Ad(T) X: the twists X (6 x k, rows v then w, in T's frame) in the frame T is expressed
+    in, (R v + p x R w, R w)."""
+    R, p = T[:3, :3], T[:3, 3]
+    w = R @ X[3:6, :]
+    return ca.vertcat(R @ X[:3, :] + ca.skew(p) @ w, w)
+
+
+def adinv_apply(T: ca.SX, X: ca.SX) -> ca.SX:
+    """Ad(T^-1) X = (R^T (v - p x w), R^T w): the twists X (6 x k, in the frame T is expressed
+    in) in T's own frame."""
+    R, p = T[:3, :3], T[:3, 3]
+    return ca.vertcat(R.T @ (X[:3, :] - ca.skew(p) @ X[3:6, :]), R.T @ X[3:6, :])
