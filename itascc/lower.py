@@ -213,8 +213,9 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
     yAB, A = fewest("yAB", ["y", "A", "B", "r"], [y], C_f, C_q, C_u, sparse=("A", "B"),
                     post=(r,))
     # and J_u, dr/dchi_u: the runtime's start of the closure after the estimator's correction,
-    # chi_f - J_f^-1 J_u (chi_u - chi_u_predicted), from Hu's point (in C only)
-    Hu, _ = fewest("Hu", ["H_u", "J_u"], [], -D_f, None, -D_u, post=(J_u,))
+    # chi_f - J_f^-1 J_u (chi_u - chi_u_predicted), from Hu's point, and of the next cycle's
+    # first closure; and r, the check of the first closure's last Newton step (in C only)
+    Hu, _ = fewest("Hu", ["H_u", "J_u", "r"], [], -D_f, None, -D_u, post=(J_u, r))
     c_fns = {
         "kin": ca.Function(f"{task}_kin", [q], [ca.densify(model.link_fk), J_b_q], ["q"],
                            ["L", "J_b"], opts),

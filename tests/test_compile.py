@@ -239,6 +239,40 @@ def test_the_closure_after_a_correction_starts_from_its_first_order_step(compile
     assert np.all(settled <= 2) and np.mean(settled == 1) >= 0.25, np.bincount(settled)
 
 
+@pytest.mark.parametrize("task", TASKS)
+def test_the_first_closure_starts_from_the_last_solution(compiled, tasks, task):
+    """The estimator's first closure starts from the loops' last solution (not the
+    extrapolation of the solutions, which holds the corrections' noise), moved by the
+    first-order step of chi_u's prediction and by its own last steps less that part,
+    extrapolated: once the estimate has settled one Newton step (it took two or three),
+    taken unevaluated and checked by Hu's r. z_hat and H_u are CasADi's at the loops closed in
+    Python at the predicted chi_u (the last chi_u moved by its rates) and the last p, to
+    1e-9. Measurements consistent with q, with noise."""
+    t = tasks[task]
+    fns = compiled[task].lowered.functions
+    gn, zf, Hu = fns["gn"], fns["z"], fns["Hu"]
+    c = t.controller("pinv")
+    rng = np.random.default_rng(2)
+    steps, last = [], None
+    for k in range(400):
+        q = t.q_nominal + 0.05 * np.sin(4.0 * 0.002 * k + np.arange(t.dims["n_q"]))
+        z = np.asarray(t.measurements(q, t.chi_u0)) + 1e-3 * rng.standard_normal(t.dims["n_z"])
+        c.step(q, z, 0.002 * k)
+        e = c.estimate()
+        if k >= 200:
+            steps.append(e["closure_steps"][0])
+        if last is not None and k % 20 == 0:
+            u_pred = last["chi_u"] + 0.002 * last["chi_u_dot"]
+            f, _, _ = solve_features(gn, q, c.diagnostics()["chi_f"], u_pred, last["p"])
+            np.testing.assert_allclose(e["z_hat"], np.asarray(zf(q, f, u_pred, last["p"])).ravel(),
+                                       rtol=0, atol=1e-9)
+            np.testing.assert_allclose(e["H_u"], np.asarray(Hu(q, f, u_pred, last["p"])),
+                                       rtol=0, atol=1e-9)
+        last = e
+    steps = np.array(steps)
+    assert np.all(steps <= 2) and np.mean(steps == 1) >= 0.25, np.bincount(steps)
+
+
 def test_dims_and_names(tasks):
     t = tasks["contour_following"]
     assert t.dims == {"n_q": 12, "n_f": 24, "n_u": 8, "n_p": 3, "n_y": 22, "n_z": 6,

@@ -32,7 +32,7 @@ const casadi_int* contour_following_Hu_sparsity_out(casadi_int i);
 int contour_following_Hu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int contour_following_Hu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define contour_following_Hu_SZ_ARG 6
-#define contour_following_Hu_SZ_RES 2
+#define contour_following_Hu_SZ_RES 3
 #define contour_following_Hu_SZ_IW 0
 #define contour_following_Hu_SZ_W 0
 void contour_following_model_Hu_casadi_version(int* major, int* minor, int* patch);

@@ -22,6 +22,7 @@
  * control rates, so one evaluation of gn closes the loops. */
 static void predict_features(itascc_controller* c) {
     itascc_model* s = &c->m;
+    c->extrapolated = 0;
     int moved = memcmp(s->q, s->solved_q, sizeof(double) * NQ) != 0
                 || memcmp(c->chi_u, s->solved_u, sizeof(double) * NU) != 0;
     if (!c->have_pred) {
@@ -41,6 +42,7 @@ static void predict_features(itascc_controller* c) {
             c->f_pred2[i] = c->f_pred[i];
             c->f_pred[i] = x;
         }
+        c->extrapolated = big < PRED_MAX_STEP;
         c->have_pred = big < PRED_MAX_STEP ? 2 : 1;
     }
 }
@@ -94,7 +96,21 @@ static void feedforward_rates(itascc_controller* c) {
     }
 }
 
-/* One of the estimator's closures, from chi_f (saved in base) plus off, the same closure's
+/* Whether a closure's step of the last cycle (off) repeats that of the cycle before (prev):
+ * finite, below PRED_MAX_STEP, and changed by at most half of it. */
+static int steady_offset(const double* off, const double* prev) {
+    double big = 0.0, change = 0.0;
+    int finite = 1;
+    for (int i = 0; i < NF; ++i) {
+        finite &= isfinite(off[i]) && isfinite(prev[i]);
+        big = fmax(big, fabs(off[i]));
+        change = fmax(change, fabs(off[i] - prev[i]));
+    }
+    return finite && big < PRED_MAX_STEP && change <= 0.5 * big;
+}
+
+/* The estimator's second closure where correction_start gives no start (no factors, or no
+ * correction), from chi_f (saved in base) plus off, the same closure's
  * step of the last cycle, where that step repeats (within half of it, the cycle before).
  * Steps repeat from cycle to cycle where the extrapolation cannot see them: a contour frame
  * that absorbed its slide and its estimated error at the end of the last cycle is, at the
@@ -107,18 +123,55 @@ static int close_with_offset(itascc_controller* c, const double* off, const doub
                              double* base) {
     itascc_model* s = &c->m;
     memcpy(base, s->chi_f, sizeof(double) * NF);
-    if (c->have_off > 1 && c->have_pred == 2 && !itascc_model_is_closed(s)) {
-        double big = 0.0, change = 0.0;
-        int finite = 1;
-        for (int i = 0; i < NF; ++i) {
-            finite &= isfinite(off[i]) && isfinite(prev[i]);
-            big = fmax(big, fabs(off[i]));
-            change = fmax(change, fabs(off[i] - prev[i]));
-        }
-        if (finite && big < PRED_MAX_STEP && change <= 0.5 * big)
-            for (int i = 0; i < NF; ++i) s->chi_f[i] += off[i];
-    }
+    if (c->have_off > 1 && c->have_pred == 2 && !itascc_model_is_closed(s)
+        && steady_offset(off, prev))
+        for (int i = 0; i < NF; ++i) s->chi_f[i] += off[i];
     return itascc_model_close(s);
+}
+
+/* x (NF) <- -J_f^-1 J_u du, du = chi_u - the chi_u of the loops' last solution: the first-order
+ * step of chi_f that chi_u's change asks for, J_u from Hu (the last cycle's, where H_u was
+ * evaluated: c->ju) and J_f factored at the last Newton step. 0 (x zero) where there are no
+ * factors or J_u yet, or the step is not finite or larger than PRED_MAX_STEP. */
+static int u_step(itascc_controller* c, double* x) {
+    itascc_model* s = &c->m;
+    for (int i = 0; i < NF; ++i) x[i] = 0.0;
+    if (NU == 0 || !s->jlu_valid || !s->solved || c->have_off < 1) return 0;
+    for (int j = 0; j < NU; ++j) {
+        const double du = s->chi_u[j] - s->solved_u[j];
+        if (du == 0.0) continue;
+        const double* col = c->ju + (size_t)j * NF;
+        for (int i = 0; i < NF; ++i) x[i] -= col[i] * du;
+    }
+    int ok = itascc_model_solve_jf(s, x);
+    for (int i = 0; i < NF; ++i) ok &= fabs(x[i]) < PRED_MAX_STEP;
+    if (!ok) for (int i = 0; i < NF; ++i) x[i] = 0.0;
+    return ok;
+}
+
+/* The estimator's first closure, from the loops' last solution (saved in base; not
+ * predict_features' extrapolation of the solutions, whose steps include the corrections',
+ * noise that a quadratic extrapolation triples) moved by up, the first-order step of chi_u's
+ * prediction (u_step), and by the same closure's steps less their chi_u part (q's motion and
+ * a contour frame's slide: smooth from cycle to cycle) of the last two cycles, extrapolated
+ * linearly (a steady extrapolation only, where q moved). On the paper task with noisy
+ * measurements its start is 2e-7 off (it was 1e-3): below GN_TRUST, so the closure's one
+ * Newton step is taken deferred, checked by Hu's r (itascc_model_call_checked), and one gn
+ * evaluation closes the loops, where it took two. The caller records this cycle's step less
+ * up in f_off1. */
+static int close_first(itascc_controller* c, double* base, double* up) {
+    itascc_model* s = &c->m;
+    for (int i = 0; i < NF; ++i) up[i] = 0.0;
+    if (c->extrapolated) memcpy(s->chi_f, c->f_pred, sizeof(double) * NF);  /* the solution */
+    memcpy(base, s->chi_f, sizeof(double) * NF);
+    if (c->have_off > 1 && !itascc_model_is_closed(s)) {
+        if (u_step(c, up))
+            for (int i = 0; i < NF; ++i) s->chi_f[i] += up[i];
+        const double *off = c->f_off1, *prev = c->f_off1_prev;
+        if (c->extrapolated && steady_offset(off, prev))
+            for (int i = 0; i < NF; ++i) s->chi_f[i] += 2.0 * off[i] - prev[i];
+    }
+    return itascc_model_close_deferred(s);
 }
 
 /* The start of the closure after the estimator's correction moved chi_u from u_pred: the
@@ -171,18 +224,25 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
             c->have_off = 0;
         }
     memcpy(s->chi_u, c->chi_u, sizeof(double) * NU);
-    double base[NF + 1];
+    double base[NF + 1], up[NF + 1];
     int was_closed = itascc_model_is_closed(s);
-    int err = close_with_offset(c, c->f_off1, c->f_off1_prev, base);
+    /* the first closure's start on the floor is its own, not the control closure's */
+    const int floor_control = s->start_on_floor;
+    s->start_on_floor = c->floor_first;
+    int err = close_first(c, base, up);
+    if (err == 0) {  /* H_u and J_u there, and Hu's r the check of a deferred last step */
+        s->res[0] = e->H;
+        s->res[1] = c->ju;
+        err = itascc_model_call_checked(s, ITASCC_FN_HU, 2);
+    }
+    c->floor_first = s->start_on_floor;
+    s->start_on_floor = floor_control;
     e->closure_steps[0] = was_closed ? 0 : s->gn_iterations;
     if (err != 0) return err;
-    double off1[NF + 1];  /* this closure's step, kept for the next cycle once this one is done */
-    for (int i = 0; i < NF; ++i) off1[i] = s->chi_f[i] - base[i];
+    double off1[NF + 1];  /* this closure's step less up, kept for the next cycle's start */
+    for (int i = 0; i < NF; ++i) off1[i] = s->chi_f[i] - base[i] - up[i];
     s->res[0] = e->zhat;
     if (itascc_model_call(s, ITASCC_FN_Z) != 0) return ITASCC_E_FUNCTION;
-    s->res[0] = e->H;
-    s->res[1] = c->ju;
-    if (itascc_model_call(s, ITASCC_FN_HU) != 0) return ITASCC_E_FUNCTION;
     double u_pred[NU + 1], xv_pred[NU + 1], P_pred[NX * NX + 1];
     memcpy(u_pred, c->chi_u, sizeof(double) * NU);
     memcpy(xv_pred, e->xv, sizeof(double) * NU);
@@ -713,6 +773,7 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     for (int j = 0; j < NQ; ++j) { c->d.qdot[j] = 0.0; c->qdot_good[j] = 0.0; }
     c->have_pred = 0;
     c->have_off = 0;
+    c->floor_first = 0;
     for (size_t i = 0; i < sizeof c->warm / sizeof c->warm[0]; ++i) c->warm[i] = 0.0;
     for (size_t i = 0; i < sizeof c->qhint_m / sizeof c->qhint_m[0]; ++i) c->qhint_m[i] = -1;
     memset(c->qnull_skip, 0, sizeof c->qnull_skip);
@@ -771,6 +832,7 @@ static int run_cycle(itascc_controller* c, const double* z, double t) {
         if (c->have_pred) memcpy(c->m.chi_f, c->f_pred, sizeof(double) * NF);  /* last solution */
         c->m.solved = 0;
         c->m.start_on_floor = 0;  /* the next start is the last solution: gn first */
+        c->floor_first = 0;
         c->have_pred = 0;
         c->have_off = 0;
         if (err != ITASCC_E_CLOSURE) { publish(c); return err; }

@@ -199,6 +199,8 @@ struct ITASCC_CONTROLLER_STRUCT {
     /* state */
     int active[NY + 1];      /* inequality rows: 0 off, -1 held at the lower bound, +1 at the upper */
     int have_pred;           /* solutions in f_pred, f_pred2: 0, 1 or 2 */
+    int extrapolated;        /* this cycle's chi_f is predict_features' extrapolation */
+    int floor_first;         /* the estimator's first closure started below START_FLOOR */
     double f_pred[NF + 1], f_pred2[NF + 1];  /* chi_f of the two cycles before this one */
     /* the estimator's two closures' steps in chi_f of the last two cycles (the first's from
      * the extrapolation, the second's from the first's solution; have_off: cycles recorded) */
