@@ -518,10 +518,12 @@ static void pinv_blocks(itascc_controller* c) {
             c->blev[i] = c->lev_eff[r];
             c->bw[i] = c->d.weight_used[r];
         }
-        for (int j = 0; j < nq; ++j) {
+        for (int j = 0; j < nq; ++j) {  /* A's block, by the runs of its rows */
             const double* col = c->d.A + (size_t)qj[j] * NY;
             double* dst = c->bA + (size_t)j * ny;
-            for (int i = 0; i < ny; ++i) dst[i] = col[yi[i]];
+            for (int r = c->brun0[k]; r < c->brun0[k + 1]; ++r)
+                memcpy(dst + c->brun_dst[r], col + c->brun_src[r],
+                       sizeof(double) * (size_t)c->brun_len[r]);
             c->bwq[j] = c->wq[qj[j]];
         }
         itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq, c->lam_max,
@@ -715,6 +717,23 @@ double itascc_scalar(const itascc_controller* c, int k) {
     }
 }
 
+/* Each block's rows as runs of consecutive rows of A (pinv_blocks copies a run at once) */
+static void block_runs(itascc_controller* c) {
+    int n = 0;
+    for (int k = 0; k < NBLK; ++k) {
+        const itascc_block bk = itascc_block_of(k);
+        c->brun0[k] = n;
+        for (int i = 0; i < bk.ny; ++i) {
+            if (i > 0 && bk.y[i] == bk.y[i - 1] + 1) { c->brun_len[n - 1]++; continue; }
+            c->brun_src[n] = bk.y[i];
+            c->brun_dst[n] = i;
+            c->brun_len[n] = 1;
+            ++n;
+        }
+    }
+    c->brun0[NBLK] = n;
+}
+
 ITASCC_CONTROLLER_T* ITASCC_API(init)(void* mem, size_t size, int solver) {
     if (mem == NULL || size < ITASCC_API(memory_size)() || ((size_t)mem) % sizeof(double) != 0)
         return NULL;
@@ -724,6 +743,7 @@ ITASCC_CONTROLLER_T* ITASCC_API(init)(void* mem, size_t size, int solver) {
     memset(c, 0, sizeof *c);
     c->magic = ITASCC_MAGIC;
     c->solver = solver;
+    block_runs(c);
     itascc_model_reset(&c->m);
     memcpy(c->kind, T->kind, sizeof c->kind);
     memcpy(c->level, T->level, sizeof c->level);

@@ -114,6 +114,8 @@ typedef struct {
     int fail_loop;     /* after a failed closure: the loop with the largest residual */
     double y_scratch[NY + 1];
     double ab_nz[NY * (NQ + NU) + 1];  /* yAB's A and B: their structural nonzeros */
+    /* where each of them goes in the dense A and B (column-major), from yAB's sparsity */
+    int ab_idx[NY * (NQ + NU) + 1], ab_nnz_a, ab_nnz_b;
     const casadi_real* arg[SZ_ARG + 1];
     casadi_real* res[SZ_RES + 1];
     casadi_int iw[SZ_IW + 1];
@@ -223,6 +225,9 @@ struct ITASCC_CONTROLLER_STRUCT {
     double bA[BLK_MAXY * BLK_MAXQ + 1], bb[BLK_MAXY + 1], bw[BLK_MAXY + 1], bwq[BLK_MAXQ + 1];
     double bx[BLK_MAXQ + 1], bxprev[BLK_MAXQ + 1];
     int blev[BLK_MAXY + 1];
+    /* each block's rows as runs of consecutive rows of A: block k's runs [brun0[k],
+     * brun0[k + 1]), each from row brun_src of A to row brun_dst of the block's, brun_len long */
+    int brun0[NBLK + 1], brun_src[NY + 1], brun_dst[NY + 1], brun_len[NY + 1];
     itascc_level_diag bdiag[NLEV + 1];
     double warm[NBLK * NLEV * BLK_MAXQ + 1];  /* per block and level: sigma_min's vector */
     double lw[ITASCC_LEVEL_WORK(BLK_MAXY, BLK_MAXQ)];

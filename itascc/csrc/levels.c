@@ -233,6 +233,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
                          itascc_level_diag* diag, itascc_level_work* ws) {
     double* Z = ws->Z;
     int r = n, z_identity = 1;  /* Z = I until a level has reduced it */
+    int x_zero = 1;             /* x' = 0 until a level has solved */
     double* xs = ws->xs;        /* scaled solution x' = W_q^(1/2) qdot */
     double* isq = ws->as + n;   /* W_q^(-1/2) */
     for (int j = 0; j < n; ++j) { xs[j] = 0.0; isq[j] = 1.0 / sqrt(wq[j]); }
@@ -255,7 +256,10 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             double sw = sqrt(w[i]);
             double* as = ws->as;
             double ax = 0.0;
-            for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] * isq[j]; ax += as[j] * xs[j]; }
+            if (x_zero)  /* no level solved yet: x' = 0 */
+                for (int j = 0; j < n; ++j) as[j] = sw * A[i + (size_t)j * lda] * isq[j];
+            else
+                for (int j = 0; j < n; ++j) { as[j] = sw * A[i + (size_t)j * lda] * isq[j]; ax += as[j] * xs[j]; }
             ws->bt[m] = sw * b[i] - ax;
             z_project(Z, n, r, z_identity, as, GT + (size_t)m * r, ws->nz);
             ++m;
@@ -266,12 +270,14 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             && gram_level_dispatch(ws, Z, n, r, z_identity, m, eps,
                                    warm != NULL ? warm + (size_t)l * n : NULL, xs, d)) {
             r = 0;  /* full row rank: nothing of this level's space is left, or no level after it */
+            x_zero = 0;
             continue;
         }
         if (m > r && l >= last
             && gram_level_tall(ws, Z, n, r, z_identity, m, eps,
                                warm != NULL ? warm + (size_t)l * n : NULL, xs, d)) {
             r = 0;  /* full column rank, and no level after it */
+            x_zero = 0;
             continue;
         }
         /* Householder QR of G' with column (row-of-G) pivoting */
@@ -374,6 +380,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         for (int i = 0; i < r; ++i) v[i] = i < rank ? wv[i] : 0.0;
         apply_q(GT, r, ws->tau, rank, v, 0);
         z_expand(Z, n, r, z_identity, v, xs, 1);
+        x_zero = 0;
         if (need_null) {  /* Z <- Z Q[:, rank:r] */
             const size_t by_columns = (size_t)(r - rank) * (size_t)(2 * rank + n) * (size_t)r;
             if (!z_identity && (size_t)2 * n * rank * r < by_columns) {

@@ -23,7 +23,11 @@ int itascc_model_kin(itascc_model* s) {
     return 0;
 }
 
+static int sparsity_places(const casadi_int* sp, int* idx);
+
 void itascc_model_reset(itascc_model* s) {
+    s->ab_nnz_a = sparsity_places(ITASCC_FN_YAB_SPARSITY(1), s->ab_idx);
+    s->ab_nnz_b = sparsity_places(ITASCC_FN_YAB_SPARSITY(2), s->ab_idx + s->ab_nnz_a);
     memcpy(s->chi_f, itascc_task.chi_f_nominal, sizeof(double) * NF);
     memcpy(s->p, itascc_task.p0, sizeof(double) * NP);
     s->solved = 0;
@@ -258,21 +262,26 @@ int itascc_model_call(itascc_model* s, itascc_casadi_fn f) {
     return f(s->arg, s->res, s->iw, s->w, 0) != 0 ? ITASCC_E_FUNCTION : 0;
 }
 
-/* out (dense, column-major) <- nz, the nonzeros of CasADi's compressed column sparsity sp
- * ({nrow, ncol, 1}: dense; else nrow, ncol, colind[ncol + 1], row[nnz]); out's other
- * entries are left as they are. */
-static void scatter(const casadi_int* sp, const double* nz, double* out) {
+/* idx[k] <- the place in the dense matrix (column-major) of nonzero k of CasADi's compressed
+ * column sparsity sp ({nrow, ncol, 1}: dense; else nrow, ncol, colind[ncol + 1], row[nnz]);
+ * returns the number of nonzeros. */
+static int sparsity_places(const casadi_int* sp, int* idx) {
     const casadi_int nrow = sp[0], ncol = sp[1];
     if (sp[2] == 1) {  /* dense (a compressed pattern has colind[0] = 0) */
-        memcpy(out, nz, sizeof(double) * (size_t)(nrow * ncol));
-        return;
+        for (casadi_int k = 0; k < nrow * ncol; ++k) idx[k] = (int)k;
+        return (int)(nrow * ncol);
     }
     const casadi_int* colind = sp + 2;
     const casadi_int* row = sp + 3 + ncol;
-    for (casadi_int j = 0; j < ncol; ++j) {
-        double* col = out + (size_t)(j * nrow);
-        for (casadi_int k = colind[j]; k < colind[j + 1]; ++k) col[row[k]] = nz[k];
-    }
+    for (casadi_int j = 0; j < ncol; ++j)
+        for (casadi_int k = colind[j]; k < colind[j + 1]; ++k) idx[k] = (int)(row[k] + j * nrow);
+    return (int)colind[ncol];
+}
+
+/* out (dense) <- the n nonzeros nz at their places idx; out's other entries are left as they
+ * are */
+static void scatter(const int* idx, int n, const double* nz, double* out) {
+    for (int k = 0; k < n; ++k) out[idx[k]] = nz[k];
 }
 
 /* f at the model's state (s->res set by the caller, f's output ir being r, into s->r), with
@@ -309,8 +318,9 @@ int itascc_model_yab(itascc_model* s, double* y, double* A, double* B) {
     s->res[2] = nzB;
     int e = itascc_model_call_checked(s, ITASCC_FN_YAB, 3);  /* yAB's r: the closure's check */
     if (e != 0) return e;
-    scatter(ITASCC_FN_YAB_SPARSITY(1), s->ab_nz, A);
-    scatter(ITASCC_FN_YAB_SPARSITY(2), nzB, B);
+    const int nA = s->ab_nnz_a;
+    scatter(s->ab_idx, nA, s->ab_nz, A);
+    scatter(s->ab_idx + nA, s->ab_nnz_b, nzB, B);
     return 0;
 }
 

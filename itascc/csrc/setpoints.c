@@ -47,6 +47,13 @@ void itascc_profile_eval2(const itascc_controller* c, int i, double t, double* v
     }
 }
 
+/* The profile's value and rate, a constant's (the common case) without the call */
+static inline void profile_at(const itascc_controller* c, int i, double t, double* v,
+                              double* dv) {
+    if (c->prof[i] == ITASCC_PROFILE_CONSTANT) { *v = c->prof_par[4 * i]; *dv = 0.0; }
+    else itascc_profile_eval(c, i, t, v, dv);
+}
+
 /* The uncertainty coordinates that move (chi_u_dot nonzero: few, often none) into nz;
  * returns their count. */
 static int moving_u(const itascc_controller* c, int* nz) {
@@ -88,7 +95,7 @@ void itascc_setpoints(itascc_controller* c, double t) {
         row_start(c, i);
         switch (c->kind[i]) {
         case ITASCC_ROW_EQUAL: {
-            itascc_profile_eval(c, i, t, &v, &dv);
+            profile_at(c, i, t, &v, &dv);
             c->d.y_d[i] = v; c->d.ydot_d[i] = dv;
             double e = itascc_task.y_angle[i] ? itascc_wrap(v - y) : v - y;
             double fb = c->gain[i] * e;
@@ -98,7 +105,7 @@ void itascc_setpoints(itascc_controller* c, double t) {
             break;
         }
         case ITASCC_ROW_RATE:
-            itascc_profile_eval(c, i, t, &v, &dv);
+            profile_at(c, i, t, &v, &dv);
             c->d.ydot_d[i] = v;
             c->d.b[i] = v + ff;
             break;
