@@ -273,6 +273,28 @@ def test_the_first_closure_starts_from_the_last_solution(compiled, tasks, task):
     assert np.all(steps <= 2) and np.mean(steps == 1) >= 0.25, np.bincount(steps)
 
 
+def test_the_first_closures_start_is_rebuilt_after_a_setting_change(tasks):
+    """A setting that may change the closures' steps (here the damping, sent again unchanged)
+    drops the recorded steps. The first closure's start is then rebuilt from steps recorded
+    with chi_u's part taken out only: back to one Newton step by the fourth cycle after (a
+    second read found two there: a step recorded before chi_u's part could be taken out was
+    extrapolated with it). The paper task, every 100 cycles over 1200."""
+    t = tasks["contour_following"]
+    c = t.controller("pinv")
+    rng = np.random.default_rng(2)
+    steps = []
+    for k in range(1200):
+        if k % 100 == 50:
+            c.set_damping()
+        q = t.q_nominal + 0.05 * np.sin(4.0 * 0.002 * k + np.arange(t.dims["n_q"]))
+        z = np.asarray(t.measurements(q, t.chi_u0)) + 1e-3 * rng.standard_normal(t.dims["n_z"])
+        c.step(q, z, 0.002 * k)
+        steps.append(c.estimate()["closure_steps"][0])
+    s = np.array(steps).reshape(12, 100)[2:]  # settled; each row from a reset at column 50
+    assert s[:, 50].mean() >= 2  # the history dropped: the start is the last solution's
+    assert s[:, 53].mean() <= 1.3 and s[:, 80:].mean() <= 1.2, s[:, 50:60].mean(0)
+
+
 def test_dims_and_names(tasks):
     t = tasks["contour_following"]
     assert t.dims == {"n_q": 12, "n_f": 24, "n_u": 8, "n_p": 3, "n_y": 22, "n_z": 6,

@@ -159,17 +159,27 @@ static int u_step(itascc_controller* c, double* x) {
  * Newton step is taken deferred, checked by Hu's r (itascc_model_call_checked), and one gn
  * evaluation closes the loops, where it took two. The caller records this cycle's step less
  * up in f_off1. */
-static int close_first(itascc_controller* c, double* base, double* up) {
+static int close_first(itascc_controller* c, double* base, double* up, int* clean) {
     itascc_model* s = &c->m;
     for (int i = 0; i < NF; ++i) up[i] = 0.0;
     if (c->extrapolated) memcpy(s->chi_f, c->f_pred, sizeof(double) * NF);  /* the solution */
     memcpy(base, s->chi_f, sizeof(double) * NF);
-    if (c->have_off > 1 && !itascc_model_is_closed(s)) {
-        if (u_step(c, up))
+    const int closed = itascc_model_is_closed(s);
+    *clean = closed;  /* this cycle's step less up is q's part alone (none, if closed) */
+    if (c->have_off > 0 && !closed) {
+        *clean = u_step(c, up);
+        if (*clean)
             for (int i = 0; i < NF; ++i) s->chi_f[i] += up[i];
+        /* the last two steps, each less its own up, extrapolated linearly; the last alone
+         * while the one before is not known so (a step recorded without its up holds chi_u's
+         * part too: not used) */
         const double *off = c->f_off1, *prev = c->f_off1_prev;
-        if (c->extrapolated && steady_offset(off, prev))
-            for (int i = 0; i < NF; ++i) s->chi_f[i] += 2.0 * off[i] - prev[i];
+        if (c->extrapolated && c->off1_clean[0]) {
+            if (c->have_off > 1 && c->off1_clean[1] && steady_offset(off, prev))
+                for (int i = 0; i < NF; ++i) s->chi_f[i] += 2.0 * off[i] - prev[i];
+            else if (steady_offset(off, off))
+                for (int i = 0; i < NF; ++i) s->chi_f[i] += off[i];
+        }
     }
     return itascc_model_close_deferred(s);
 }
@@ -229,7 +239,8 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     /* the first closure's start on the floor is its own, not the control closure's */
     const int floor_control = s->start_on_floor;
     s->start_on_floor = c->floor_first;
-    int err = close_first(c, base, up);
+    int clean1;
+    int err = close_first(c, base, up, &clean1);
     if (err == 0) {  /* H_u and J_u there, and Hu's r the check of a deferred last step */
         s->res[0] = e->H;
         s->res[1] = c->ju;
@@ -274,6 +285,8 @@ static int estimate_cycle(itascc_controller* c, const double* z, double t) {
     memcpy(c->f_off1_prev, c->f_off1, sizeof(double) * NF);
     memcpy(c->f_off2_prev, c->f_off2, sizeof(double) * NF);
     for (int i = 0; i < NF; ++i) { c->f_off1[i] = off1[i]; c->f_off2[i] = s->chi_f[i] - sol1[i]; }
+    c->off1_clean[1] = c->off1_clean[0];
+    c->off1_clean[0] = clean1;
     if (c->have_off < 2) c->have_off++;
     for (int i = 0; i < NU; ++i)
         if (itascc_task.vel_index[i] >= 0) c->chi_u_dot[i] = e->xv[i];
@@ -974,6 +987,7 @@ int ITASCC_API(set)(ITASCC_CONTROLLER_T* c, int setting, const double* v, int n,
     case ITASCC_SET_U_SIGMA0: case ITASCC_SET_P_COV: case ITASCC_SET_SCALARS:
     case ITASCC_SET_RESTART: case ITASCC_SET_CURVATURE:
         c->have_off = 0;
+        c->floor_first = 0;
         break;
     default: break;
     }
@@ -1137,7 +1151,7 @@ int ITASCC_API(restart_uncertainty)(ITASCC_CONTROLLER_T* c, int group) {
 
 int ITASCC_API(set_estimation)(ITASCC_CONTROLLER_T* c, int enabled) {
     if (!valid(c)) return ITASCC_E_ARGUMENT;
-    if (enabled && !c->est.enabled) { c->est.have_t = 0; c->have_off = 0; }
+    if (enabled && !c->est.enabled) { c->est.have_t = 0; c->have_off = 0; c->floor_first = 0; }
     c->est.enabled = enabled != 0;
     return 0;
 }

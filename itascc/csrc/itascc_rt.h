@@ -208,6 +208,7 @@ struct ITASCC_CONTROLLER_STRUCT {
      * the extrapolation, the second's from the first's solution; have_off: cycles recorded) */
     int have_off;
     double f_off1[NF + 1], f_off2[NF + 1], f_off1_prev[NF + 1], f_off2_prev[NF + 1];
+    int off1_clean[2];  /* f_off1, f_off1_prev: taken with the first-order chi_u step removed */
     double ju[NF * NU + 1];  /* dr/dchi_u where the estimator's H_u was evaluated (Hu's J_u) */
     double qdot[NQ + 1], qdot_good[NQ + 1];
     /* this cycle's bounds on the solved variable (qdot, or qdd in the acceleration scheme):

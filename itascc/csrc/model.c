@@ -306,7 +306,9 @@ int itascc_model_call_checked(itascc_model* s, itascc_casadi_fn f, int ir) {
         s->solved = 0;
         /* from a start: Gauss-Newton as the closure would have run it, its last step checked
          * here again; from a last step: to the end, unchecked */
+        const int before = s->gn_iterations;  /* the closure's steps, this one's added */
         e = start ? close_loops(s, GN_TRUST, 1, 1) : close_loops(s, GN_ACCEPT, 0, 1);
+        s->gn_iterations += before;
         if (e != 0) return e;
     }
 }
