@@ -195,12 +195,18 @@ def derive(model: TaskModel) -> tuple[dict[str, ca.Function], dict[str, ca.Funct
         """The function of ``pre`` plus, for the rows P, (P_q - P_f X_q) (if P_q is given) and
         P_f X_u - P_u, written with X = J_f^-1 [J_q J_u] (a solve a loop with a column per
         joint and uncertainty coordinate) or with P_f J_f^-1 (a solve of J_f' a loop with a
-        column per row of P): the one of fewer CasADi instructions (the same values; the
-        latter wins when few rows read the features), then ``post``. Returns it and its A (P_q
+        column per row of P), and P_f X_q also as ((P_f J_f^-1) J_eps) J_b or as
+        (P_f (J_f^-1 J_eps)) J_b (J_q = J_eps J_b: through the links' twists first, fewer
+        products where the rows or the links are few): the one of fewer CasADi instructions
+        (the same values to rounding), then ``post``. Returns it and its A (P_q
         given)."""
         W = _block_solve(model, J_f.T, P_f.T).T
+        cands = [(P_f @ X_q, P_f @ X_u), (W @ J_q, W @ J_u)]
+        if P_q is not None and eps.numel():  # the rows through the links' twists, then J_b
+            cands += [((W @ J_eps) @ J_b, W @ J_u),
+                      ((P_f @ _block_solve(model, J_f, J_eps)) @ J_b, P_f @ X_u)]
         best = None
-        for K_q, K_u in ((P_f @ X_q, P_f @ X_u), (W @ J_q, W @ J_u)):
+        for K_q, K_u in cands:
             outs = pre + ([P_q - K_q] if P_q is not None else []) + [K_u - P_u, *post]
             cand = fn(short, outs, names_out, sparse)
             if best is None or cand.n_instructions() < best[0].n_instructions():

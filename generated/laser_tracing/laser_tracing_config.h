@@ -37,7 +37,7 @@
 #define SZ_ARG 6
 #define SZ_RES 4
 #define SZ_IW 0
-#define SZ_W 77
+#define SZ_W 85
 #define GN_TOL 1e-14
 #define GN_FLOOR 1e-10
 #define GN_ACCEPT 1e-08
