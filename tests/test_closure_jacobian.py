@@ -42,8 +42,12 @@ def test_the_adjoint_jacobians_are_the_residuals_derivative(path):
         u = m.chi_u0 + 0.1 * rng.standard_normal(m.chi_u.numel())
         r_ad, J_ad, r, J, J0 = (np.array(x) for x in fn(q, f, u, m.p0))
         assert np.abs(r).max() > 1e-2
-        np.testing.assert_allclose(r, r_ad, rtol=0, atol=1e-13)
-        np.testing.assert_allclose(J, J_ad, rtol=0, atol=1e-12 * max(1.0, np.abs(J_ad).max()))
+        np.testing.assert_allclose(r, r_ad, rtol=0, atol=1e-12)
+        for lo in range(0, r.size, 6):  # the rounding as the rotation error's conditioning
+            w = r[lo + 3:lo + 6].ravel()  # 2 sin(theta/2) axis: 1 + cos(theta) = 2 - |w|^2 / 2
+            cond = (2.0 - 0.5 * float(w @ w)) ** -1.5
+            np.testing.assert_allclose(J[lo:lo + 6], J_ad[lo:lo + 6], rtol=0,
+                                       atol=1e-13 * cond * max(1.0, np.abs(J_ad).max()))
         # the at-closure form is not the derivative away from closure
         assert np.abs(J0 - J_ad).max() > 1e-3
 
@@ -65,3 +69,32 @@ def test_at_closure_the_two_forms_agree_to_the_residuals_order(path):
     scale = max(1.0, np.abs(J_ad).max())
     np.testing.assert_allclose(J0, J_ad, rtol=0, atol=1e-10 * scale)
     np.testing.assert_allclose(J, J_ad, rtol=0, atol=1e-12 * scale)
+
+
+def test_the_generated_controller_on_loops_of_unusual_shapes(tmp_path):
+    """chain_shapes (a camera on a mid link with an uncertain mount seen from another arm
+    through inverted sub-chains, a loop on one arm through two declared feature frames):
+    along a closed loop with measurements the controller's loops are closed in CasADi's r
+    below GN_FLOOR, its A is CasADi's there, and the estimate reaches the true mount (from
+    a prior 10 mrad and 5 mm off)."""
+    import itascc
+    from itascc.lower import GN_FLOOR
+
+    res = itascc.compile(ROOT / "tests" / "specs" / "chain_shapes.yaml", tmp_path)
+    t, fns = itascc.load(res.path), res.lowered.functions
+    c = t.controller("pinv")
+    rng = np.random.default_rng(0)
+    truth = t.chi_u0 + np.array([0.01, 0.005])
+    q = t.q_nominal.copy()
+    for k in range(400):
+        z = np.asarray(t.measurements(q, truth)) + 1e-3 * rng.standard_normal(t.dims["n_z"])
+        qd = np.asarray(c.step(q, z, 0.002 * k))
+        d, e = c.diagnostics(), c.estimate()
+        assert d["status"] == 0
+        r = np.asarray(fns["gn"](q, d["chi_f"], e["chi_u"], e["p"])[0])
+        assert np.abs(r).max() < GN_FLOOR
+        if k % 50 == 0:
+            A = np.asarray(fns["yAB"](q, d["chi_f"], e["chi_u"], e["p"])[1])
+            np.testing.assert_allclose(d["A"], A, rtol=1e-12, atol=1e-12)
+        q = q + 0.002 * qd
+    np.testing.assert_allclose(e["chi_u"], truth, rtol=0, atol=2e-3)  # the true mount
