@@ -52,22 +52,30 @@ def best_per_call(fn: Callable[[int], None], n: int, repeats: int = 5) -> float:
     return best
 
 
-def best_steps(ctrl: Any, qs: np.ndarray, zs: np.ndarray, ts: np.ndarray,
-               repeats: int = 5) -> float:
-    """Best mean seconds per ``ctrl.step(q, z, t, out)`` over ``repeats`` runs along the rows
-    of qs and zs at the times ts, the controller going on from run to run. The rows are made
-    before the clock starts, and out is preallocated: the loop times the call, not numpy's
-    indexing of the arrays (a view made and freed a call: 0.2 to 0.4 us of the 6-DOF step's
-    1.8 us before the ninth speed session)."""
+def steps_timer(ctrl: Any, qs: np.ndarray, zs: np.ndarray, ts: np.ndarray
+                ) -> Callable[[], float]:
+    """A function that times one run of ``ctrl.step(q, z, t, out)`` along the rows of qs and
+    zs at the times ts (mean seconds per call), the controller going on from run to run. The
+    rows are made before the clock starts, and out is preallocated: the loop times the call,
+    not numpy's indexing of the arrays (a view made and freed a call: 0.2 to 0.4 us of the
+    6-DOF step's 1.8 us before the ninth speed session)."""
     step, out = ctrl.step, np.empty(qs.shape[1])
     rows = list(zip(list(qs), list(zs), ts.tolist()))
-    best = np.inf
-    for _ in range(repeats):
+
+    def run() -> float:
         t0 = time.perf_counter()
         for q, z, t in rows:
             step(q, z, t, out)
-        best = min(best, (time.perf_counter() - t0) / len(rows))
-    return best
+        return (time.perf_counter() - t0) / len(rows)
+
+    return run
+
+
+def best_steps(ctrl: Any, qs: np.ndarray, zs: np.ndarray, ts: np.ndarray,
+               repeats: int = 5) -> float:
+    """Best of ``repeats`` runs of steps_timer's loop."""
+    run = steps_timer(ctrl, qs, zs, ts)
+    return min(run() for _ in range(repeats))
 
 
 def trajectory(q0: np.ndarray, n: int) -> np.ndarray:
@@ -340,21 +348,6 @@ def bench_scaling(tmp: Path, n: int, peers: bool) -> None:
             elif arms == ARMS[-1]:
                 print(f"  ({6 * arms} DOF, {name}: largest tool position error left "
                       f"{r['final_position_error_m'] * 1e3:.2f} mm after its timed cycles)")
-
-
-def steps_timer(ctrl: Any, qs: np.ndarray, zs: np.ndarray, ts: np.ndarray
-                ) -> Callable[[], float]:
-    """best_steps' loop as a function that times one run (for best_interleaved)."""
-    step, out = ctrl.step, np.empty(qs.shape[1])
-    rows = list(zip(list(qs), list(zs), ts.tolist()))
-
-    def run() -> float:
-        t0 = time.perf_counter()
-        for q, z, t in rows:
-            step(q, z, t, out)
-        return (time.perf_counter() - t0) / len(rows)
-
-    return run
 
 
 def bench_native(tmp: Path, n: int) -> None:
