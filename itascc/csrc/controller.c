@@ -129,16 +129,16 @@ static int close_with_offset(itascc_controller* c, const double* off, const doub
     return itascc_model_close(s);
 }
 
-/* x (NF) <- -J_f^-1 J_u du, du = chi_u - the chi_u of the loops' last solution: the first-order
- * step of chi_f that chi_u's change asks for, J_u from Hu (the last cycle's, where H_u was
- * evaluated: c->ju) and J_f factored at the last Newton step. 0 (x zero) where there are no
- * factors or J_u yet, or the step is not finite or larger than PRED_MAX_STEP. */
-static int u_step(itascc_controller* c, double* x) {
+/* x (NF) <- -J_f^-1 J_u (chi_u - u_from): the first-order step of chi_f that chi_u's change
+ * from u_from asks for, J_u from Hu (c->ju: where H_u was evaluated last) and J_f factored
+ * at the last Newton step. 0 (x zero) where there are no factors, or the step is not finite
+ * or larger than PRED_MAX_STEP. */
+static int chi_u_step(itascc_controller* c, const double* u_from, double* x) {
     itascc_model* s = &c->m;
     for (int i = 0; i < NF; ++i) x[i] = 0.0;
-    if (NU == 0 || !s->jlu_valid || !s->solved || c->have_off < 1) return 0;
+    if (NU == 0 || !s->jlu_valid) return 0;
     for (int j = 0; j < NU; ++j) {
-        const double du = s->chi_u[j] - s->solved_u[j];
+        const double du = s->chi_u[j] - u_from[j];
         if (du == 0.0) continue;
         const double* col = c->ju + (size_t)j * NF;
         for (int i = 0; i < NF; ++i) x[i] -= col[i] * du;
@@ -152,7 +152,7 @@ static int u_step(itascc_controller* c, double* x) {
 /* The estimator's first closure, from the loops' last solution (saved in base; not
  * predict_features' extrapolation of the solutions, whose steps include the corrections',
  * noise that a quadratic extrapolation triples) moved by up, the first-order step of chi_u's
- * prediction (u_step), and by the same closure's steps less their chi_u part (q's motion and
+ * prediction (chi_u_step), and by the same closure's steps less their chi_u part (q's motion and
  * a contour frame's slide: smooth from cycle to cycle) of the last two cycles, extrapolated
  * linearly (a steady extrapolation only, where q moved). On the paper task with noisy
  * measurements its start is 2e-7 off (it was 1e-3): below GN_TRUST, so the closure's one
@@ -167,7 +167,7 @@ static int close_first(itascc_controller* c, double* base, double* up, int* clea
     const int closed = itascc_model_is_closed(s);
     *clean = closed;  /* this cycle's step less up is q's part alone (none, if closed) */
     if (c->have_off > 0 && !closed) {
-        *clean = u_step(c, up);
+        *clean = s->solved && chi_u_step(c, s->solved_u, up);  /* from the last solution */
         if (*clean)
             for (int i = 0; i < NF; ++i) s->chi_f[i] += up[i];
         /* the last two steps, each less its own up, extrapolated linearly; the last alone
@@ -194,19 +194,9 @@ static int close_first(itascc_controller* c, double* base, double* up, int* clea
 static int correction_start(itascc_controller* c, const double* u_pred, double* base) {
     itascc_model* s = &c->m;
     memcpy(base, s->chi_f, sizeof(double) * NF);
-    if (NU == 0 || !s->jlu_valid) return 0;
-    double du[NU + 1], d[NF + 1];
-    for (int j = 0; j < NU; ++j) du[j] = c->chi_u[j] - u_pred[j];
-    for (int i = 0; i < NF; ++i) d[i] = 0.0;
-    for (int j = 0; j < NU; ++j) {
-        if (du[j] == 0.0) continue;
-        const double* col = c->ju + (size_t)j * NF;
-        for (int i = 0; i < NF; ++i) d[i] += col[i] * du[j];
-    }
-    if (!itascc_model_solve_jf(s, d)) return 0;
-    for (int i = 0; i < NF; ++i)
-        if (!(fabs(d[i]) < PRED_MAX_STEP)) return 0;
-    for (int i = 0; i < NF; ++i) s->chi_f[i] -= d[i];
+    double d[NF + 1];
+    if (!chi_u_step(c, u_pred, d)) return 0;
+    for (int i = 0; i < NF; ++i) s->chi_f[i] += d[i];
     return 1;
 }
 

@@ -267,7 +267,6 @@ static inline int* itascc_qp_iwork(itascc_controller* c) {
 #define ITASCC_MAGIC 0x17a5cc01u
 
 double itascc_scalar(const itascc_controller* c, int k);
-void itascc_profile_eval(const itascc_controller* c, int i, double t, double* v, double* dv);
 void itascc_profile_eval2(const itascc_controller* c, int i, double t, double* v, double* dv,
                           double* ddv);
 void itascc_setpoints(itascc_controller* c, double t);

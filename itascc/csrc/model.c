@@ -116,6 +116,21 @@ static inline void lu_apply(const double* M, const int* piv, double* x, int k) {
     }
 }
 
+/* lu_factor and lu_apply at a loop's size, their loops unrolled for a 6-D loop's block */
+static inline int lu_factor_block(double* M, int* piv, int k) {
+#if NJF_MAX >= 6
+    if (k == 6) return lu_factor(M, piv, 6);
+#endif
+    return lu_factor(M, piv, k);
+}
+
+static inline void lu_apply_block(const double* M, const int* piv, double* x, int k) {
+#if NJF_MAX >= 6
+    if (k == 6) { lu_apply(M, piv, x, 6); return; }
+#endif
+    lu_apply(M, piv, x, k);
+}
+
 /* The Newton step chi_f_next = chi_f - J_f^-1 r, loop by loop: gn gives each loop's square
  * block of J_f (s->jfb, column-major, in loop order), factored here by an LU with partial
  * pivoting into s->jlu (kept: itascc_model_solve_jf). A singular block (a zero or non-finite
@@ -131,13 +146,8 @@ static void gn_newton_step(itascc_model* s) {
         memcpy(M, s->jfb + o, sizeof(double) * (size_t)(k * k));
         memcpy(x, s->r + r0, sizeof(double) * (size_t)k);
         o += k * k;
-#if NJF_MAX >= 6
-        const int ok = k == 6 ? lu_factor(M, piv, 6) : lu_factor(M, piv, k);
-        if (ok) { if (k == 6) lu_apply(M, piv, x, 6); else lu_apply(M, piv, x, k); }
-#else
-        const int ok = lu_factor(M, piv, k);
-        if (ok) lu_apply(M, piv, x, k);
-#endif
+        const int ok = lu_factor_block(M, piv, k);
+        if (ok) lu_apply_block(M, piv, x, k);
         valid &= ok;
         for (int i = 0; i < k; ++i)
             s->chi_f_next[r0 + i] = ok ? s->chi_f[r0 + i] - x[i] : NAN;
@@ -154,11 +164,7 @@ int itascc_model_solve_jf(const itascc_model* s, double* x) {
         const int r0 = itascc_task.loop_row0[l], k = itascc_task.loop_nf[l];
         const double* M = s->jlu + o;
         o += k * k;
-#if NJF_MAX >= 6
-        if (k == 6) lu_apply(M, s->jpiv + r0, x + r0, 6); else lu_apply(M, s->jpiv + r0, x + r0, k);
-#else
-        lu_apply(M, s->jpiv + r0, x + r0, k);
-#endif
+        lu_apply_block(M, s->jpiv + r0, x + r0, k);
     }
     return 1;
 }
@@ -410,11 +416,9 @@ int ITASCC_API(feature_jacobian)(ITASCC_MODEL_T* t, const double* q, const doubl
     if (e != 0) return e;
     if (J_f == NULL) return ITASCC_E_ARGUMENT;
     itascc_model* s = &t->m;
-    if (itascc_model_kin(s) != 0) return ITASCC_E_FUNCTION;
-    itascc_model_args(s);
     s->res[0] = s->r;
     s->res[1] = s->jfb;
-    if (ITASCC_FN_GN(s->arg, s->res, s->iw, s->w, 0) != 0) return ITASCC_E_FUNCTION;
+    if (itascc_model_call(s, ITASCC_FN_GN) != 0) return ITASCC_E_FUNCTION;
     memset(J_f, 0, sizeof(double) * NF * NF);
     int o = 0;
     for (int l = 0; l < NLOOPS; ++l) {

@@ -3,11 +3,6 @@
  * the inequality rows switched with hysteresis (pinv), and the uniform velocity scaling. */
 #include "itascc_rt.h"
 
-void itascc_profile_eval(const itascc_controller* c, int i, double t, double* v, double* dv) {
-    double ddv;
-    itascc_profile_eval2(c, i, t, v, dv, &ddv);
-}
-
 /* The profile's value, rate and second derivative (a table's is 0 between its points). */
 void itascc_profile_eval2(const itascc_controller* c, int i, double t, double* v, double* dv,
                           double* ddv) {
@@ -47,11 +42,13 @@ void itascc_profile_eval2(const itascc_controller* c, int i, double t, double* v
     }
 }
 
-/* The profile's value and rate, a constant's (the common case) without the call */
-static inline void profile_at(const itascc_controller* c, int i, double t, double* v,
-                              double* dv) {
+/* The profile's value and rate (itascc_profile_eval2's; a constant's, the common case,
+ * without the call) */
+static inline void profile_eval(const itascc_controller* c, int i, double t, double* v,
+                                double* dv) {
+    double ddv;
     if (c->prof[i] == ITASCC_PROFILE_CONSTANT) { *v = c->prof_par[4 * i]; *dv = 0.0; }
-    else itascc_profile_eval(c, i, t, v, dv);
+    else itascc_profile_eval2(c, i, t, v, dv, &ddv);
 }
 
 /* The uncertainty coordinates that move (chi_u_dot nonzero: few, often none) into nz;
@@ -95,7 +92,7 @@ void itascc_setpoints(itascc_controller* c, double t) {
         row_start(c, i);
         switch (c->kind[i]) {
         case ITASCC_ROW_EQUAL: {
-            profile_at(c, i, t, &v, &dv);
+            profile_eval(c, i, t, &v, &dv);
             c->d.y_d[i] = v; c->d.ydot_d[i] = dv;
             double e = itascc_task.y_angle[i] ? itascc_wrap(v - y) : v - y;
             double fb = c->gain[i] * e;
@@ -105,7 +102,7 @@ void itascc_setpoints(itascc_controller* c, double t) {
             break;
         }
         case ITASCC_ROW_RATE:
-            profile_at(c, i, t, &v, &dv);
+            profile_eval(c, i, t, &v, &dv);
             c->d.ydot_d[i] = v;
             c->d.b[i] = v + ff;
             break;
