@@ -12,11 +12,13 @@ contour): for each, the planar pose (x, y, angle) of the frame reached so far on
 
 The robots' kinematics are shared: every robot link that a frame is attached to is a symbol
 ``L`` (its pose in its robot's base, the 12 entries of [R | p]) perturbed by a body twist
-``eps`` (6: v, w), T = [L; 0 0 0 1] (I + hat(eps)). ``residual_L`` is the closure over
-(L, eps, chi_f, chi_u, p): the loops never see q. ``link_fk`` is the forward kinematics L(q)
-and ``residual`` the closure over q (L = L(q), eps = 0), for checks and Python. The
-controller evaluates L(q) and the links' body Jacobians once per cycle (lower.py), and
-dr/dq = dr/deps (at eps = 0) times the body Jacobians.
+``eps`` (6: v, w), T = [L; 0 0 0 1] (I + hat(eps)). Each loop is a chain of factors (links,
+elementary motions, constants: Factor); ``closure_r`` is the closure over (L, chi_f, chi_u, p)
+and ``closure_J`` its Jacobian over (eps, chi_f, chi_u) from the factors' screws
+(chain_closure): the loops never see q. ``link_fk`` is the forward kinematics L(q) and
+``residual`` the closure over q (L = L(q)), for checks and Python. The controller evaluates
+L(q) and the links' body Jacobians once per cycle (lower.py), and dr/dq = dr/deps (at eps = 0)
+times the body Jacobians.
 """
 
 from __future__ import annotations
@@ -79,9 +81,8 @@ class TaskModel:
     eps: ca.SX  # (6 n_links,) symbols: each link's body twist perturbation
     link_fk: ca.SX  # (12 n_links,) L(q)
     link_q: list[ca.SX]  # per link, its pose T_base_link(q) (4 x 4)
-    residual_L: ca.SX  # the closure over (L, eps, chi_f, chi_u, p)
-    # the same at eps = 0 over (L, chi_f, chi_u, p), from the loops' chains of factors, and
-    # its Jacobian over (eps, chi_f, chi_u) at eps = 0 (chain_closure)
+    # the closure over (L, chi_f, chi_u, p), from the loops' chains of factors, and its
+    # Jacobian over (eps, chi_f, chi_u) at eps = 0, exact and at E = I (chain_closure)
     closure_r: ca.SX
     closure_J: ca.SX
     closure_J0: ca.SX
@@ -94,6 +95,17 @@ class TaskModel:
     # (-pi, pi]): inferred, see angle_flags
     y_angle: list[bool] = field(default_factory=list)
     z_angle: list[bool] = field(default_factory=list)
+
+    @property
+    def residual_L(self) -> ca.SX:
+        """The closure over (L, eps, chi_f, chi_u, p): closure_r with each link's pose moved
+        by its body twist, [L; 0 0 0 1] (I + hat(eps)); for checks (its derivative in eps at
+        0 is closure_J's)."""
+        L, eps = self.L, self.eps
+        moved = [ca.vec(se3.perturbed(L[12 * k:12 * k + 12], eps[6 * k:6 * k + 6])[:3, :4])
+                 for k in range(len(self.link_names))]
+        return ca.substitute(self.closure_r, self.L, ca.vertcat(*moved)) if moved \
+            else self.closure_r
 
     @property
     def dims(self) -> dict[str, int]:
@@ -122,9 +134,11 @@ def _inverse_chain(fs: list[Factor]) -> list[Factor]:
     return [f.inverse() for f in reversed(fs)]
 
 
-def chain_closure(left: list[Factor], right: list[Factor], V: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """The closure residual r of ``prod(left) = prod(right)`` (se3.closure_residual) and its
-    exact Jacobian over the symbols V, from the factors' screws moved by adjoints to the
+def chain_closure(left: list[Factor], right: list[Factor], V: ca.SX
+                  ) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """The closure residual r of ``prod(left) = prod(right)`` (se3.closure_residual), its
+    exact Jacobian over the symbols V and the same at E = I (N = I, Ad(E^-1) = I: exact at
+    closure). The Jacobian comes from the factors' screws moved by adjoints to the
     loop's end frame: with E = prod(right)^-1 prod(left) and each left factor F_i followed by
     S_i (the product of the factors after it), E^-1 dE = sum_i Ad(S_i^-1) screw_i dc_i minus
     Ad(E^-1) of the same sum over the right factors; r's derivative is N(E) times that, N the
@@ -144,21 +158,23 @@ def chain_closure(left: list[Factor], right: list[Factor], V: ca.SX) -> tuple[ca
     T_left, z_left = suffixes(left)
     T_right, z_right = suffixes(right)
     E = se3.inv(T_right) @ T_left
-    r = ca.vertcat(E[:3, 3], se3.rotation_error(E[:3, :3]))  # se3.closure_residual
+    r = se3.pose_error(E)
     zeta = ca.SX.sym("zeta", 6)
-    H = ca.SX.eye(4)
-    H[:3, :3] = H[:3, :3] + ca.skew(zeta[3:6])
-    H[:3, 3] = zeta[:3]
-    Ep = E @ H
-    r_zeta = ca.vertcat(Ep[:3, 3], se3.rotation_error(Ep[:3, :3]))
+    r_zeta = se3.pose_error(se3.perturbed(ca.vec(E[:3, :4]), zeta))
     N = ca.substitute(ca.jacobian(r_zeta, zeta), zeta, ca.SX.zeros(6))
     return r, N @ (z_left - se3.adinv_apply(E, z_right)), z_left - z_right
 
 
+def _product(fs: list[Factor]) -> ca.SX:
+    T = ca.SX.eye(4)
+    for f in fs:
+        T = T @ f.T
+    return T
+
+
 class _FrameTree:
     """Nodes: 'world', each robot's base (its name), each robot link ('robot/link'), each
-    declared frame. ``edge(node)`` is (parent, T_parent_node); ``factors(node)`` is the same
-    edge as a chain of Factor."""
+    declared frame. ``edge(node)`` is (parent, the edge's chain of Factor)."""
 
     def __init__(self, spec: TaskSpec, robots: dict[str, RobotKinematics],
                  q_of: dict[str, ca.SX], env: dict[str, object]) -> None:
@@ -168,44 +184,34 @@ class _FrameTree:
         self.env = env
         self.frames = {f.name: f for f in spec.frames}
         self.robot_spec = {r.name: r for r in spec.robots}
-        self._edges: dict[str, tuple[str, ca.SX]] = {}
-        self._factors: dict[str, list[Factor]] = {}
+        self._edges: dict[str, tuple[str, list[Factor]]] = {}
         self.links: dict[str, tuple[ca.SX, ca.SX, ca.SX]] = {}  # node -> (L, eps, T(q))
 
-    def edge(self, node: str, loc: Location | None = None) -> tuple[str, ca.SX]:
+    def edge(self, node: str, loc: Location | None = None) -> tuple[str, list[Factor]]:
         if node in self._edges:
             return self._edges[node]
         if node == WORLD:
-            return (WORLD, ca.SX.eye(4))
+            return (WORLD, [])
         if node in self.robot_spec:
             r = self.robot_spec[node]
-            e = (WORLD, se3.const(se3.pose_matrix(r.base.xyz, r.base.rpy)))
-            fs = [Factor(e[1])]
+            e = (WORLD, [Factor(se3.const(se3.pose_matrix(r.base.xyz, r.base.rpy)))])
         elif "/" in node:
             rname, link = node.split("/", 1)
             T_q = self.robots[rname].link_pose(link, self.q_of[rname], loc)
             safe = f"{len(self.links)}"
             L, eps = ca.SX.sym(f"L{safe}", 12), ca.SX.sym(f"eps{safe}", 6)
             self.links[node] = (L, eps, T_q)
-            e = (rname, se3.perturbed(L, eps))
             T_L = ca.SX.eye(4)
             T_L[:3, :4] = ca.reshape(L, 3, 4)
-            fs = [Factor(T_L, ca.SX.eye(6), eps)]
+            e = (rname, [Factor(T_L, ca.SX.eye(6), eps)])
         else:
             f = self.frames[node]
             offset = se3.const(se3.pose_matrix(f.offset.xyz, f.offset.rpy))
-            T = offset @ chain(f.motions, self.env)
-            e = (f.parent, T)
-            fs = [Factor(offset)] + chain_factors(f.motions, self.env)
+            e = (f.parent, [Factor(offset)] + chain_factors(f.motions, self.env))
             loc = f.parent_loc
             self.edge(f.parent, loc)  # resolve (and validate) the parent now, at its location
         self._edges[node] = e
-        self._factors[node] = fs
         return e
-
-    def factors(self, node: str) -> list[Factor]:
-        self.edge(node)
-        return self._factors.get(node, [])
 
     def ancestors(self, node: str) -> list[str]:
         out = [node]
@@ -213,58 +219,33 @@ class _FrameTree:
             out.append(self.edge(out[-1])[0])
         return out
 
-    def pose(self, top: str, node: str) -> ca.SX:
-        """T_top^node, walking down from the ancestor ``top``."""
-        T = ca.SX.eye(4)
-        while node != top:
-            parent, T_pn = self.edge(node)
-            T = T_pn @ T
-            node = parent
-        return T
-
     def pose_factors(self, top: str, node: str) -> list[Factor]:
-        """pose(top, node) as the chain of its edges' factors."""
+        """T_top^node as the chain of its edges' factors, walking down from the ancestor
+        ``top``."""
         fs: list[Factor] = []
         while node != top:
-            fs = self.factors(node) + fs
-            node = self.edge(node)[0]
+            parent, edge = self.edge(node)
+            fs = edge + fs
+            node = parent
         return fs
+
+    def pose(self, top: str, node: str) -> ca.SX:
+        """T_top^node: the product of pose_factors."""
+        return _product(self.pose_factors(top, node))
 
     def common(self, a: str, b: str) -> str:
         anc = set(self.ancestors(b))
         return next(n for n in self.ancestors(a) if n in anc)
 
-    def relative(self, a: str, b: str) -> ca.SX:
-        """T_a^b through the lowest common ancestor (constant when both are on one link)."""
-        c = self.common(a, b)
-        return se3.inv(self.pose(c, a)) @ self.pose(c, b)
-
-
     def relative_factors(self, a: str, b: str) -> list[Factor]:
+        """T_a^b through the lowest common ancestor (constant when both are on one link)."""
         c = self.common(a, b)
         return _inverse_chain(self.pose_factors(c, a)) + self.pose_factors(c, b)
 
 
-def _motion_T(mo: Motion, env: dict[str, object], p: ca.SX | None = None) -> ca.SX:
-    amount = ex.evaluate(mo.amount.ast, env)
-    if mo.kind == "contour":
-        assert p is not None
-        return (se3.trans(0, p[0]) @ se3.trans(1, p[1]) @ se3.rot(2, p[2])
-                @ se3.trans(0, amount))
-    axis = "xyz".index(mo.kind[1])
-    return se3.trans(axis, amount) if mo.kind[0] == "t" else se3.rot(axis, amount)
-
-
-def chain(motions: tuple[Motion, ...], env: dict[str, object], p: ca.SX | None = None) -> ca.SX:
-    T = ca.SX.eye(4)
-    for mo in motions:
-        T = T @ _motion_T(mo, env, p)
-    return T
-
-
 def chain_factors(motions: tuple[Motion, ...], env: dict[str, object],
                   p: ca.SX | None = None) -> list[Factor]:
-    """chain(motions) as factors: an elementary motion's screw is its unit twist (a contour's,
+    """The motions as factors: an elementary motion's screw is its unit twist (a contour's,
     that of its slide along x after its planar pose p, which is not differentiated)."""
     fs = []
     for mo in motions:
@@ -283,14 +264,14 @@ def chain_factors(motions: tuple[Motion, ...], env: dict[str, object],
     return fs
 
 
+def chain(motions: tuple[Motion, ...], env: dict[str, object], p: ca.SX | None = None) -> ca.SX:
+    """The transform of the motions, one after the other."""
+    return _product(chain_factors(motions, env, p))
+
+
 def _sub_factors(sub: SubMotion, env: dict[str, object], p: ca.SX | None) -> list[Factor]:
     fs = chain_factors(sub.motions, env, p)
     return _inverse_chain(fs) if sub.inverse else fs
-
-
-def _sub(sub: SubMotion, env: dict[str, object], p: ca.SX | None) -> ca.SX:
-    T = chain(sub.motions, env, p)
-    return se3.inv(T) if sub.inverse else T
 
 
 def build_model(spec: TaskSpec) -> TaskModel:
@@ -330,7 +311,6 @@ def build_model(spec: TaskSpec) -> TaskModel:
     for f in spec.frames:  # resolve every frame now, so errors point at the frame
         tree.edge(f.name)
 
-    residuals = []
     chains: list[tuple[list[Factor], list[Factor]]] = []
     loops = []
     contours = []
@@ -347,31 +327,20 @@ def build_model(spec: TaskSpec) -> TaskModel:
             contours.append(ContourInfo(lp.name, (k0, k0 + 1, k0 + 2),
                                         along[0] if along else "", absorb,
                                         mo.contour_feedforward))
-        T_o1_f1 = (tree.relative(lp.o1, lp.f1) if lp.f1 is not None
-                   else _sub(lp.sub[0], env, pl))
-        T_f1_f2 = _sub(lp.sub[1], env, None)
-        T_f2_o2 = (tree.relative(lp.f2, lp.o2) if lp.f2 is not None
-                   else _sub(lp.sub[2], env, None))
-        c = tree.common(lp.o1, lp.o2)
-        T_left = tree.pose(c, lp.o1) @ T_o1_f1 @ T_f1_f2 @ T_f2_o2
-        T_right = tree.pose(c, lp.o2)
-        r = se3.closure_residual(T_left, T_right)
-        residuals.append(r)
         F_o1_f1 = (tree.relative_factors(lp.o1, lp.f1) if lp.f1 is not None
                    else _sub_factors(lp.sub[0], env, pl))
         F_f2_o2 = (tree.relative_factors(lp.f2, lp.o2) if lp.f2 is not None
                    else _sub_factors(lp.sub[2], env, None))
+        c = tree.common(lp.o1, lp.o2)
         chains.append((tree.pose_factors(c, lp.o1) + F_o1_f1
                        + _sub_factors(lp.sub[1], env, None) + F_f2_o2,
                        tree.pose_factors(c, lp.o2)))
         fidx = tuple(f_names.index(n) for n, _ in lp.features)
-        dep_u = tuple(i for i in range(len(u_names)) if ca.depends_on(r, chi_u[i]))
-        loops.append(LoopInfo(lp.name, fidx, dep_u, (), lp.loc))  # joints: below, over q
+        loops.append(LoopInfo(lp.name, fidx, (), (), lp.loc))  # u and q: below, from r
 
     y = ca.vertcat(*[ex.evaluate(o.expr.ast, env) for o in spec.outputs])
     z = ca.vertcat(*[ex.evaluate(m.expr.ast, env) for m in spec.measurements]) \
         if spec.measurements else ca.SX(0, 1)
-    residual_L = ca.vertcat(*residuals)
     nodes = list(tree.links)
     L = ca.vertcat(*[tree.links[n][0] for n in nodes]) if nodes else ca.SX(0, 1)
     eps = ca.vertcat(*[tree.links[n][1] for n in nodes]) if nodes else ca.SX(0, 1)
@@ -383,12 +352,12 @@ def build_model(spec: TaskSpec) -> TaskModel:
     closure_J = ca.vertcat(*[c[1] for c in closures]) if closures else ca.SX(0, nv)
     closure_J0 = ca.vertcat(*[c[2] for c in closures]) if closures else ca.SX(0, nv)
     link_fk = ca.vertcat(*[ca.vec(T[:3, :4]) for T in link_q]) if nodes else ca.SX(0, 1)
-    residual = ca.substitute(residual_L, ca.vertcat(L, eps),
-                             ca.vertcat(link_fk, ca.SX.zeros(eps.numel())))
-    for li, info in enumerate(loops):  # the joints each loop's closure depends on (6 rows each)
-        r_q = residual[6 * li:6 * li + 6]
+    residual = ca.substitute(closure_r, L, link_fk)
+    for li, info in enumerate(loops):  # what each loop's closure depends on (6 rows each)
+        r_l, r_q = closure_r[6 * li:6 * li + 6], residual[6 * li:6 * li + 6]
+        dep_u = tuple(i for i in range(len(u_names)) if ca.depends_on(r_l, chi_u[i]))
         dep_q = tuple(i for i in range(len(q_names)) if ca.depends_on(r_q, q[i]))
-        loops[li] = replace(info, joints=dep_q)
+        loops[li] = replace(info, uncertainty=dep_u, joints=dep_q)
 
     qn = []
     for r in spec.robots:
@@ -402,7 +371,7 @@ def build_model(spec: TaskSpec) -> TaskModel:
         y=ca.SX(y), z=ca.SX(z), q_names=q_names, f_names=f_names, u_names=list(u_names),
         p_names=p_names, y_names=[o.name for o in spec.outputs],
         z_names=[m.name for m in spec.measurements], loops=loops, contours=contours,
-        link_names=nodes, L=L, eps=eps, link_fk=link_fk, link_q=link_q, residual_L=residual_L,
+        link_names=nodes, L=L, eps=eps, link_fk=link_fk, link_q=link_q,
         closure_r=closure_r, closure_J=closure_J, closure_J0=closure_J0,
         q_nominal=np.array(qn, dtype=float),
         chi_f_guess=np.array([g for lp in spec.loops for _, g in lp.features], dtype=float),

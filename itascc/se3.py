@@ -132,12 +132,16 @@ def rotation_error(R: ca.SX) -> ca.SX:
     return w / ca.sqrt(ca.fmax(1.0 + R[0, 0] + R[1, 1] + R[2, 2], 1e-12))
 
 
+def pose_error(E: ca.SX) -> ca.SX:
+    """The translation and the rotation error of the pose E: zero iff E = I."""
+    return ca.vertcat(E[:3, 3], rotation_error(E[:3, :3]))
+
+
 def closure_residual(T_left: ca.SX, T_right: ca.SX) -> ca.SX:
     """Six-vector that vanishes iff the two poses of one frame agree: the translation error
     and the rotation error of E = T_right^-1 T_left, both in the right frame. At closure its
     differential is the relative twist, so its Jacobians are the velocity loop closure."""
-    E = inv(T_right) @ T_left
-    return ca.vertcat(E[:3, 3], rotation_error(E[:3, :3]))
+    return pose_error(inv(T_right) @ T_left)
 
 
 def ad_apply(T: ca.SX, X: ca.SX) -> ca.SX:

@@ -1,7 +1,7 @@
 """The task's quantities on the true world, from MuJoCo's own kinematics.
 
 The compiler's model gives the loops, outputs and measurements over the link poses L of the
-robots (``model.residual_L``, over L, not q). Here L is read from the MuJoCo plant (the bodies
+robots (``model.closure_r``, over L, not q). Here L is read from the MuJoCo plant (the bodies
 of the URDF links, in their robot's base), the uncertainty coordinates are their true
 values, and the loops are closed by Gauss-Newton on that: the feature coordinates, outputs
 and measurements of the true world. Nothing of the compiler's forward kinematics is used, so
@@ -56,9 +56,9 @@ class TruthModel:
     def __init__(self, spec: TaskSpec, model: TaskModel | None = None) -> None:
         self.spec = spec
         self.model = m = model or build_model(spec)
-        r = ca.substitute(m.residual_L, m.eps, ca.SX.zeros(m.eps.numel()))
+        ne, nf = m.eps.numel(), m.chi_f.numel()
         self._close = ca.Function("close", [m.L, m.chi_f, m.chi_u, m.p],
-                                  [r, ca.jacobian(r, m.chi_f)], {"cse": True})
+                                  [m.closure_r, m.closure_J[:, ne:ne + nf]], {"cse": True})
         self._yz = ca.Function("yz", [m.q, m.L, m.chi_f, m.chi_u, m.p], [m.y, m.z],
                                {"cse": True})
         self.link_names = list(m.link_names)
