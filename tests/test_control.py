@@ -186,6 +186,23 @@ def test_many_levels_against_a_level_by_level_reference(tasks, rng, sizes):
     np.testing.assert_allclose(A[lev == 0] @ x, b[lev == 0], atol=1e-12)
 
 
+@pytest.mark.parametrize("wq_spread", [0.0, 0.5])
+def test_a_task_and_its_posture_at_the_tasks_block_size(tasks, rng, wq_spread):
+    """A task and a joint-space posture below it at the laser task's block size (6 joints),
+    where the pair's KKT solve runs unrolled (levels_fixed.c): the level-by-level solution,
+    with uniform joint weights and with spread ones."""
+    f = kernel(tasks)
+    n = tasks["laser_tracing"].dims["n_q"]
+    for m in (1, 3, 5):
+        A = np.vstack([rng.standard_normal((m, n)), np.eye(n)])
+        lev = np.r_[np.zeros(m), np.ones(n)].astype(np.int32)
+        w = np.r_[np.ones(m), np.full(n, 0.01)]
+        wq = 1.0 + wq_spread * rng.uniform(-1.0, 1.0, n)
+        b = rng.standard_normal(m + n)
+        x = f(A, b, lev, w, wq, 0.1, 0.01)
+        np.testing.assert_allclose(x, hierarchy(A, b, lev, w, wq), atol=1e-10)
+
+
 @pytest.mark.parametrize("case", ["wide", "tall", "square", "tall_small_rows"])
 def test_rows_the_levels_above_span_are_rank_zero_without_damping(tasks, rng, case):
     """With eps 0 (no damping), a level whose rows the levels above already span projects to

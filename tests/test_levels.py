@@ -19,6 +19,14 @@ int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, 
     (void)ws; (void)Z; (void)eps; (void)wl; (void)xs; (void)d;
     return 0;
 }
+int itascc_two_level_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
+                           const double* b, const int* lev, const double* w, int nlev,
+                           const double* isq, double eps, double* xs, double* qdot,
+                           double* warm, itascc_level_diag* diag) {
+    (void)ws; (void)A; (void)lda; (void)rows; (void)b; (void)lev; (void)w; (void)nlev;
+    (void)isq; (void)eps; (void)xs; (void)qdot; (void)warm; (void)diag;
+    return 0;
+}
 """
 
 
@@ -96,3 +104,88 @@ def test_sigma_min_is_the_svds_however_close_the_next(lib, gap, m):
         else:
             assert 0.5 * (1 - 1e-12) <= d[0].sigma_min <= 0.5 * gap * (1 + 1e-12)
         assert np.all(np.isfinite(x)) and np.abs(warm[0]).max() > 0.0
+
+
+def hierarchy(A, b, lev, w, wq):
+    """The strict hierarchy level by level in numpy (each level's weighted least squares in the
+    null space of the ones above, in the joint metric W_q), and per level the singular values
+    of its rows there."""
+    sw, sq = np.sqrt(w), 1.0 / np.sqrt(wq)
+    As, bs = sw[:, None] * A * sq[None, :], sw * b
+    x, N, svs = np.zeros(A.shape[1]), np.eye(A.shape[1]), []
+    for level in range(lev.max() + 1):
+        G = As[lev == level] @ N
+        x = x + N @ np.linalg.lstsq(G, bs[lev == level] - As[lev == level] @ x, rcond=1e-10)[0]
+        _, sv, Vt = np.linalg.svd(G)
+        svs.append(sv)
+        N = N @ Vt[np.sum(sv > 1e-10 * max(sv[0], 1.0)):].T
+    return sq * x, svs
+
+
+POSTURES = ["uniform", "joint_weights", "posture_weights", "shuffled", "a_joint_twice",
+            "a_joint_missing", "coupled_posture"]
+
+
+@pytest.mark.parametrize("posture", POSTURES)
+@pytest.mark.parametrize("n, m", [(12, 9), (7, 6), (6, 1)])
+def test_a_task_and_its_posture_against_the_level_by_level_reference(lib, posture, n, m):
+    """The common pair of levels, a task and a joint-space posture below it, is solved by its
+    KKT system when the posture's Gram matrix is diagonal (uniform or not: the Cholesky of
+    G1 G1' or of G1 M^-1 G1'); a posture that misses a joint or couples two goes the general
+    way. Either way: the reference's solution, ranks, sigma_min (cold and warm), residuals."""
+    rng = np.random.default_rng(n * 100 + m + POSTURES.index(posture))
+    A1 = with_singular_values(rng, m, n, np.linspace(2.0, 0.5, m))
+    P = np.eye(n)
+    w2, wq = np.full(n, 0.01), np.ones(n)
+    if posture == "joint_weights":
+        wq = rng.uniform(0.5, 2.0, n)
+    elif posture == "posture_weights":
+        w2 = rng.uniform(0.005, 0.02, n)
+    elif posture == "a_joint_twice":  # M's diagonal sums both rows
+        P = np.vstack([P, 2.0 * np.eye(n)[2]])
+        w2 = np.r_[w2, 0.02]
+    elif posture == "a_joint_missing":
+        P, w2 = P[1:], w2[1:]
+    elif posture == "coupled_posture":
+        P[0, 1] = 0.5
+    A = np.vstack([A1, 0.7 * P])
+    lev = np.r_[np.zeros(m), np.ones(len(P))].astype(np.int32)
+    w = np.r_[rng.uniform(0.5, 2.0, m), w2]
+    if posture == "shuffled":  # rows in output order, not level order
+        order = rng.permutation(len(lev))
+        A, lev, w = A[order], lev[order], w[order]
+    warm = np.zeros((2, n))
+    for k in range(3):  # cold, then warm along a slowly turning first level
+        Ak = A.copy()
+        turn = np.linalg.qr(np.eye(n) + 0.01 * k * rng.standard_normal((n, n)))[0]
+        Ak[lev == 0] = A[lev == 0] @ turn
+        b = rng.standard_normal(len(lev))
+        x, d = solve(lib, Ak, b, lev, w, wq, 0.1, 0.01, warm)
+        ref, svs = hierarchy(Ak, b, lev, w, wq)
+        np.testing.assert_allclose(x, ref, atol=1e-10 * max(1.0, np.abs(ref).max()))
+        np.testing.assert_allclose(Ak[lev == 0] @ x, b[lev == 0], atol=1e-11)
+        e = Ak @ x - b
+        for level in (0, 1):
+            sel = lev == level
+            sv = svs[level]
+            rank = int(np.sum(sv > 1e-10 * max(sv[0], 1.0)))
+            assert d[level].rows == sel.sum() and d[level].rank == rank
+            assert d[level].damping == 0.0
+            assert d[level].sigma_min == pytest.approx(sv[rank - 1], rel=1e-7)
+            assert d[level].residual == pytest.approx(np.sqrt(np.sum(w[sel] * e[sel] ** 2)),
+                                                      rel=1e-9, abs=1e-13)
+        if posture in ("uniform", "shuffled"):
+            assert d[1].iterations == 0  # the KKT path: sigma_min of a uniform posture is d
+
+
+def test_a_posture_below_eps_is_damped_as_before(lib):
+    """A posture whose smallest weight puts sigma_min below eps is not the KKT path's (no
+    damping there): the general path damps it, as it did."""
+    rng = np.random.default_rng(7)
+    n, m = 8, 5
+    A = np.vstack([with_singular_values(rng, m, n, np.linspace(2.0, 0.5, m)), np.eye(n)])
+    lev = np.r_[np.zeros(m), np.ones(n)].astype(np.int32)
+    w = np.r_[np.ones(m), np.full(n, 1e-6)]  # sigma = 1e-3 < eps = 0.01
+    x, d = solve(lib, A, rng.standard_normal(m + n), lev, w, np.ones(n), 0.1, 0.01)
+    assert d[1].damping > 0.0 and d[1].sigma_min == pytest.approx(1e-3, rel=1e-7)
+    assert np.all(np.isfinite(x))
