@@ -19,7 +19,7 @@ int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, 
     (void)ws; (void)Z; (void)eps; (void)wl; (void)xs; (void)d;
     return 0;
 }
-int itascc_two_level_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
+int itascc_levels_exact_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
                            const double* b, const int* lev, const double* w, int nlev,
                            const double* isq, double eps, double* xs, double* qdot,
                            double* warm, itascc_level_diag* diag) {
@@ -80,7 +80,7 @@ def with_singular_values(rng, m, n, sv):
 
 
 @pytest.mark.parametrize("gap", [2.0, 1.01, 1.0001])
-@pytest.mark.parametrize("m", [4, 9])
+@pytest.mark.parametrize("m", [2, 4, 9])
 def test_sigma_min_is_the_svds_however_close_the_next(lib, gap, m):
     """Away from the damping (sigma_min above eps) sigma_min is a diagnostic: to 1e-7 of the
     SVD's, cold and warm started, also where the next singular value is 1 % above it (the
@@ -189,3 +189,74 @@ def test_a_posture_below_eps_is_damped_as_before(lib):
     x, d = solve(lib, A, rng.standard_normal(m + n), lev, w, np.ones(n), 0.1, 0.01)
     assert d[1].damping > 0.0 and d[1].sigma_min == pytest.approx(1e-3, rel=1e-7)
     assert np.all(np.isfinite(x))
+
+
+STACKS = [((4, 3), True), ((3, 2, 2), True), ((2, 1, 1, 1), True), ((3, 2), False),
+          ((6, 6), False), ((5, 4, 2), False)]
+
+
+@pytest.mark.parametrize("posture_weights", [False, True])
+@pytest.mark.parametrize("sizes, posture", STACKS)
+def test_levels_met_exactly_against_the_level_by_level_reference(lib, sizes, posture,
+                                                                 posture_weights):
+    """Levels that together have full row rank are each met exactly: one Cholesky of their
+    stacked Gram matrix (its diagonal blocks are each level's Gram matrix in the null space of
+    the ones above) and the posture's KKT system, or the least-norm solution without one.
+    Against the level-by-level reference: the solution, every level's rank, sigma_min (cold
+    and warm), residual; rows in output order, not level order."""
+    rng = np.random.default_rng(sum(sizes) * 10 + len(sizes) + 3 * posture + posture_weights)
+    n = 12
+    lev = np.concatenate([np.full(k, i) for i, k in enumerate(sizes)])
+    A = rng.standard_normal((lev.size, n))
+    w = rng.uniform(0.5, 2.0, lev.size)
+    if posture:
+        lev = np.r_[lev, np.full(n, len(sizes))]
+        A = np.vstack([A, 0.8 * np.eye(n)])
+        w = np.r_[w, rng.uniform(0.005, 0.02, n) if posture_weights else np.full(n, 0.01)]
+    wq = rng.uniform(0.5, 2.0, n) if posture_weights else np.ones(n)
+    order = rng.permutation(lev.size)
+    A, lev, w = A[order], lev[order].astype(np.int32), w[order]
+    warm = np.zeros((lev.max() + 1, n))
+    for k in range(3):  # cold, then warm along slowly turning rows
+        Ak = A.copy()
+        turn = np.linalg.qr(np.eye(n) + 0.01 * k * rng.standard_normal((n, n)))[0]
+        Ak[lev < len(sizes)] = A[lev < len(sizes)] @ turn
+        b = rng.standard_normal(lev.size)
+        x, d = solve(lib, Ak, b, lev, w, wq, 0.1, 0.01, warm)
+        ref, svs = hierarchy(Ak, b, lev, w, wq)
+        np.testing.assert_allclose(x, ref, atol=1e-9 * max(1.0, np.abs(ref).max()))
+        above = lev < len(sizes)
+        np.testing.assert_allclose(Ak[above] @ x, b[above], atol=1e-10)  # all met
+        e = Ak @ x - b
+        for level in range(lev.max() + 1):
+            sel = lev == level
+            sv = svs[level]
+            rank = int(np.sum(sv > 1e-10 * max(sv[0], 1.0))) if sv.size else 0
+            assert d[level].rows == sel.sum() and d[level].rank == rank
+            assert d[level].damping == 0.0
+            if rank:
+                assert d[level].sigma_min == pytest.approx(sv[rank - 1], rel=1e-7)
+            assert d[level].residual == pytest.approx(np.sqrt(np.sum(w[sel] * e[sel] ** 2)),
+                                                      rel=1e-8, abs=1e-12)
+        if posture and not posture_weights:
+            assert d[len(sizes)].iterations == 0  # met exactly: a uniform posture's sigma is d
+    _, d = solve(lib, Ak, b, lev, w, wq, 0.1, 0.01, warm)  # the same rows again: the warm
+    for level in range(len(sizes)):                       # vectors are the singular vectors,
+        assert d[level].iterations == (d[level].rows > 2)  # closed form to 2 rows
+
+
+def test_levels_not_met_together_go_the_general_way(lib):
+    """A second level the first already spans in part (stacked, rank deficient) is not met
+    exactly: the general path, rank-revealing, gives the reference's least squares."""
+    rng = np.random.default_rng(11)
+    n = 10
+    A1 = rng.standard_normal((4, n))
+    A2 = np.vstack([A1[0] + A1[1], rng.standard_normal((2, n))])
+    A = np.vstack([A1, A2, np.eye(n)])
+    lev = np.r_[np.zeros(4), np.ones(3), np.full(n, 2)].astype(np.int32)
+    w = np.r_[np.ones(7), np.full(n, 0.01)]
+    b = rng.standard_normal(lev.size)
+    x, d = solve(lib, A, b, lev, w, np.ones(n), 0.1, 0.0)
+    ref, _ = hierarchy(A, b, lev, w, np.ones(n))
+    np.testing.assert_allclose(x, ref, atol=1e-9)
+    assert d[1].rank == 2 and d[2].rank == n - 6

@@ -236,18 +236,25 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
     int x_zero = 1;             /* x' = 0 until a level has solved */
     double* xs = ws->xs;        /* scaled solution x' = W_q^(1/2) qdot */
     double* isq = ws->as + n;   /* W_q^(-1/2) */
-    for (int j = 0; j < n; ++j) { xs[j] = 0.0; isq[j] = 1.0 / sqrt(wq[j]); }
-    for (int l = 0; l < nlev; ++l) {
-        itascc_level_diag* d = &diag[l];
-        d->rank = 0; d->rows = 0; d->iterations = 0; d->sigma_min = 0.0; d->damping = 0.0;
-        d->residual = 0.0;
+    for (int j = 0; j < n; ++j) isq[j] = 1.0 / sqrt(wq[j]);
+    /* the levels met exactly, where they are (unrolled at the task's block size); where not,
+     * the general path below, from zero diagnostics and x' = 0 (the attempt used both as work) */
+    for (int pass = 0; pass < 2; ++pass) {
+        for (int l = 0; l < nlev; ++l) {
+            itascc_level_diag* d = &diag[l];
+            d->rank = 0; d->rows = 0; d->iterations = 0; d->sigma_min = 0.0; d->damping = 0.0;
+            d->residual = 0.0;
+        }
+        if (pass == 1) break;
+        const int nf = itascc_gram_fixed_n;
+        if (nf > 0 && n == nf
+                ? itascc_levels_exact_fixed(ws, A, lda, rows, b, lev, w, nlev, isq, eps, xs, qdot,
+                                            warm, diag)
+                : levels_met_exactly(ws, A, lda, rows, n, b, lev, w, nlev, isq, eps, xs, qdot,
+                                     warm, diag))
+            return;
     }
-    const int nf = itascc_gram_fixed_n;  /* the task's block size, unrolled there */
-    if (nf > 0 && n == nf
-            ? itascc_two_level_fixed(ws, A, lda, rows, b, lev, w, nlev, isq, eps, xs, qdot, warm, diag)
-            : two_level_diagonal(ws, A, lda, rows, n, b, lev, w, nlev, isq, eps, xs, qdot, warm,
-                                 diag))
-        return;
+    for (int j = 0; j < n; ++j) xs[j] = 0.0;
     int last = -1;  /* the last level with rows: no null space is needed after it */
     for (int i = 0; i < rows; ++i)
         if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0 && lev[i] > last) last = lev[i];

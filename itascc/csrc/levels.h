@@ -37,8 +37,8 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
 extern const int itascc_gram_fixed_n;
 int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, double* wl,
                             double* xs, itascc_level_diag* d);
-/* two_level_diagonal (levels_kernels.h) at n = itascc_gram_fixed_n joints */
-int itascc_two_level_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
+/* levels_met_exactly (levels_kernels.h) at n = itascc_gram_fixed_n joints */
+int itascc_levels_exact_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
                            const double* b, const int* lev, const double* w, int nlev,
                            const double* isq, double eps, double* xs, double* qdot,
                            double* warm, itascc_level_diag* diag);

@@ -32,12 +32,12 @@ int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, 
 #endif
 }
 
-int itascc_two_level_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
+int itascc_levels_exact_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
                            const double* b, const int* lev, const double* w, int nlev,
                            const double* isq, double eps, double* xs, double* qdot,
                            double* warm, itascc_level_diag* diag) {
 #if GRAM_FIXED > 0
-    return two_level_diagonal(ws, A, lda, rows, GRAM_FIXED, b, lev, w, nlev, isq, eps, xs, qdot,
+    return levels_met_exactly(ws, A, lda, rows, GRAM_FIXED, b, lev, w, nlev, isq, eps, xs, qdot,
                               warm, diag);
 #else
     (void)ws; (void)A; (void)lda; (void)rows; (void)b; (void)lev; (void)w; (void)nlev;

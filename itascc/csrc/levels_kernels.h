@@ -177,6 +177,25 @@ KERNEL double sigma_lower_bound(const double* S, const double* d, int k, int low
 KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double lb,
                            double* x, double* u, double* col, double* Sc, int* iters) {
     if (k == 1) { x[0] = 1.0; return fabs(S[0]); }
+    if (k == 2) {  /* in closed form: the inverse iteration crawls where the two are close */
+        (void)d; (void)lower; (void)warm; (void)eps; (void)lb; (void)u; (void)col; (void)Sc;
+        const double p = S[0] * S[0] + S[1] * S[1], r = S[2] * S[2] + S[3] * S[3];
+        const double q = S[0] * S[2] + S[1] * S[3];  /* S'S = [p q; q r] */
+        const double h = 0.5 * (p - r);
+        const double lmax = 0.5 * (p + r) + sqrt(h * h + q * q);
+        const double det = fabs(S[0] * S[3] - S[2] * S[1]);
+        if (!(lmax > 0.0 && lmax < INFINITY)) return 0.0;
+        const double smin = det / sqrt(lmax);
+        const double lmin = smin * smin;
+        /* its eigenvector: (q, lmin - p) or (lmin - r, q), the longer of the two */
+        double x0 = q, x1 = lmin - p;
+        const double y0 = lmin - r, y1 = q;
+        if (y0 * y0 + y1 * y1 > x0 * x0 + x1 * x1) { x0 = y0; x1 = y1; }
+        const double nx = sqrt(x0 * x0 + x1 * x1);
+        if (nx > 0.0) { x[0] = x0 / nx; x[1] = x1 / nx; }
+        else { x[0] = p <= r ? 1.0 : 0.0; x[1] = p <= r ? 0.0 : 1.0; }  /* S'S = p I */
+        return smin;
+    }
     double nx0 = 0.0;
     if (warm) for (int i = 0; i < k; ++i) nx0 += x[i] * x[i];
     if (!(nx0 > 1e-6)) {  /* a start with a component along every direction */
@@ -390,97 +409,150 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
     d->damping = 0.0;
     return 1;
 }
-/* Two levels with rows, the last of them a joint-space level (a posture): every row of it has
- * one nonzero, so that its Gram matrix M = G2'G2 is diagonal, positive on every joint, and
- * its smallest root d_min at least eps (no damping: G2 Z's singular values, Z the null space
- * of the first level, lie in [d_min, d_max]); the first level wide (m1 < n) and well
- * conditioned as gram_level takes it. Then the exact hierarchy is the constrained least
- * squares  min ||G2 x - bt2||  s.t.  G1 x = bt1, by its KKT system
- *     x = p + M^-1 G1' lambda,   (G1 M^-1 G1') lambda = bt1 - G1 p,   p = M^-1 G2' bt2,
- * one m1 x m1 Cholesky (G1 G1''s when M is a multiple of I, as a uniform posture's is), no
- * QR and no null space: the levels of a task and its posture, the common case, without the
- * reflectors. The first level's sigma_min is gram_level's; the second's, the smallest
- * singular value of G2 on the null space, is d when M = d^2 I, else the inverse iteration of
- * (Z'MZ)^-1 by the same KKT solve, warm from the last cycle's vector. Writes qdot and every
- * level's diagnostics (diag zeroed by the caller) and returns 1; returns 0 where any
- * condition fails, having changed nothing but work: the general path solves the levels then.
- * Work: xs + n .. 4n, as[0..n) (isq at as + n is read), t, v, bt, tau, GT, S, Sc, T, Z, Zn. */
-KERNEL int two_level_diagonal(itascc_level_work* ws, const double* A, int lda, int rows, int n,
+/* The levels met exactly: every level with rows but a last joint-space one (a posture) of
+ * full row rank in the null space of the ones above and well conditioned there, together at
+ * most n rows. Then each of them is met exactly, and the hierarchy is the constrained least
+ * squares of the posture, min ||G2 x - bt2|| s.t. G x = bt (G: the levels above it stacked),
+ * by its KKT system
+ *     x = p + M^-1 G' lambda,   (G M^-1 G') lambda = bt - G p,   p = M^-1 G2' bt2,
+ * where the posture's rows each have one nonzero, so that M = G2'G2 is diagonal; it must be
+ * positive on every joint with sqrt(min M) >= eps (no damping: G2 Z's singular values, Z the
+ * null space of G, lie in [d_min, d_max]). Without such a posture the last level is stacked
+ * too and x = G' (G G')^-1 bt, the least-norm solution meeting them all. One Cholesky
+ * G G' = L L' (and G M^-1 G''s unless M is a multiple of I), no QR and no null space.
+ * L is block lower triangular by levels, and its diagonal block L_kk is the Cholesky factor
+ * of (G_k Z_k)(G_k Z_k)', level k's Gram matrix in the null space Z_k of the levels above it
+ * (the Schur complement): its sigma_min, rank and damping test are gram_level's on L_kk, the
+ * right singular vector in joint coordinates Q_k v = G' L^-T [0; v; 0] (Q' = L^-1 G has
+ * orthonormal rows, Q_k' its block k). The posture's sigma_min is d when M = d^2 I, else the
+ * inverse iteration of (Z'MZ)^-1 through the same KKT solve, warm from the last cycle's
+ * vector. Writes qdot and the levels' diagnostics (diag zeroed by the caller) and returns 1;
+ * returns 0 where any condition fails, having changed nothing but work, xs and diag (the
+ * caller zeroes them again): the general path solves the levels then. Two or more levels with rows; the first level square with a
+ * posture after it is gram_level's (nothing left for the posture) and not taken here.
+ * Work: xs[0..4n), as[0..n) (isq at as + n is read), t, v, bt, tau, GT, S, Sc, T (the
+ * posture rows' joints while G is built), Z, Zn, perm (nlev ints), nz (3 ints a level). */
+KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, int rows, int n,
                               const double* b, const int* lev, const double* w, int nlev,
                               const double* isq, double eps, double* xs, double* qdot,
                               double* warm, itascc_level_diag* diag) {
-    if (n < 3) return 0;  /* the posture's record below needs 3 doubles per row in GT's rest */
-    int l1 = nlev, l2 = -1, m1 = 0, m2 = 0;  /* the first and last levels with rows */
+    const int mr = rows > n ? rows : n;
+    if (n < 3 || nlev > mr) return 0;  /* post needs 3 doubles a row; perm nlev ints */
+    int* cnt = ws->perm;  /* rows per level, then each level's next place in G */
+    for (int l = 0; l < nlev; ++l) cnt[l] = 0;
     for (int i = 0; i < rows; ++i)
-        if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0) {
-            l1 = lev[i] < l1 ? lev[i] : l1;
-            l2 = lev[i] > l2 ? lev[i] : l2;
-        }
-    for (int i = 0; i < rows; ++i) {
-        if (!(lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0)) continue;
-        if (lev[i] == l1) ++m1;
-        else if (lev[i] == l2) ++m2;
-        else return 0;  /* a third level */
+        if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0) ++cnt[lev[i]];
+    int last = -1, nl = 0;
+    for (int l = 0; l < nlev; ++l)
+        if (cnt[l] > 0) { last = l; ++nl; }
+    if (nl < 2) return 0;
+    /* the last level a posture: each row on one joint at most (its joint kept in T) */
+    int posture = 1, mpost = 0;
+    double* pj = ws->T;
+    for (int i = 0; i < rows && posture; ++i) {
+        if (lev[i] != last || !(w[i] > 0.0)) continue;
+        int nnz = 0, jn = -1;
+        LEVEL_LOOP
+        for (int j = 0; j < n; ++j)
+            if (A[i + (size_t)j * lda] != 0.0) { ++nnz; jn = j; }
+        posture = nnz <= 1;
+        pj[mpost++] = (double)jn;
     }
-    if (m2 == 0 || m1 >= n) return 0;
-    double* GT = ws->GT;              /* G1' (n x m1) */
-    double* post = GT + (size_t)m1 * n;  /* per posture row: its joint, scaled entry, sqrt(w) b */
-    double* bt = ws->bt;              /* bt1 (m1) */
-    double* Md = xs + n;              /* M's diagonal (n) */
-    double* g = Md + n;               /* G2' bt2 (n), then p */
-    double* x = g + n;                /* the solution (n) */
-    LEVEL_LOOP
-    for (int j = 0; j < n; ++j) { Md[j] = 0.0; g[j] = 0.0; }
-    int i1 = 0, i2 = 0;
+    double* Md = xs + n;  /* M's diagonal (n) */
+    double* g = Md + n;   /* G2' bt2 (n), then p */
+    double* x = g + n;    /* the solution (n) */
+    double mmin = 1.0, mmax = 1.0;
+    if (posture) {
+        LEVEL_LOOP
+        for (int j = 0; j < n; ++j) { Md[j] = 0.0; g[j] = 0.0; }
+    }
+    /* the stacked levels' places: level by level, each level's rows in their order */
+    int* lv = ws->nz;      /* per stacked level: its level, first row in G, rows */
+    int* lo = lv + n;
+    int* lm = lo + n;
+    int nup = 0, mup = 0;
+    for (int l = 0; l < nlev; ++l) {
+        if (cnt[l] == 0 || (posture && l == last)) continue;
+        if (mup + cnt[l] > n) return 0;  /* more rows than joints: not all met exactly */
+        lv[nup] = l; lo[nup] = mup; lm[nup] = cnt[l];
+        mup += cnt[l];
+        cnt[l] = lo[nup++];
+    }
+    if (posture && mup >= n) return 0;  /* nothing left for the posture: gram_level's case */
+    double* GT = ws->GT;                 /* G' (n x mup) */
+    double* post = GT + (size_t)mup * n; /* per posture row: its joint, scaled entry, sqrt(w) b */
+    double* bt = ws->bt;                 /* bt (mup) */
+    mpost = 0;
     for (int i = 0; i < rows; ++i) {
         if (!(lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0)) continue;
         const double sw = sqrt(w[i]);
-        if (lev[i] == l1) {
-            double* gi = GT + (size_t)i1 * n;
+        if (!(posture && lev[i] == last)) {
+            const int at = cnt[lev[i]]++;
+            double* gi = GT + (size_t)at * n;
             LEVEL_LOOP
             for (int j = 0; j < n; ++j) gi[j] = sw * A[i + (size_t)j * lda] * isq[j];
-            bt[i1++] = sw * b[i];
+            bt[at] = sw * b[i];
             continue;
         }
-        int jn = -1, nnz = 0;
-        LEVEL_LOOP
-        for (int j = 0; j < n; ++j)
-            if (A[i + (size_t)j * lda] != 0.0) { jn = j; ++nnz; }
-        if (nnz > 1) return 0;  /* a row on two joints: M not diagonal */
-        double* pk = post + 3 * (size_t)i2++;
+        double* pk = post + 3 * (size_t)mpost;
+        const int jn = (int)pj[mpost++];
         pk[0] = (double)jn;
-        pk[1] = 0.0;
+        pk[1] = jn >= 0 ? sw * A[i + (size_t)jn * lda] * isq[jn] : 0.0;
         pk[2] = sw * b[i];
         if (jn < 0) continue;
-        const double a = sw * A[i + (size_t)jn * lda] * isq[jn];
-        pk[1] = a;
-        Md[jn] += a * a;
-        g[jn] += a * pk[2];
+        Md[jn] += pk[1] * pk[1];
+        g[jn] += pk[1] * pk[2];
     }
-    double mmin = Md[0], mmax = Md[0];
-    LEVEL_LOOP
-    for (int j = 1; j < n; ++j) {
-        mmin = Md[j] < mmin ? Md[j] : mmin;
-        mmax = Md[j] > mmax ? Md[j] : mmax;
+    if (posture) {
+        mmin = Md[0]; mmax = Md[0];
+        LEVEL_LOOP
+        for (int j = 1; j < n; ++j) {
+            mmin = Md[j] < mmin ? Md[j] : mmin;
+            mmax = Md[j] > mmax ? Md[j] : mmax;
+        }
+        if (!(mmin > 0.0 && mmax < INFINITY) || !(sqrt(mmin) >= eps)
+            || !(mmin >= GRAM_RTOL * GRAM_RTOL * mmax) || !gram_rank_full(sqrt(mmin), mmax))
+            return 0;
     }
-    if (!(mmin > 0.0 && mmax < INFINITY) || !(sqrt(mmin) >= eps)
-        || !(mmin >= GRAM_RTOL * GRAM_RTOL * mmax) || !gram_rank_full(sqrt(mmin), mmax))
-        return 0;
     const int uniform = mmin == mmax;
-    /* the first level: its Cholesky G1 G1' = L L', sigma_min and warm vector as gram_level's */
+    /* G G' = L L'; with several levels, L's own lower bound (their coupling's conditioning) */
     double* L = ws->S;
     double gmax;
-    if (!gram_cholesky(GT, m1, n, n, 1, 0, L, &gmax)) return 0;
+    if (!gram_cholesky(GT, mup, n, n, 1, 0, L, &gmax)) return 0;
     double* dinv = ws->tau;
-    for (int i = 0; i < m1; ++i) dinv[i] = 1.0 / L[i + (size_t)i * m1];
-    double lb = sigma_lower_bound(L, dinv, m1, 1, ws->v);
-    if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax)) || !gram_rank_full(lb, gmax)) return 0;
-    /* K = G1 M^-1 G1' = LK LK' (uniform M = c I: K = L L' / c, and c cancels from x) */
+    for (int i = 0; i < mup; ++i) dinv[i] = 1.0 / L[i + (size_t)i * mup];
+    if (nup > 1) {
+        const double lb = sigma_lower_bound(L, dinv, mup, 1, ws->v);
+        if (!(lb >= GRAM_RTOL * sqrt(gmax)) || !gram_rank_full(lb, gmax)) return 0;
+    }
+    /* each level's block L_kk: gram_level's tests (lower bound in xs[k], kept for sigma_min) */
+    double* Lk = nup > 1 ? ws->T : L;  /* one level: its block is L */
+    double* dk = nup > 1 ? ws->Z + 2 * n : dinv;
+    for (int k = 0; k < nup; ++k) {
+        const int o = lo[k], m = lm[k];
+        double bmax = gmax;
+        if (nup > 1) {
+            bmax = 0.0;
+            for (int j = 0; j < m; ++j)
+                for (int i = 0; i < m; ++i) Lk[i + (size_t)j * m] = L[(o + i) + (size_t)(o + j) * mup];
+            for (int i = 0; i < m; ++i) {
+                double s2 = 0.0;
+                for (int j = 0; j <= i; ++j) s2 += Lk[i + (size_t)j * m] * Lk[i + (size_t)j * m];
+                bmax = s2 > bmax ? s2 : bmax;
+                dk[i] = dinv[o + i];
+            }
+        }
+        const double lb = sigma_lower_bound(Lk, dk, m, 1, ws->v);
+        if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(bmax)) || !gram_rank_full(lb, bmax))
+            return 0;
+        xs[k] = lb;
+    }
+    /* K = G M^-1 G' = LK LK' (uniform M = c I: K = L L' / c, and c cancels from x) */
     double* LK = L;
-    double* dk = dinv;
+    double* dkk = dinv;
     if (!uniform) {
-        double* GK = ws->T;  /* (G1 M^-1/2)' */
-        for (int i = 0; i < m1; ++i) {
+        double* GK = ws->T;  /* (G M^-1/2)' */
+        for (int i = 0; i < mup; ++i) {
             const double* gi = GT + (size_t)i * n;
             double* ki = GK + (size_t)i * n;
             LEVEL_LOOP
@@ -488,22 +560,27 @@ KERNEL int two_level_diagonal(itascc_level_work* ws, const double* A, int lda, i
         }
         LK = ws->Sc;
         double kmax;
-        if (!gram_cholesky(GK, m1, n, n, 1, 0, LK, &kmax)) return 0;
-        dk = ws->tau + m1;
-        for (int i = 0; i < m1; ++i) dk[i] = 1.0 / LK[i + (size_t)i * m1];
-        double lbk = sigma_lower_bound(LK, dk, m1, 1, ws->v);
+        if (!gram_cholesky(GK, mup, n, n, 1, 0, LK, &kmax)) return 0;
+        dkk = ws->tau + mup;
+        for (int i = 0; i < mup; ++i) dkk[i] = 1.0 / LK[i + (size_t)i * mup];
+        const double lbk = sigma_lower_bound(LK, dkk, mup, 1, ws->v);
         if (!(lbk >= GRAM_RTOL * sqrt(kmax)) || !gram_rank_full(lbk, kmax)) return 0;
     }
-    /* lambda' = K^-1 (bt1 - G1 p), p = M^-1 G2' bt2; x = p + M^-1 G1' lambda' */
-    LEVEL_LOOP
-    for (int j = 0; j < n; ++j) g[j] /= Md[j];
-    double* lam = ws->v;  /* m1 */
-    g_times(GT, n, m1, g, lam);
-    for (int i = 0; i < m1; ++i) lam[i] = bt[i] - lam[i];
-    trsv(LK, dk, m1, 1, 0, lam);
-    trsv(LK, dk, m1, 1, 1, lam);
-    gt_times(GT, n, m1, lam, x);  /* G1' lambda' */
-    if (uniform) {  /* K = L L' = c G1 M^-1 G1': x = p + G1' (G1 G1')^-1 (bt1 - G1 p) */
+    /* lambda' = K^-1 (bt - G p), p = M^-1 G2' bt2 (0 without a posture); x = p + M^-1 G' lambda' */
+    if (posture) {
+        LEVEL_LOOP
+        for (int j = 0; j < n; ++j) g[j] /= Md[j];
+    } else {
+        LEVEL_LOOP
+        for (int j = 0; j < n; ++j) g[j] = 0.0;
+    }
+    double* lam = ws->v;  /* mup */
+    g_times(GT, n, mup, g, lam);
+    for (int i = 0; i < mup; ++i) lam[i] = bt[i] - lam[i];
+    trsv(LK, dkk, mup, 1, 0, lam);
+    trsv(LK, dkk, mup, 1, 1, lam);
+    gt_times(GT, n, mup, lam, x);  /* G' lambda' */
+    if (uniform) {  /* K = L L' = c G M^-1 G': x = p + G' (G G')^-1 (bt - G p) */
         LEVEL_LOOP
         for (int j = 0; j < n; ++j) x[j] += g[j];
     } else {
@@ -511,26 +588,33 @@ KERNEL int two_level_diagonal(itascc_level_work* ws, const double* A, int lda, i
         for (int j = 0; j < n; ++j) x[j] = g[j] + x[j] / Md[j];
     }
     /* the residuals, sqrt(sum w e^2) with e = A qdot - b: sqrt(w) e = g_i x - sqrt(w) b */
-    double r1 = 0.0, r2 = 0.0;
-    double* e1 = ws->v + m1;  /* m1 */
-    g_times(GT, n, m1, x, e1);
-    for (int i = 0; i < m1; ++i) r1 += (e1[i] - bt[i]) * (e1[i] - bt[i]);
-    for (int k = 0; k < m2; ++k) {
-        const double* pk = post + 3 * (size_t)k;
-        const int jn = (int)pk[0];
-        const double s = (jn >= 0 ? pk[1] * x[jn] : 0.0) - pk[2];
-        r2 += s * s;
+    double* e1 = ws->v + mup;  /* mup */
+    g_times(GT, n, mup, x, e1);
+    for (int k = 0; k < nup; ++k) {
+        double r2 = 0.0;
+        for (int i = lo[k]; i < lo[k] + lm[k]; ++i) r2 += (e1[i] - bt[i]) * (e1[i] - bt[i]);
+        diag[lv[k]].residual = sqrt(r2);
     }
-    /* the second level's sigma_min: d, or the inverse iteration of (Z'MZ)^-1, applied as
-     * y = M^-1 v - M^-1 G1' K^-1 G1 M^-1 v (it maps onto the null space of G1) */
+    if (posture) {
+        double r2 = 0.0;
+        for (int k = 0; k < mpost; ++k) {
+            const double* pk = post + 3 * (size_t)k;
+            const int jn = (int)pk[0];
+            const double s = (jn >= 0 ? pk[1] * x[jn] : 0.0) - pk[2];
+            r2 += s * s;
+        }
+        diag[last].residual = sqrt(r2);
+    }
+    /* the posture's sigma_min: d, or the inverse iteration of (Z'MZ)^-1, applied as
+     * y = M^-1 v - M^-1 G' K^-1 G M^-1 v (it maps onto the null space of G) */
     double smin2 = sqrt(mmin);
     int iters2 = 0;
-    double* wl2 = warm != NULL ? warm + (size_t)l2 * n : NULL;
-    if (!uniform) {
-        double* v = ws->as;  /* n: the iterate */
-        double* y = ws->t;   /* n */
-        double* t = ws->v + m1;  /* m1 */
-        double* gtt = ws->Z;     /* n: G1' t */
+    double* wl2 = warm != NULL && posture ? warm + (size_t)last * n : NULL;
+    if (posture && !uniform) {
+        double* v = ws->as;      /* n: the iterate */
+        double* y = ws->t;       /* n */
+        double* t = ws->v + mup; /* mup */
+        double* gtt = ws->Z;     /* n: G' t */
         int have = 0;
         if (wl2 != NULL) {
             double nv = 0.0;
@@ -545,15 +629,16 @@ KERNEL int two_level_diagonal(itascc_level_work* ws, const double* A, int lda, i
         for (int it = 0; it <= INV_ITER_MAX && !done; ++it) {
             LEVEL_LOOP
             for (int j = 0; j < n; ++j) y[j] = v[j] / Md[j];
-            g_times(GT, n, m1, y, t);
-            trsv(LK, dk, m1, 1, 0, t);
-            trsv(LK, dk, m1, 1, 1, t);
-            gt_times(GT, n, m1, t, gtt);
-            LEVEL_LOOP
-            for (int j = 0; j < n; ++j) y[j] -= gtt[j] / Md[j];
+            g_times(GT, n, mup, y, t);
+            trsv(LK, dkk, mup, 1, 0, t);
+            trsv(LK, dkk, mup, 1, 1, t);
+            gt_times(GT, n, mup, t, gtt);
             double vy = 0.0, yy = 0.0, vv = 0.0;
             LEVEL_LOOP
-            for (int j = 0; j < n; ++j) { vy += v[j] * y[j]; yy += y[j] * y[j]; vv += v[j] * v[j]; }
+            for (int j = 0; j < n; ++j) {
+                y[j] -= gtt[j] / Md[j];
+                vy += v[j] * y[j]; yy += y[j] * y[j]; vv += v[j] * v[j];
+            }
             if (!(yy > 0.0 && yy < INFINITY && vy > 0.0)) return 0;
             if (it > 0) {  /* v in the null space: mu = v'Pv / v'v <= nu <= 1 / sigma^2 */
                 iters2 = it;
@@ -569,16 +654,46 @@ KERNEL int two_level_diagonal(itascc_level_work* ws, const double* A, int lda, i
         smin2 = 1.0 / sqrt(nu);
         if (wl2 != NULL) copy(wl2, v, n);
     }
-    /* the first level's sigma_min and warm vector, as gram_level's (Z = I: ws->Z is free) */
-    itascc_level_diag* d1 = &diag[l1];
-    itascc_level_diag* d2 = &diag[l2];
-    d1->iterations = 0;
-    const double smin1 = gram_sigma_min(ws, ws->Z, n, n, 1, m1, L, dinv, eps, lb,
-                                        warm != NULL ? warm + (size_t)l1 * n : NULL, ws->Z,
-                                        ws->Zn, &d1->iterations);
-    d1->rows = m1; d1->rank = m1; d1->sigma_min = smin1; d1->residual = sqrt(r1);
-    d2->rows = m2; d2->rank = n - m1; d2->sigma_min = smin2; d2->residual = sqrt(r2);
-    d2->iterations = iters2;
+    /* each stacked level's sigma_min on L_kk, warm from and back to Q_k' and Q_k (above) */
+    for (int k = 0; k < nup; ++k) {
+        const int o = lo[k], m = lm[k];
+        itascc_level_diag* d = &diag[lv[k]];
+        if (nup > 1) {
+            for (int j = 0; j < m; ++j)
+                for (int i = 0; i < m; ++i) Lk[i + (size_t)j * m] = L[(o + i) + (size_t)(o + j) * mup];
+            for (int i = 0; i < m; ++i) dk[i] = dinv[o + i];
+        }
+        double* x1 = ws->Z;
+        double* u1 = x1 + m;
+        double* y = ws->v;  /* mup */
+        double* wl = warm != NULL ? warm + (size_t)lv[k] * n : NULL;
+        int have = 0;
+        if (wl != NULL) {  /* x1 = Q_k' wl: block k of L^-1 G wl */
+            double nw = 0.0;
+            LEVEL_LOOP
+            for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
+            have = nw > 0.5;
+            if (have) {
+                g_times(GT, n, mup, wl, y);
+                trsv(L, dinv, mup, 1, 0, y);
+                copy(x1, y + o, m);
+            }
+        }
+        d->iterations = 0;
+        d->sigma_min = sigma_min_of(Lk, dk, m, 1, have, eps, xs[k], x1, u1, ws->bt, ws->Zn,
+                                    &d->iterations);
+        if (wl != NULL) {  /* wl <- Q_k x1 = G' L^-T [0; x1; 0] */
+            for (int i = 0; i < mup; ++i) y[i] = 0.0;
+            copy(y + o, x1, m);
+            trsv(L, dinv, mup, 1, 1, y);
+            gt_times(GT, n, mup, y, wl);
+        }
+        d->rows = m; d->rank = m; d->damping = 0.0;
+    }
+    if (posture) {
+        itascc_level_diag* d2 = &diag[last];
+        d2->rows = mpost; d2->rank = n - mup; d2->sigma_min = smin2; d2->iterations = iters2;
+    }
     LEVEL_LOOP
     for (int j = 0; j < n; ++j) qdot[j] = x[j] * isq[j];
     return 1;
