@@ -455,6 +455,23 @@ def test_sigma_min_away_from_the_damping_is_the_svds(tasks):
     assert checked == 10
 
 
+def test_sigma_min_starts_from_the_vectors_extrapolated(tasks):
+    """sigma_min's inverse iteration starts from the last two cycles' singular vectors
+    extrapolated: along a smooth closed loop one step reaches its tolerance (from the last
+    vector alone it took three), and the value stays the SVD's (the test above)."""
+    t = tasks["contour_following"]
+    ctrl = t.controller("pinv")
+    ctrl.set_estimation(False)
+    q = t.q_nominal + 0.02
+    ctrl.reset(q)
+    its = []
+    for k in range(80):
+        qd = ctrl.step(q, np.full(6, np.nan), 0.002 * k)
+        its.append(ctrl.diagnostics()["level_iterations"][0])
+        q = q + 0.002 * qd
+    assert np.mean(np.array(its[5:]) == 1) > 0.9, its
+
+
 def test_qp_level_matches_osqp_python(tasks):
     """Level 1 of the paper task rebuilt from the diagnostics and solved by OSQP's Python
     interface with the same settings. OSQP's generated C has no polishing, so both are

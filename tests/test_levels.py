@@ -22,9 +22,9 @@ int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, 
 int itascc_levels_exact_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
                            const double* b, const int* lev, const double* w, int nlev,
                            const double* isq, double eps, double* xs, double* qdot,
-                           double* warm, itascc_level_diag* diag) {
+                           double* warm, itascc_level_diag* diag, int last) {
     (void)ws; (void)A; (void)lda; (void)rows; (void)b; (void)lev; (void)w; (void)nlev;
-    (void)isq; (void)eps; (void)xs; (void)qdot; (void)warm; (void)diag;
+    (void)isq; (void)eps; (void)xs; (void)qdot; (void)warm; (void)diag; (void)last;
     return 0;
 }
 """
@@ -260,3 +260,22 @@ def test_levels_not_met_together_go_the_general_way(lib):
     ref, _ = hierarchy(A, b, lev, w, np.ones(n))
     np.testing.assert_allclose(x, ref, atol=1e-9)
     assert d[1].rank == 2 and d[2].rank == n - 6
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_posture_of_close_weights_cold(lib, seed):
+    """A posture of nearly equal weights and joint weights (M not uniform, its singular values
+    on the null space close): from a cold start the inverse iteration crawls, and the basis of
+    the null space with the Jacobi SVD gives sigma_min; the solution is the KKT system's."""
+    rng = np.random.default_rng(seed)
+    n, m = 7, 3
+    A = np.vstack([rng.standard_normal((m, n)), np.eye(n)])
+    lev = np.r_[np.zeros(m), np.ones(n)].astype(np.int32)
+    w = np.r_[np.ones(m), 0.5 * (1.0 + 0.05 * rng.uniform(-1.0, 1.0, n))]
+    wq = 1.0 + 0.05 * rng.uniform(-1.0, 1.0, n)
+    b = rng.standard_normal(m + n)
+    x, d = solve(lib, A, b, lev, w, wq, 0.1, 0.01, np.zeros((2, n)))
+    ref, svs = hierarchy(A, b, lev, w, wq)
+    np.testing.assert_allclose(x, ref, atol=1e-10)
+    assert d[1].rank == n - m
+    assert d[1].sigma_min == pytest.approx(svs[1][-1], rel=1e-7)

@@ -307,6 +307,38 @@ static int hold_worst(const itascc_controller* c, const int* qj, int nq, int* he
     return worst;
 }
 
+/* sigma_min's vectors from cycle to cycle (w: a block's, NLEV x n; wp: the cycle's before,
+ * the same layout; f: per level, 1 where w holds a vector a solve wrote, 2 where wp does):
+ * the start is their linear extrapolation 2 w - wp, the singular vectors turning with the
+ * rows (from the last vector alone the inverse iteration takes two more steps to its
+ * tolerance); st keeps w. A level of rank 0 (no rows, no freedom left: itascc_solve_levels
+ * writes the vector of every level of positive rank) gets w back (warm_settle); one of
+ * positive rank moves w to wp. */
+static void warm_extrapolate(double* st, double* w, const double* wp, const int* f, int n) {
+    for (int l = 0; l < NLEV; ++l) {
+        if (!(f[l] & 1)) continue;
+        double* wl = w + (size_t)l * n;
+        double* sl = st + (size_t)l * n;
+        const double* pl = wp + (size_t)l * n;
+        memcpy(sl, wl, sizeof(double) * (size_t)n);
+        if (f[l] == 3)
+            for (int j = 0; j < n; ++j) wl[j] = 2.0 * wl[j] - pl[j];
+    }
+}
+
+static void warm_settle(const double* st, double* w, double* wp, int* f,
+                        const itascc_level_diag* d, int n) {
+    for (int l = 0; l < NLEV; ++l) {
+        const size_t o = (size_t)l * n;
+        if (d[l].rank > 0) {
+            if (f[l] & 1) memcpy(wp + o, st + o, sizeof(double) * (size_t)n);
+            f[l] = 1 | (f[l] & 1) << 1;
+        } else if (f[l] == 3) {
+            memcpy(w + o, st + o, sizeof(double) * (size_t)n);
+        }
+    }
+}
+
 #if ITASCC_SCHEME_ACC
 /* The acceleration scheme's joint bounds in the pinv solution (Flacco, De Luca, Khatib:
  * saturation in the null space, one joint at a time): the joint furthest beyond its qdd
@@ -529,9 +561,13 @@ static void pinv_blocks(itascc_controller* c) {
                        sizeof(double) * (size_t)c->brun_len[r]);
             c->bwq[j] = c->wq[qj[j]];
         }
+        double* wk = c->warm + (size_t)k * NLEV * BLK_MAXQ;
+        double* wp = c->warm_prev + (size_t)k * NLEV * BLK_MAXQ;
+        int* wf = c->warm_flags + (size_t)k * NLEV;
+        warm_extrapolate(c->swarm, wk, wp, wf, nq);
         itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq, c->lam_max,
-                            c->eps_sigma, c->bx, c->warm + (size_t)k * NLEV * BLK_MAXQ, c->bdiag,
-                            &ws);
+                            c->eps_sigma, c->bx, wk, c->bdiag, &ws);
+        warm_settle(c->swarm, wk, wp, wf, c->bdiag, nq);
 #if ITASCC_SCHEME_ACC
         saturate_in_null_space(c, qj, nq, ny, k, &ws);
 #else
@@ -798,6 +834,8 @@ int ITASCC_API(reset)(ITASCC_CONTROLLER_T* c, const double* q0) {
     c->have_off = 0;
     c->floor_first = 0;
     for (size_t i = 0; i < sizeof c->warm / sizeof c->warm[0]; ++i) c->warm[i] = 0.0;
+    for (size_t i = 0; i < sizeof c->warm_prev / sizeof c->warm_prev[0]; ++i) c->warm_prev[i] = 0.0;
+    for (size_t i = 0; i < sizeof c->warm_flags / sizeof c->warm_flags[0]; ++i) c->warm_flags[i] = 0;
     for (size_t i = 0; i < sizeof c->qhint_m / sizeof c->qhint_m[0]; ++i) c->qhint_m[i] = -1;
     memset(c->qnull_skip, 0, sizeof c->qnull_skip);
     c->d.steps = 0;

@@ -231,6 +231,8 @@ struct ITASCC_CONTROLLER_STRUCT {
     int brun0[NBLK + 1], brun_src[NY + 1], brun_dst[NY + 1], brun_len[NY + 1];
     itascc_level_diag bdiag[NLEV + 1];
     double warm[NBLK * NLEV * BLK_MAXQ + 1];  /* per block and level: sigma_min's vector */
+    double warm_prev[NBLK * NLEV * BLK_MAXQ + 1];  /* the same, the cycle before warm's */
+    int warm_flags[NBLK * NLEV + 1];  /* per block and level: 1 warm written, 2 warm_prev */
     double lw[ITASCC_LEVEL_WORK(BLK_MAXY, BLK_MAXQ)];
     /* the velocity pinv's limits in priority: a block's problem with joints held at their
      * bounds and levels left out, the sigma_min vectors it starts from, its solutions */

@@ -237,27 +237,43 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
     double* xs = ws->xs;        /* scaled solution x' = W_q^(1/2) qdot */
     double* isq = ws->as + n;   /* W_q^(-1/2) */
     for (int j = 0; j < n; ++j) isq[j] = 1.0 / sqrt(wq[j]);
-    /* the levels met exactly, where they are (unrolled at the task's block size); where not,
-     * the general path below, from zero diagnostics and x' = 0 (the attempt used both as work) */
-    for (int pass = 0; pass < 2; ++pass) {
+    for (int l = 0; l < nlev; ++l) {
+        itascc_level_diag* d = &diag[l];
+        d->rank = 0; d->rows = 0; d->iterations = 0; d->sigma_min = 0.0; d->damping = 0.0;
+        d->residual = 0.0;
+    }
+    /* the rows per level (in perm: nlev <= max(rows, n) ints), the first and last levels with
+     * rows (no null space is needed after the last) */
+    int first = -1, last = -1, nl = 0;
+    int* cnt = nlev <= (rows > n ? rows : n) ? ws->perm : NULL;
+    if (cnt != NULL) {
+        for (int l = 0; l < nlev; ++l) cnt[l] = 0;
+        for (int i = 0; i < rows; ++i)
+            if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0) ++cnt[lev[i]];
+        for (int l = 0; l < nlev; ++l)
+            if (cnt[l] > 0) { first = first < 0 ? l : first; last = l; ++nl; }
+    } else {
+        for (int i = 0; i < rows; ++i)
+            if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0 && lev[i] > last) last = lev[i];
+    }
+    /* the levels met exactly, where they are (unrolled at the task's block size): two levels
+     * with rows or more, the first fewer than n; where not, the general path below, from zero
+     * diagnostics and x' = 0 (the attempt used both as work) */
+    if (cnt != NULL && nl >= 2 && cnt[first] < n) {
+        const int nf = itascc_gram_fixed_n;
+        if (nf > 0 && n == nf
+                ? itascc_levels_exact_fixed(ws, A, lda, rows, b, lev, w, nlev, isq, eps, xs, qdot,
+                                            warm, diag, last)
+                : levels_met_exactly(ws, A, lda, rows, n, b, lev, w, nlev, isq, eps, xs, qdot,
+                                     warm, diag, last))
+            return;
         for (int l = 0; l < nlev; ++l) {
             itascc_level_diag* d = &diag[l];
             d->rank = 0; d->rows = 0; d->iterations = 0; d->sigma_min = 0.0; d->damping = 0.0;
             d->residual = 0.0;
         }
-        if (pass == 1) break;
-        const int nf = itascc_gram_fixed_n;
-        if (nf > 0 && n == nf
-                ? itascc_levels_exact_fixed(ws, A, lda, rows, b, lev, w, nlev, isq, eps, xs, qdot,
-                                            warm, diag)
-                : levels_met_exactly(ws, A, lda, rows, n, b, lev, w, nlev, isq, eps, xs, qdot,
-                                     warm, diag))
-            return;
     }
     for (int j = 0; j < n; ++j) xs[j] = 0.0;
-    int last = -1;  /* the last level with rows: no null space is needed after it */
-    for (int i = 0; i < rows; ++i)
-        if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0 && lev[i] > last) last = lev[i];
     for (int l = 0; l < nlev; ++l) {
         itascc_level_diag* d = &diag[l];
         /* G' (r x m): column i = Z' (scaled row i); bt = sqrt(w) b - (scaled row) x' */

@@ -1,7 +1,8 @@
 /* The prioritised weighted damped least-squares solver of the pinv controller (levels.c):
  * sizes are its arguments, not the task's, so that one object serves every task (compiled
- * once per machine, as qp_dense.c). The square first level at the task's block size runs
- * through itascc_gram_level_fixed, compiled with each task (levels_fixed.c). */
+ * once per machine, as qp_dense.c). The square first level and the levels met exactly at
+ * the task's block size run through itascc_gram_level_fixed and itascc_levels_exact_fixed,
+ * compiled with each task (levels_fixed.c). */
 #ifndef ITASCC_LEVELS_H
 #define ITASCC_LEVELS_H
 #include <stddef.h>
@@ -41,5 +42,5 @@ int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, 
 int itascc_levels_exact_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
                            const double* b, const int* lev, const double* w, int nlev,
                            const double* isq, double eps, double* xs, double* qdot,
-                           double* warm, itascc_level_diag* diag);
+                           double* warm, itascc_level_diag* diag, int last);
 #endif

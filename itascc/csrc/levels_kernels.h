@@ -1,8 +1,10 @@
 /* The kernels of the levels' solver (levels.c): small dense triangular and Gram-matrix
- * operations, and gram_level, the common well-conditioned level. Included by levels.c at any
- * size, and by levels_fixed.c with gram_level's sizes fixed to the task's largest block and
- * LEVEL_LOOP asking the compiler to unroll every loop (at 6 or 7 joints, the loop control of
- * these short loops costs more than their arithmetic). Not a public header. */
+ * operations, gram_level, the common well-conditioned level, and levels_met_exactly, the
+ * levels that together have full row rank (with a posture below them: the common task).
+ * Included by levels.c at any size, and by levels_fixed.c with the sizes of gram_level and
+ * levels_met_exactly fixed to the task's largest block and LEVEL_LOOP asking the compiler
+ * to unroll every loop (at 6 or 7 joints, the loop control of these short loops costs more
+ * than their arithmetic). Not a public header. */
 #ifndef ITASCC_LEVELS_KERNELS_H
 #define ITASCC_LEVELS_KERNELS_H
 #include <math.h>
@@ -426,26 +428,25 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
  * right singular vector in joint coordinates Q_k v = G' L^-T [0; v; 0] (Q' = L^-1 G has
  * orthonormal rows, Q_k' its block k). The posture's sigma_min is d when M = d^2 I, else the
  * inverse iteration of (Z'MZ)^-1 through the same KKT solve, warm from the last cycle's
- * vector. Writes qdot and the levels' diagnostics (diag zeroed by the caller) and returns 1;
- * returns 0 where any condition fails, having changed nothing but work, xs and diag (the
- * caller zeroes them again): the general path solves the levels then. Two or more levels with rows; the first level square with a
- * posture after it is gram_level's (nothing left for the posture) and not taken here.
+ * vector, and where that is slow (its two smallest close) the singular values of M^1/2 N, N
+ * a basis of the null space, with gram_level_tall's Jacobi fallback. The positivity of M
+ * (NaN excluded), its spread (at most 1e8) and G M^-1 G''s conditioning are tested too.
+ * Writes qdot and the levels' diagnostics (diag zeroed by the caller) and returns 1;
+ * returns 0 where any condition fails, having changed nothing but work, xs, qdot and diag
+ * (the caller zeroes them again; past the solution, in a failure that cannot happen with
+ * M positive, also the stacked levels' warm vectors, their singular vectors): the general
+ * path solves the levels then. Two or more levels with rows; the first level square with a
+ * posture after it is gram_level's (nothing left for the posture) and not taken here: the
+ * caller has counted each level's rows into perm (nlev ints), found `last`, the last level
+ * with rows, and checked that two levels have rows and the first fewer than n.
  * Work: xs[0..4n), as[0..n) (isq at as + n is read), t, v, bt, tau, GT, S, Sc, T (the
  * posture rows' joints while G is built), Z, Zn, perm (nlev ints), nz (3 ints a level). */
 KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, int rows, int n,
                               const double* b, const int* lev, const double* w, int nlev,
                               const double* isq, double eps, double* xs, double* qdot,
-                              double* warm, itascc_level_diag* diag) {
-    const int mr = rows > n ? rows : n;
-    if (n < 3 || nlev > mr) return 0;  /* post needs 3 doubles a row; perm nlev ints */
-    int* cnt = ws->perm;  /* rows per level, then each level's next place in G */
-    for (int l = 0; l < nlev; ++l) cnt[l] = 0;
-    for (int i = 0; i < rows; ++i)
-        if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0) ++cnt[lev[i]];
-    int last = -1, nl = 0;
-    for (int l = 0; l < nlev; ++l)
-        if (cnt[l] > 0) { last = l; ++nl; }
-    if (nl < 2) return 0;
+                              double* warm, itascc_level_diag* diag, int last) {
+    if (n < 3) return 0;  /* post needs 3 doubles a row */
+    int* cnt = ws->perm;  /* rows per level (the caller's), then each level's next place in G */
     /* the last level a posture: each row on one joint at most (its joint kept in T) */
     int posture = 1, mpost = 0;
     double* pj = ws->T;
@@ -505,12 +506,14 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     }
     if (posture) {
         mmin = Md[0]; mmax = Md[0];
+        int finite = 1;
         LEVEL_LOOP
-        for (int j = 1; j < n; ++j) {
+        for (int j = 0; j < n; ++j) {
             mmin = Md[j] < mmin ? Md[j] : mmin;
             mmax = Md[j] > mmax ? Md[j] : mmax;
+            finite &= Md[j] < INFINITY;  /* false for NaN too */
         }
-        if (!(mmin > 0.0 && mmax < INFINITY) || !(sqrt(mmin) >= eps)
+        if (!finite || !(mmin > 0.0) || !(sqrt(mmin) >= eps)
             || !(mmin >= GRAM_RTOL * GRAM_RTOL * mmax) || !gram_rank_full(sqrt(mmin), mmax))
             return 0;
     }
@@ -605,6 +608,44 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
         }
         diag[last].residual = sqrt(r2);
     }
+    LEVEL_LOOP
+    for (int j = 0; j < n; ++j) qdot[j] = x[j] * isq[j];
+    /* each stacked level's sigma_min on L_kk, warm from and back to Q_k' and Q_k (above) */
+    for (int k = 0; k < nup; ++k) {
+        const int o = lo[k], m = lm[k];
+        itascc_level_diag* d = &diag[lv[k]];
+        if (nup > 1) {
+            for (int j = 0; j < m; ++j)
+                for (int i = 0; i < m; ++i) Lk[i + (size_t)j * m] = L[(o + i) + (size_t)(o + j) * mup];
+            for (int i = 0; i < m; ++i) dk[i] = dinv[o + i];
+        }
+        double* x1 = ws->Z;
+        double* u1 = x1 + m;
+        double* y = ws->v;  /* mup */
+        double* wl = warm != NULL ? warm + (size_t)lv[k] * n : NULL;
+        int have = 0;
+        if (wl != NULL) {  /* x1 = Q_k' wl: block k of L^-1 G wl */
+            double nw = 0.0;
+            LEVEL_LOOP
+            for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
+            have = nw > 0.5;
+            if (have) {
+                g_times(GT, n, mup, wl, y);
+                trsv(L, dinv, mup, 1, 0, y);
+                copy(x1, y + o, m);
+            }
+        }
+        d->iterations = 0;
+        d->sigma_min = sigma_min_of(Lk, dk, m, 1, have, eps, xs[k], x1, u1, ws->bt, ws->Zn,
+                                    &d->iterations);
+        if (wl != NULL) {  /* wl <- Q_k x1 = G' L^-T [0; x1; 0] */
+            for (int i = 0; i < mup; ++i) y[i] = 0.0;
+            copy(y + o, x1, m);
+            trsv(L, dinv, mup, 1, 1, y);
+            gt_times(GT, n, mup, y, wl);
+        }
+        d->rows = m; d->rank = m; d->damping = 0.0;
+    }
     /* the posture's sigma_min: d, or the inverse iteration of (Z'MZ)^-1, applied as
      * y = M^-1 v - M^-1 G' K^-1 G M^-1 v (it maps onto the null space of G) */
     double smin2 = sqrt(mmin);
@@ -650,52 +691,38 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
             LEVEL_LOOP
             for (int j = 0; j < n; ++j) v[j] = y[j] / ny;
         }
-        if (!done) return 0;
-        smin2 = 1.0 / sqrt(nu);
-        if (wl2 != NULL) copy(wl2, v, n);
-    }
-    /* each stacked level's sigma_min on L_kk, warm from and back to Q_k' and Q_k (above) */
-    for (int k = 0; k < nup; ++k) {
-        const int o = lo[k], m = lm[k];
-        itascc_level_diag* d = &diag[lv[k]];
-        if (nup > 1) {
-            for (int j = 0; j < m; ++j)
-                for (int i = 0; i < m; ++i) Lk[i + (size_t)j * m] = L[(o + i) + (size_t)(o + j) * mup];
-            for (int i = 0; i < m; ++i) dk[i] = dinv[o + i];
+        if (done) {
+            smin2 = 1.0 / sqrt(nu);
+            if (wl2 != NULL) copy(wl2, v, n);
+        } else {  /* slow (the two smallest close): from a basis N of the null space, the
+                   * singular values of D N (D = M^1/2) as gram_level_tall's, with its Jacobi
+                   * fallback; L, LK and their work are free by now */
+            double* C = ws->T;
+            memcpy(C, GT, sizeof(double) * (size_t)n * mup);
+            double* N = ws->Zn;
+            if (itascc_null_space(C, n, mup, N, ws->v, ws->perm) != mup) return 0;
+            const int r = n - mup;
+            for (int c = 0; c < r; ++c)
+                for (int j = 0; j < n; ++j) C[j + (size_t)c * n] = sqrt(Md[j]) * N[j + (size_t)c * n];
+            double* R = ws->S;  /* R'R = C'C, R upper */
+            double cmax;
+            if (!gram_cholesky(C, r, n, n, 1, 1, R, &cmax)) return 0;
+            double* dr = ws->tau;
+            for (int c = 0; c < r; ++c) dr[c] = 1.0 / R[c + (size_t)c * r];
+            double* x1 = ws->Z;
+            iters2 = 0;
+            smin2 = sigma_min_of(R, dr, r, 0, 0, eps, -1.0, x1, x1 + r, ws->bt, ws->Sc, &iters2);
+            iters2 += INV_ITER_MAX;
+            if (wl2 != NULL) z_expand(N, n, r, 0, x1, wl2, 0);
         }
-        double* x1 = ws->Z;
-        double* u1 = x1 + m;
-        double* y = ws->v;  /* mup */
-        double* wl = warm != NULL ? warm + (size_t)lv[k] * n : NULL;
-        int have = 0;
-        if (wl != NULL) {  /* x1 = Q_k' wl: block k of L^-1 G wl */
-            double nw = 0.0;
-            LEVEL_LOOP
-            for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
-            have = nw > 0.5;
-            if (have) {
-                g_times(GT, n, mup, wl, y);
-                trsv(L, dinv, mup, 1, 0, y);
-                copy(x1, y + o, m);
-            }
-        }
-        d->iterations = 0;
-        d->sigma_min = sigma_min_of(Lk, dk, m, 1, have, eps, xs[k], x1, u1, ws->bt, ws->Zn,
-                                    &d->iterations);
-        if (wl != NULL) {  /* wl <- Q_k x1 = G' L^-T [0; x1; 0] */
-            for (int i = 0; i < mup; ++i) y[i] = 0.0;
-            copy(y + o, x1, m);
-            trsv(L, dinv, mup, 1, 1, y);
-            gt_times(GT, n, mup, y, wl);
-        }
-        d->rows = m; d->rank = m; d->damping = 0.0;
+    } else if (wl2 != NULL) {  /* every vector of the null space is one: none kept */
+        LEVEL_LOOP
+        for (int j = 0; j < n; ++j) wl2[j] = 0.0;
     }
     if (posture) {
         itascc_level_diag* d2 = &diag[last];
         d2->rows = mpost; d2->rank = n - mup; d2->sigma_min = smin2; d2->iterations = iters2;
     }
-    LEVEL_LOOP
-    for (int j = 0; j < n; ++j) qdot[j] = x[j] * isq[j];
     return 1;
 }
 #endif
