@@ -279,3 +279,30 @@ def test_a_posture_of_close_weights_cold(lib, seed):
     np.testing.assert_allclose(x, ref, atol=1e-10)
     assert d[1].rank == n - m
     assert d[1].sigma_min == pytest.approx(svs[1][-1], rel=1e-7)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e78])
+def test_two_rows_sigma_min_in_closed_form_at_any_scale(lib, scale):
+    """A level of two rows: sigma_min in closed form, its squares taken of the triangle scaled
+    by its largest entry (the fourth powers of 1e78 overflowed: sigma 0 and full damping)."""
+    A = scale * np.array([[1.0, 0.0, 0.0], [0.0, 1e-5, 0.0]])
+    b = scale * np.array([1.0, 1e-5])
+    x, d = solve(lib, A, b, np.zeros(2, np.int32), np.ones(2), np.ones(3), 0.1, 1e-8 * scale)
+    assert d[0].rank == 2 and d[0].damping == 0.0
+    assert d[0].sigma_min == pytest.approx(1e-5 * scale, rel=1e-12)
+    np.testing.assert_allclose(x, [1.0, 1.0, 0.0], rtol=1e-12)
+
+
+def test_a_last_level_on_some_joints_is_stacked(lib):
+    """A last level of single-joint rows that leaves a joint out is no posture (M singular):
+    it is stacked with the levels above and all are met exactly, the least-norm solution."""
+    rng = np.random.default_rng(5)
+    n = 6
+    A = np.vstack([rng.standard_normal((3, n)), np.eye(n)[[2]]])
+    lev = np.array([0, 0, 0, 1], np.int32)
+    b = rng.standard_normal(4)
+    x, d = solve(lib, A, b, lev, np.ones(4), np.ones(n), 0.1, 0.01, np.zeros((2, n)))
+    ref, svs = hierarchy(A, b, lev, np.ones(4), np.ones(n))
+    np.testing.assert_allclose(x, ref, atol=1e-12)
+    np.testing.assert_allclose(A @ x, b, atol=1e-12)
+    assert d[1].rank == 1 and d[1].sigma_min == pytest.approx(svs[1][0], rel=1e-9)

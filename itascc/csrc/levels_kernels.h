@@ -181,13 +181,16 @@ KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, i
     if (k == 1) { x[0] = 1.0; return fabs(S[0]); }
     if (k == 2) {  /* in closed form: the inverse iteration crawls where the two are close */
         (void)d; (void)lower; (void)warm; (void)eps; (void)lb; (void)u; (void)col; (void)Sc;
-        const double p = S[0] * S[0] + S[1] * S[1], r = S[2] * S[2] + S[3] * S[3];
-        const double q = S[0] * S[2] + S[1] * S[3];  /* S'S = [p q; q r] */
+        /* S / c (c its largest entry: the squares below neither overflow nor underflow) */
+        const double c = fmax(fmax(fabs(S[0]), fabs(S[1])), fmax(fabs(S[2]), fabs(S[3])));
+        if (!(c > 0.0 && c < INFINITY)) { x[0] = 1.0; x[1] = 0.0; return 0.0; }
+        const double s0 = S[0] / c, s1 = S[1] / c, s2 = S[2] / c, s3 = S[3] / c;
+        const double p = s0 * s0 + s1 * s1, r = s2 * s2 + s3 * s3;
+        const double q = s0 * s2 + s1 * s3;  /* (S'S) / c^2 = [p q; q r] */
         const double h = 0.5 * (p - r);
         const double lmax = 0.5 * (p + r) + sqrt(h * h + q * q);
-        const double det = fabs(S[0] * S[3] - S[2] * S[1]);
-        if (!(lmax > 0.0 && lmax < INFINITY)) return 0.0;
-        const double smin = det / sqrt(lmax);
+        const double det = fabs(s0 * s3 - s2 * s1);
+        const double smin = det / sqrt(lmax);  /* of S / c: lmax >= 1/2 */
         const double lmin = smin * smin;
         /* its eigenvector: (q, lmin - p) or (lmin - r, q), the longer of the two */
         double x0 = q, x1 = lmin - p;
@@ -196,7 +199,7 @@ KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, i
         const double nx = sqrt(x0 * x0 + x1 * x1);
         if (nx > 0.0) { x[0] = x0 / nx; x[1] = x1 / nx; }
         else { x[0] = p <= r ? 1.0 : 0.0; x[1] = p <= r ? 0.0 : 1.0; }  /* S'S = p I */
-        return smin;
+        return smin * c;
     }
     double nx0 = 0.0;
     if (warm) for (int i = 0; i < k; ++i) nx0 += x[i] * x[i];
@@ -447,9 +450,13 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
                               double* warm, itascc_level_diag* diag, int last) {
     if (n < 3) return 0;  /* post needs 3 doubles a row */
     int* cnt = ws->perm;  /* rows per level (the caller's), then each level's next place in G */
-    /* the last level a posture: each row on one joint at most (its joint kept in T) */
+    /* the last level a posture: each row on one joint at most (its joint kept in T), every
+     * joint on one of them (else it is stacked as any other level) */
     int posture = 1, mpost = 0;
     double* pj = ws->T;
+    double* Md = xs + n;  /* M's diagonal (n); first, the joints the last level covers */
+    LEVEL_LOOP
+    for (int j = 0; j < n; ++j) Md[j] = 0.0;
     for (int i = 0; i < rows && posture; ++i) {
         if (lev[i] != last || !(w[i] > 0.0)) continue;
         int nnz = 0, jn = -1;
@@ -458,8 +465,10 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
             if (A[i + (size_t)j * lda] != 0.0) { ++nnz; jn = j; }
         posture = nnz <= 1;
         pj[mpost++] = (double)jn;
+        if (jn >= 0) Md[jn] = 1.0;
     }
-    double* Md = xs + n;  /* M's diagonal (n) */
+    LEVEL_LOOP
+    for (int j = 0; j < n; ++j) posture &= Md[j] > 0.0;
     double* g = Md + n;   /* G2' bt2 (n), then p */
     double* x = g + n;    /* the solution (n) */
     double mmin = 1.0, mmax = 1.0;
