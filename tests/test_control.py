@@ -189,8 +189,8 @@ def test_many_levels_against_a_level_by_level_reference(tasks, rng, sizes):
 @pytest.mark.parametrize("wq_spread", [0.0, 0.5])
 def test_a_task_and_its_posture_at_the_tasks_block_size(tasks, rng, wq_spread):
     """A task and a joint-space posture below it at the laser task's block size (6 joints),
-    where the pair's KKT solve runs unrolled (levels_fixed.c): the level-by-level solution,
-    with uniform joint weights and with spread ones."""
+    where the pair's KKT solve runs at its fixed size (levels_exact_fixed.c): the
+    level-by-level solution, with uniform joint weights and with spread ones."""
     f = kernel(tasks)
     n = tasks["laser_tracing"].dims["n_q"]
     for m in (1, 3, 5):

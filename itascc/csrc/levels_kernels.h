@@ -414,6 +414,17 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
     d->damping = 0.0;
     return 1;
 }
+/* levels_met_exactly's parts for a posture whose M is not uniform (levels.c, at run-time
+ * sizes for every includer: rarer than the uniform posture, and larger code than is worth
+ * unrolling): the Cholesky LK LK' = G M^-1 G' (GT: G' n x mup in ws; dkk: the reciprocals
+ * of its diagonal; its conditioning tested as gram_level's), and the posture's sigma_min
+ * with its vector in wl2 (NULL: none). Each returns 0 where levels_met_exactly gives up. */
+int itascc_exact_weighted_gram(itascc_level_work* ws, int n, int mup, const double* Md,
+                               double* LK, double* dkk);
+int itascc_exact_posture_sigma(itascc_level_work* ws, int n, int mup, const double* Md,
+                               const double* LK, const double* dkk, double eps, double* wl2,
+                               double* smin2, int* iters2);
+
 /* The levels met exactly: every level with rows but a last joint-space one (a posture) of
  * full row rank in the null space of the ones above and well conditioned there, together at
  * most n rows. Then each of them is met exactly, and the hierarchy is the constrained least
@@ -563,20 +574,9 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     double* LK = L;
     double* dkk = dinv;
     if (!uniform) {
-        double* GK = ws->T;  /* (G M^-1/2)' */
-        for (int i = 0; i < mup; ++i) {
-            const double* gi = GT + (size_t)i * n;
-            double* ki = GK + (size_t)i * n;
-            LEVEL_LOOP
-            for (int j = 0; j < n; ++j) ki[j] = gi[j] / sqrt(Md[j]);
-        }
         LK = ws->Sc;
-        double kmax;
-        if (!gram_cholesky(GK, mup, n, n, 1, 0, LK, &kmax)) return 0;
         dkk = ws->tau + mup;
-        for (int i = 0; i < mup; ++i) dkk[i] = 1.0 / LK[i + (size_t)i * mup];
-        const double lbk = sigma_lower_bound(LK, dkk, mup, 1, ws->v);
-        if (!(lbk >= GRAM_RTOL * sqrt(kmax)) || !gram_rank_full(lbk, kmax)) return 0;
+        if (!itascc_exact_weighted_gram(ws, n, mup, Md, LK, dkk)) return 0;
     }
     /* lambda' = K^-1 (bt - G p), p = M^-1 G2' bt2 (0 without a posture); x = p + M^-1 G' lambda' */
     if (posture) {
@@ -661,69 +661,8 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     int iters2 = 0;
     double* wl2 = warm != NULL && posture ? warm + (size_t)last * n : NULL;
     if (posture && !uniform) {
-        double* v = ws->as;      /* n: the iterate */
-        double* y = ws->t;       /* n */
-        double* t = ws->v + mup; /* mup */
-        double* gtt = ws->Z;     /* n: G' t */
-        int have = 0;
-        if (wl2 != NULL) {
-            double nv = 0.0;
-            LEVEL_LOOP
-            for (int j = 0; j < n; ++j) nv += wl2[j] * wl2[j];
-            have = nv > 0.5;
-        }
-        if (have) copy(v, wl2, n);
-        else for (int j = 0; j < n; ++j) v[j] = 1.0 + 0.5 * (double)((j * 5 + 3) % 7) / 7.0;
-        double nu = 0.0;
-        int done = 0;
-        for (int it = 0; it <= INV_ITER_MAX && !done; ++it) {
-            LEVEL_LOOP
-            for (int j = 0; j < n; ++j) y[j] = v[j] / Md[j];
-            g_times(GT, n, mup, y, t);
-            trsv(LK, dkk, mup, 1, 0, t);
-            trsv(LK, dkk, mup, 1, 1, t);
-            gt_times(GT, n, mup, t, gtt);
-            double vy = 0.0, yy = 0.0, vv = 0.0;
-            LEVEL_LOOP
-            for (int j = 0; j < n; ++j) {
-                y[j] -= gtt[j] / Md[j];
-                vy += v[j] * y[j]; yy += y[j] * y[j]; vv += v[j] * v[j];
-            }
-            if (!(yy > 0.0 && yy < INFINITY && vy > 0.0)) return 0;
-            if (it > 0) {  /* v in the null space: mu = v'Pv / v'v <= nu <= 1 / sigma^2 */
-                iters2 = it;
-                const double mu = vy / vv;
-                nu = yy / vy;
-                if (nu - mu <= 1e-8 * nu) done = 1;
-            }
-            const double ny = sqrt(yy);
-            LEVEL_LOOP
-            for (int j = 0; j < n; ++j) v[j] = y[j] / ny;
-        }
-        if (done) {
-            smin2 = 1.0 / sqrt(nu);
-            if (wl2 != NULL) copy(wl2, v, n);
-        } else {  /* slow (the two smallest close): from a basis N of the null space, the
-                   * singular values of D N (D = M^1/2) as gram_level_tall's, with its Jacobi
-                   * fallback; L, LK and their work are free by now */
-            double* C = ws->T;
-            memcpy(C, GT, sizeof(double) * (size_t)n * mup);
-            double* N = ws->Zn;
-            if (itascc_null_space(C, n, mup, N, ws->v, ws->perm) != mup) return 0;
-            const int r = n - mup;
-            for (int c = 0; c < r; ++c)
-                for (int j = 0; j < n; ++j) C[j + (size_t)c * n] = sqrt(Md[j]) * N[j + (size_t)c * n];
-            double* R = ws->S;  /* R'R = C'C, R upper */
-            double cmax;
-            if (!gram_cholesky(C, r, n, n, 1, 1, R, &cmax)) return 0;
-            double* dr = ws->tau;
-            for (int c = 0; c < r; ++c) dr[c] = 1.0 / R[c + (size_t)c * r];
-            double* x1 = ws->Z;
-            iters2 = 0;
-            smin2 = sigma_min_of(R, dr, r, 0, 0, eps, -1.0, x1, x1 + r, ws->bt, ws->Sc, &iters2);
-            iters2 += INV_ITER_MAX;
-            if (wl2 != NULL) z_expand(N, n, r, 0, x1, wl2, 0);
-        }
+        if (!itascc_exact_posture_sigma(ws, n, mup, Md, LK, dkk, eps, wl2, &smin2, &iters2))
+            return 0;
     } else if (wl2 != NULL) {  /* every vector of the null space is one: none kept */
         LEVEL_LOOP
         for (int j = 0; j < n; ++j) wl2[j] = 0.0;
