@@ -91,6 +91,8 @@ class TaskModel:
     chi_u0: np.ndarray
     p0: np.ndarray
     limits: list[JointLimits] = field(default_factory=list)
+    # per loop, its two chains of factors (prod(left) = prod(right) at closure), for checks
+    chains: list[tuple[list[Factor], list[Factor]]] = field(default_factory=list)
     # which outputs and measurements are angles (their errors and innovations wrap to
     # (-pi, pi]): inferred, see angle_flags
     y_angle: list[bool] = field(default_factory=list)
@@ -376,7 +378,7 @@ def build_model(spec: TaskSpec) -> TaskModel:
         q_nominal=np.array(qn, dtype=float),
         chi_f_guess=np.array([g for lp in spec.loops for _, g in lp.features], dtype=float),
         chi_u0=np.array(groups_mean, dtype=float), p0=np.array(p0, dtype=float), limits=limits,
-        **angle_flags(spec, set(f_names) | set(u_names)))
+        **angle_flags(spec, set(f_names) | set(u_names)), chains=chains)
 
 
 def angle_flags(spec: TaskSpec, coords: set[str]) -> dict[str, list[bool]]:

@@ -19,6 +19,30 @@ ALL_SPECS = sorted(p for d in (SPECS, ROOT / "tests" / "specs") for p in d.glob(
                    if not p.name.endswith((".scenarios.yaml", ".sweeps.yaml")))
 
 
+def _factor_functions(m):
+    """Per loop, each chain's factors' transforms at (q, chi_f, chi_u, p), one Function each:
+    the residual's check multiplies them in numpy, apart from chain_closure's products."""
+    syms = [m.q, m.chi_f, m.chi_u, m.p]
+    return [tuple([ca.Function("T", syms, [ca.substitute(fac.T, m.L, m.link_fk)]) for fac in side]
+                  for side in (left, right))
+            for left, right in m.chains]
+
+
+def _numpy_residual(factor_fns, q, f, u, p):
+    """The loops' residual from the factors' transforms, multiplied and compared in numpy:
+    the translation and 2 sin(theta/2) axis of E = prod(right)^-1 prod(left)."""
+    out = []
+    for left, right in factor_fns:
+        T_left, T_right = (np.linalg.multi_dot([np.eye(4), np.eye(4)]
+                                               + [np.array(fn(q, f, u, p)) for fn in side])
+                           for side in (left, right))
+        E = np.linalg.solve(T_right, T_left)
+        R = E[:3, :3]
+        w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        out.append(np.r_[E[:3, 3], w / np.sqrt(max(1.0 + np.trace(R), 1e-12))])
+    return np.concatenate(out)
+
+
 def _functions(path: Path):
     m = build_model(parse_spec(path))
     eps, f, u = m.eps, m.chi_f, m.chi_u
@@ -34,15 +58,20 @@ def _functions(path: Path):
 def test_the_adjoint_jacobians_are_the_residuals_derivative(path):
     rng = np.random.default_rng(0)
     m, fn = _functions(path)
+    factor_fns = _factor_functions(m)
+    assert len(m.chains) == len(m.loops)
     assert m.closure_J.shape == (m.residual_L.numel(),
                                  m.eps.numel() + m.chi_f.numel() + m.chi_u.numel())
     for _ in range(10):  # anywhere: far from closure, the rotation errors large
         q = m.q_nominal + 0.5 * rng.standard_normal(m.q.numel())
         f = m.chi_f_guess + 0.3 * rng.standard_normal(m.chi_f.numel())
         u = m.chi_u0 + 0.1 * rng.standard_normal(m.chi_u.numel())
-        r_ad, J_ad, r, J, J0 = (np.array(x) for x in fn(q, f, u, m.p0))
+        _, J_ad, r, J, J0 = (np.array(x) for x in fn(q, f, u, m.p0))
         assert np.abs(r).max() > 1e-2
-        np.testing.assert_allclose(r, r_ad, rtol=0, atol=1e-12)
+        # the residual itself against the chains' factors multiplied in numpy (residual_L
+        # is closure_r with the links moved: no check of r)
+        np.testing.assert_allclose(r.ravel(), _numpy_residual(factor_fns, q, f, u, m.p0),
+                                   rtol=0, atol=1e-11)
         for lo in range(0, r.size, 6):  # the rounding as the rotation error's conditioning
             w = r[lo + 3:lo + 6].ravel()  # 2 sin(theta/2) axis: 1 + cos(theta) = 2 - |w|^2 / 2
             cond = (2.0 - 0.5 * float(w @ w)) ** -1.5
