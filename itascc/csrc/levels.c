@@ -191,9 +191,7 @@ static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r,
     double* u1 = x1 + n;
     int have = 0;
     if (wl != NULL) {  /* x1 = Z' warm: G's right singular vectors are S's */
-        double nw = 0.0;
-        for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
-        have = nw > 0.5;
+        have = holds_vector(wl, n);
         if (have) z_project(Z, n, r, z_identity, wl, x1, ws->nz);
     }
     d->iterations = 0;
@@ -236,14 +234,7 @@ int itascc_exact_posture_sigma(itascc_level_work* ws, int n, int mup, const doub
     double* y = ws->t;       /* n */
     double* t = ws->v + mup; /* mup */
     double* gtt = ws->Z;     /* n: G' t */
-    int have = 0;
-    if (wl2 != NULL) {
-        double nv = 0.0;
-        LEVEL_LOOP
-        for (int j = 0; j < n; ++j) nv += wl2[j] * wl2[j];
-        have = nv > 0.5;
-    }
-    if (have) copy(v, wl2, n);
+    if (wl2 != NULL && holds_vector(wl2, n)) copy(v, wl2, n);
     else for (int j = 0; j < n; ++j) v[j] = 1.0 + 0.5 * (double)((j * 5 + 3) % 7) / 7.0;
     double nu = 0.0;
     int done = 0;
@@ -309,6 +300,14 @@ static int gram_level_dispatch(itascc_level_work* ws, const double* Z, int n, in
     return gram_level(ws, Z, n, r, z_identity, m, eps, wl, xs, d);
 }
 
+static void clear_diag(itascc_level_diag* diag, int nlev) {
+    for (int l = 0; l < nlev; ++l) {
+        itascc_level_diag* d = &diag[l];
+        d->rank = 0; d->rows = 0; d->iterations = 0; d->sigma_min = 0.0; d->damping = 0.0;
+        d->residual = 0.0;
+    }
+}
+
 /* The prioritised weighted damped least-squares solution (eq. 22 generalised to any number
  * of levels). A: rows x n, column-major with leading dimension lda; lev[i] in [0, nlev) or
  * < 0 (row unused); w[i] >= 0 row weights; wq[j] > 0 joint weights. Level l's rows are solved
@@ -326,11 +325,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
     double* xs = ws->xs;        /* scaled solution x' = W_q^(1/2) qdot */
     double* isq = ws->as + n;   /* W_q^(-1/2) */
     for (int j = 0; j < n; ++j) isq[j] = 1.0 / sqrt(wq[j]);
-    for (int l = 0; l < nlev; ++l) {
-        itascc_level_diag* d = &diag[l];
-        d->rank = 0; d->rows = 0; d->iterations = 0; d->sigma_min = 0.0; d->damping = 0.0;
-        d->residual = 0.0;
-    }
+    clear_diag(diag, nlev);
     /* the rows per level (in perm: nlev <= max(rows, n) ints), the first and last levels with
      * rows (no null space is needed after the last) */
     int first = -1, last = -1, nl = 0;
@@ -356,11 +351,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
                 : levels_met_exactly(ws, A, lda, rows, n, b, lev, w, nlev, isq, eps, xs, qdot,
                                      warm, diag, last))
             return;
-        for (int l = 0; l < nlev; ++l) {
-            itascc_level_diag* d = &diag[l];
-            d->rank = 0; d->rows = 0; d->iterations = 0; d->sigma_min = 0.0; d->damping = 0.0;
-            d->residual = 0.0;
-        }
+        clear_diag(diag, nlev);
     }
     for (int j = 0; j < n; ++j) xs[j] = 0.0;
     for (int l = 0; l < nlev; ++l) {
@@ -441,9 +432,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         int have = 0;
         if (wl != NULL) {  /* x1 = (Q' Z' warm)[:rank] */
             double* t = ws->t;
-            double nw = 0.0;
-            for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
-            have = nw > 0.5;
+            have = holds_vector(wl, n);
             if (have) {
                 z_project(Z, n, r, z_identity, wl, t, ws->nz);
                 apply_q(GT, r, ws->tau, rank, t, 1);

@@ -2,7 +2,7 @@
  * sizes are its arguments, not the task's, so that one object serves every task (compiled
  * once per machine, as qp_dense.c). The square first level and the levels met exactly at
  * the task's block size run through itascc_gram_level_fixed and itascc_levels_exact_fixed,
- * compiled with each task (levels_fixed.c). */
+ * compiled with each task (levels_fixed.c, levels_exact_fixed.c). */
 #ifndef ITASCC_LEVELS_H
 #define ITASCC_LEVELS_H
 #include <stddef.h>

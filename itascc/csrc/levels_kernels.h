@@ -1,10 +1,11 @@
 /* The kernels of the levels' solver (levels.c): small dense triangular and Gram-matrix
  * operations, gram_level, the common well-conditioned level, and levels_met_exactly, the
  * levels that together have full row rank (with a posture below them: the common task).
- * Included by levels.c at any size, and by levels_fixed.c with the sizes of gram_level and
- * levels_met_exactly fixed to the task's largest block and LEVEL_LOOP asking the compiler
- * to unroll every loop (at 6 or 7 joints, the loop control of these short loops costs more
- * than their arithmetic). Not a public header. */
+ * Included by levels.c at any size, by levels_fixed.c with gram_level's sizes fixed to the
+ * task's largest block and LEVEL_LOOP asking the compiler to unroll every loop (at 6 or 7
+ * joints, the loop control of these short loops costs more than their arithmetic), and by
+ * levels_exact_fixed.c with levels_met_exactly's sizes fixed, not unrolled. Not a public
+ * header. */
 #ifndef ITASCC_LEVELS_KERNELS_H
 #define ITASCC_LEVELS_KERNELS_H
 #include <math.h>
@@ -48,6 +49,14 @@
 KERNEL void copy(double* y, const double* x, int n) {
     LEVEL_LOOP
     for (int i = 0; i < n; ++i) y[i] = x[i];
+}
+
+/* whether w (n) holds a warm vector (a unit one; zeros: none yet) */
+KERNEL int holds_vector(const double* w, int n) {
+    double s = 0.0;
+    LEVEL_LOOP
+    for (int j = 0; j < n; ++j) s += w[j] * w[j];
+    return s > 0.5;
 }
 
 /* Triangular solves with the k x k matrix S (column-major, ld k; d: the reciprocals of its
@@ -347,33 +356,40 @@ KERNEL int gram_rank_full(double lb, double gmax) {
     return lb > RANK_RTOL * fmax(sqrt(gmax), 1.0);
 }
 
-/* sigma_min of a level solved through its Gram matrix G G' = L L' (G: m x r, GT = G' in ws;
- * dinv: the reciprocals of L's diagonal; lb: the lower bound on sigma_min): the inverse
- * iteration on L, warm from wl (n, in joint coordinates: x1 = Q1' Z' wl = L^-1 G Z' wl) and
- * written back there (wl <- Z Q1 x1 = Z G' L^-T x1; wl NULL: a cold start, nothing kept).
- * x1: 2 m doubles of work, Sc: m x m; ws->t and ws->bt are used too. */
+/* sigma_min of a level solved through the Gram matrix G G' = L L' of its rows and those of
+ * the levels before it (G: mall x r, GT = G' in ws, the level's rows o..o+m; dinv: the
+ * reciprocals of L's diagonal; Lk, dk: L's diagonal block of the level, its triangle, and
+ * their reciprocals; lb: the lower bound on its sigma_min): the inverse iteration on Lk,
+ * warm from wl (n, in joint coordinates: x1 = block o of L^-1 G Z' wl) and written back
+ * there (wl <- Z G' L^-T [0; x1; 0]; wl NULL: a cold start, nothing kept). One level alone
+ * (o = 0, m = mall, Lk = L) is gram_level's. y: mall doubles of work (unused when m = mall),
+ * x1: 2 m, Sc: m x m; ws->t and ws->bt are used too. */
 KERNEL double gram_sigma_min(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
-                             int m, const double* L, const double* dinv, double eps, double lb,
-                             double* wl, double* x1, double* Sc, int* iters) {
+                             int mall, const double* L, const double* dinv, int o, int m,
+                             const double* Lk, const double* dk, double eps, double lb,
+                             double* wl, double* y, double* x1, double* Sc, int* iters) {
     const double* GT = ws->GT;
     double* u1 = x1 + m;
     double* t = ws->t;
+    double* yy = m == mall ? x1 : y;  /* L^-1 G Z' wl, of which x1 is block o */
     int have = 0;
     if (wl != NULL) {
-        double nw = 0.0;
-        LEVEL_LOOP
-        for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
-        have = nw > 0.5;
+        have = holds_vector(wl, n);
         if (have) {
             z_project(Z, n, r, z_identity, wl, t, ws->nz);
-            g_times(GT, r, m, t, x1);
-            trsv(L, dinv, m, 1, 0, x1);
+            g_times(GT, r, mall, t, yy);
+            trsv(L, dinv, mall, 1, 0, yy);
+            if (yy != x1) copy(x1, yy + o, m);
         }
     }
-    double smin = sigma_min_of(L, dinv, m, 1, have, eps, lb, x1, u1, ws->bt, Sc, iters);
+    double smin = sigma_min_of(Lk, dk, m, 1, have, eps, lb, x1, u1, ws->bt, Sc, iters);
     if (wl != NULL) {
-        trsv(L, dinv, m, 1, 1, x1);
-        gt_times(GT, r, m, x1, t);
+        if (yy != x1) {
+            for (int i = 0; i < mall; ++i) yy[i] = 0.0;
+            copy(yy + o, x1, m);
+        }
+        trsv(L, dinv, mall, 1, 1, yy);
+        gt_times(GT, r, mall, yy, t);
         z_expand(Z, n, r, z_identity, t, wl, 0);
     }
     return smin;
@@ -402,8 +418,8 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
     double lb = sigma_lower_bound(L, dinv, m, 1, ws->v);
     if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(gmax)) || !gram_rank_full(lb, gmax)) return 0;
     d->iterations = 0;
-    double smin = gram_sigma_min(ws, Z, n, r, z_identity, m, L, dinv, eps, lb, wl, ws->xs + 2 * n,
-                                 ws->Sc, &d->iterations);
+    double smin = gram_sigma_min(ws, Z, n, r, z_identity, m, L, dinv, 0, m, L, dinv, eps, lb, wl,
+                                 NULL, ws->xs + 2 * n, ws->Sc, &d->iterations);
     double* t = ws->t;
     trsv(L, dinv, m, 1, 0, c);  /* c = L^-T L^-1 bt */
     trsv(L, dinv, m, 1, 1, c);
@@ -414,6 +430,15 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
     d->damping = 0.0;
     return 1;
 }
+/* Lk (m x m) and dk <- the diagonal block rows and columns o..o+m of L (mall x mall) and
+ * of dinv, its diagonal's reciprocals */
+KERNEL void diagonal_block(const double* L, const double* dinv, int mall, int o, int m,
+                           double* Lk, double* dk) {
+    for (int j = 0; j < m; ++j)
+        for (int i = 0; i < m; ++i) Lk[i + (size_t)j * m] = L[(o + i) + (size_t)(o + j) * mall];
+    for (int i = 0; i < m; ++i) dk[i] = dinv[o + i];
+}
+
 /* levels_met_exactly's parts for a posture whose M is not uniform (levels.c, at run-time
  * sizes for every includer: rarer than the uniform posture, and larger code than is worth
  * unrolling): the Cholesky LK LK' = G M^-1 G' (GT: G' n x mup in ws; dkk: the reciprocals
@@ -554,15 +579,13 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     for (int k = 0; k < nup; ++k) {
         const int o = lo[k], m = lm[k];
         double bmax = gmax;
-        if (nup > 1) {
+        if (nup > 1) {  /* the block's Gram matrix L_kk L_kk': its largest diagonal */
+            diagonal_block(L, dinv, mup, o, m, Lk, dk);
             bmax = 0.0;
-            for (int j = 0; j < m; ++j)
-                for (int i = 0; i < m; ++i) Lk[i + (size_t)j * m] = L[(o + i) + (size_t)(o + j) * mup];
             for (int i = 0; i < m; ++i) {
                 double s2 = 0.0;
                 for (int j = 0; j <= i; ++j) s2 += Lk[i + (size_t)j * m] * Lk[i + (size_t)j * m];
                 bmax = s2 > bmax ? s2 : bmax;
-                dk[i] = dinv[o + i];
             }
         }
         const double lb = sigma_lower_bound(Lk, dk, m, 1, ws->v);
@@ -623,36 +646,11 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     for (int k = 0; k < nup; ++k) {
         const int o = lo[k], m = lm[k];
         itascc_level_diag* d = &diag[lv[k]];
-        if (nup > 1) {
-            for (int j = 0; j < m; ++j)
-                for (int i = 0; i < m; ++i) Lk[i + (size_t)j * m] = L[(o + i) + (size_t)(o + j) * mup];
-            for (int i = 0; i < m; ++i) dk[i] = dinv[o + i];
-        }
-        double* x1 = ws->Z;
-        double* u1 = x1 + m;
-        double* y = ws->v;  /* mup */
-        double* wl = warm != NULL ? warm + (size_t)lv[k] * n : NULL;
-        int have = 0;
-        if (wl != NULL) {  /* x1 = Q_k' wl: block k of L^-1 G wl */
-            double nw = 0.0;
-            LEVEL_LOOP
-            for (int j = 0; j < n; ++j) nw += wl[j] * wl[j];
-            have = nw > 0.5;
-            if (have) {
-                g_times(GT, n, mup, wl, y);
-                trsv(L, dinv, mup, 1, 0, y);
-                copy(x1, y + o, m);
-            }
-        }
+        if (nup > 1) diagonal_block(L, dinv, mup, o, m, Lk, dk);  /* T held GK since */
         d->iterations = 0;
-        d->sigma_min = sigma_min_of(Lk, dk, m, 1, have, eps, xs[k], x1, u1, ws->bt, ws->Zn,
-                                    &d->iterations);
-        if (wl != NULL) {  /* wl <- Q_k x1 = G' L^-T [0; x1; 0] */
-            for (int i = 0; i < mup; ++i) y[i] = 0.0;
-            copy(y + o, x1, m);
-            trsv(L, dinv, mup, 1, 1, y);
-            gt_times(GT, n, mup, y, wl);
-        }
+        d->sigma_min = gram_sigma_min(ws, NULL, n, n, 1, mup, L, dinv, o, m, Lk, dk, eps, xs[k],
+                                      warm != NULL ? warm + (size_t)lv[k] * n : NULL, ws->v,
+                                      ws->Z, ws->Zn, &d->iterations);
         d->rows = m; d->rank = m; d->damping = 0.0;
     }
     /* the posture's sigma_min: d, or the inverse iteration of (Z'MZ)^-1, applied as
