@@ -21,6 +21,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+def hierarchy(A, b, lev, w, wq):
+    """The strict hierarchy level by level in numpy (the levels' solvers' reference): each
+    level's weighted least squares (the least-norm solution) in the null space of the levels
+    above, in the joint metric W_q; and per level the singular values of its scaled rows
+    there (empty where the level has no rows or no freedom is left)."""
+    sw, sq = np.sqrt(w), 1.0 / np.sqrt(wq)
+    As, bs = sw[:, None] * A * sq[None, :], sw * b
+    x, N, svs = np.zeros(A.shape[1]), np.eye(A.shape[1]), []
+    for level in range(lev.max() + 1):
+        G = As[lev == level] @ N
+        if N.shape[1] == 0 or G.shape[0] == 0:
+            svs.append(np.zeros(0))
+            continue
+        x = x + N @ np.linalg.lstsq(G, bs[lev == level] - As[lev == level] @ x, rcond=1e-10)[0]
+        _, sv, Vt = np.linalg.svd(G)
+        svs.append(sv)
+        N = N @ Vt[int(np.sum(sv > 1e-10 * max(sv[0], 1.0))):].T
+    return sq * x, svs
+
+
 def runtime_library(out: Path, *sources: Path) -> ctypes.CDLL:
     """A runtime source that reads no task configuration (itascc/csrc/qp_dense.c, levels.c),
     built alone into the shared library out as strict C99 with every warning an error (and

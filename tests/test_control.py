@@ -8,7 +8,7 @@ import numpy as np
 import osqp
 import pytest
 import scipy.sparse as sp
-from conftest import wrist_free
+from conftest import hierarchy, wrist_free
 
 import itascc
 
@@ -151,23 +151,6 @@ def test_two_levels_is_equation_22(tasks, rng):
     np.testing.assert_allclose(A1 @ x, b1, atol=1e-12)  # the primary is met exactly
 
 
-def hierarchy(A, b, lev, w, wq):
-    """The strict hierarchy level by level in numpy: each level's weighted least squares (the
-    least-norm solution) in the null space of the levels above, in the joint metric W_q."""
-    sw, sq = np.sqrt(w), 1.0 / np.sqrt(wq)
-    As, bs = sw[:, None] * A * sq[None, :], sw * b
-    x, N = np.zeros(A.shape[1]), np.eye(A.shape[1])
-    for level in range(lev.max() + 1):
-        G = As[lev == level] @ N
-        if N.shape[1] == 0 or G.shape[0] == 0:
-            continue
-        x = x + N @ np.linalg.lstsq(G, bs[lev == level] - As[lev == level] @ x, rcond=1e-10)[0]
-        _, sv, Vt = np.linalg.svd(G)
-        rank = int(np.sum(sv > 1e-10 * max(sv[0], 1.0)))
-        N = N @ Vt[rank:].T
-    return sq * x
-
-
 @pytest.mark.parametrize("sizes", [(3, 1, 2, 12), (6, 5, 12), (2, 1, 1, 1, 3), (4, 2, 3)])
 def test_many_levels_against_a_level_by_level_reference(tasks, rng, sizes):
     """Several levels below the first, of few rows (the next null space then comes from the
@@ -182,7 +165,7 @@ def test_many_levels_against_a_level_by_level_reference(tasks, rng, sizes):
     b = rng.standard_normal(lev.size)
     w, wq = rng.uniform(0.5, 2, lev.size), rng.uniform(0.5, 2, n)
     x = f(A, b, lev, w, wq, 0.0, 0.0)
-    np.testing.assert_allclose(x, hierarchy(A, b, lev, w, wq), atol=1e-9)
+    np.testing.assert_allclose(x, hierarchy(A, b, lev, w, wq)[0], atol=1e-9)
     np.testing.assert_allclose(A[lev == 0] @ x, b[lev == 0], atol=1e-12)
 
 
@@ -200,7 +183,7 @@ def test_a_task_and_its_posture_at_the_tasks_block_size(tasks, rng, wq_spread):
         wq = 1.0 + wq_spread * rng.uniform(-1.0, 1.0, n)
         b = rng.standard_normal(m + n)
         x = f(A, b, lev, w, wq, 0.1, 0.01)
-        np.testing.assert_allclose(x, hierarchy(A, b, lev, w, wq), atol=1e-10)
+        np.testing.assert_allclose(x, hierarchy(A, b, lev, w, wq)[0], atol=1e-10)
 
 
 @pytest.mark.parametrize("case", ["wide", "tall", "square", "tall_small_rows"])

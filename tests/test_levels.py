@@ -8,7 +8,7 @@ import ctypes
 
 import numpy as np
 import pytest
-from conftest import CSRC, runtime_library
+from conftest import CSRC, hierarchy, runtime_library
 
 # levels.c calls the task's fixed-size first level where a task compiles one (levels_fixed.c);
 # here no size is fixed, so that every level runs through levels.c itself
@@ -104,22 +104,6 @@ def test_sigma_min_is_the_svds_however_close_the_next(lib, gap, m):
         else:
             assert 0.5 * (1 - 1e-12) <= d[0].sigma_min <= 0.5 * gap * (1 + 1e-12)
         assert np.all(np.isfinite(x)) and np.abs(warm[0]).max() > 0.0
-
-
-def hierarchy(A, b, lev, w, wq):
-    """The strict hierarchy level by level in numpy (each level's weighted least squares in the
-    null space of the ones above, in the joint metric W_q), and per level the singular values
-    of its rows there."""
-    sw, sq = np.sqrt(w), 1.0 / np.sqrt(wq)
-    As, bs = sw[:, None] * A * sq[None, :], sw * b
-    x, N, svs = np.zeros(A.shape[1]), np.eye(A.shape[1]), []
-    for level in range(lev.max() + 1):
-        G = As[lev == level] @ N
-        x = x + N @ np.linalg.lstsq(G, bs[lev == level] - As[lev == level] @ x, rcond=1e-10)[0]
-        _, sv, Vt = np.linalg.svd(G)
-        svs.append(sv)
-        N = N @ Vt[np.sum(sv > 1e-10 * max(sv[0], 1.0)):].T
-    return sq * x, svs
 
 
 POSTURES = ["uniform", "joint_weights", "posture_weights", "shuffled", "a_joint_twice",
