@@ -536,12 +536,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
     for (int j = 0; j < n; ++j) qdot[j] = xs[j] * isq[j];
     double* e = ws->bt;  /* A qdot - b, column by column */
     for (int i = 0; i < rows; ++i) e[i] = -b[i];
-    for (int j = 0; j < n; ++j) {
-        const double* aj = A + (size_t)j * lda;
-        double qj = qdot[j];
-        INNER_LOOP
-        for (int i = 0; i < rows; ++i) e[i] += aj[i] * qj;
-    }
+    for (int j = 0; j < n; ++j) axpy(e, A + (size_t)j * lda, qdot[j], rows);
     for (int i = 0; i < rows; ++i)
         if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0) diag[lev[i]].residual += w[i] * e[i] * e[i];
     for (int l = 0; l < nlev; ++l) diag[l].residual = sqrt(diag[l].residual);

@@ -45,6 +45,50 @@
 #define KERNEL static inline
 #endif
 
+/* dot (a . b) and axpy (y += x a) over n doubles: the loops of the Gram products, the
+ * triangular solves and the Cholesky. In lanes of two doubles where the compiler has vector
+ * types (GCC and clang: SSE2 on every x86-64, NEON on AArch64), two lanes of them for the
+ * dot's sum: the order of its additions differs from the plain loop's, by rounding only. */
+#if defined(__GNUC__) && !defined(ITASCC_SCALAR_KERNELS)
+typedef double itascc_v2d __attribute__((vector_size(16)));
+KERNEL itascc_v2d load2(const double* p) {
+    itascc_v2d v;
+    memcpy(&v, p, sizeof v);
+    return v;
+}
+KERNEL double dot(const double* a, const double* b, int n) {
+    itascc_v2d s0 = {0.0, 0.0}, s1 = {0.0, 0.0};
+    int t = 0;
+    for (; t + 4 <= n; t += 4) {
+        s0 += load2(a + t) * load2(b + t);
+        s1 += load2(a + t + 2) * load2(b + t + 2);
+    }
+    if (t + 2 <= n) { s0 += load2(a + t) * load2(b + t); t += 2; }
+    s0 += s1;
+    double s = s0[0] + s0[1];
+    if (t < n) s += a[t] * b[t];
+    return s;
+}
+KERNEL void axpy(double* y, const double* a, double x, int n) {
+    const itascc_v2d xv = {x, x};
+    int t = 0;
+    for (; t + 2 <= n; t += 2) {
+        const itascc_v2d v = load2(y + t) + load2(a + t) * xv;
+        memcpy(y + t, &v, sizeof v);
+    }
+    if (t < n) y[t] += a[t] * x;
+}
+#else
+KERNEL double dot(const double* a, const double* b, int n) {
+    double s = 0.0;
+    for (int t = 0; t < n; ++t) s += a[t] * b[t];
+    return s;
+}
+KERNEL void axpy(double* y, const double* a, double x, int n) {
+    for (int t = 0; t < n; ++t) y[t] += a[t] * x;
+}
+#endif
+
 /* y[0..n) = x[0..n): the vectors here have a few entries, where a loop beats a libc call */
 KERNEL void copy(double* y, const double* x, int n) {
     LEVEL_LOOP
@@ -283,8 +327,7 @@ KERNEL void z_expand(const double* Z, int n, int r, int identity, const double* 
         const double* zk = Z + (size_t)k * n;
         double tk = t[k];
         if (tk == 0.0) continue;
-        INNER_LOOP
-        for (int j = 0; j < n; ++j) out[j] += zk[j] * tk;
+        axpy(out, zk, tk, n);
     }
 }
 
@@ -293,23 +336,13 @@ KERNEL void gt_times(const double* GT, int r, int m, const double* x, double* t)
     LEVEL_LOOP
     for (int k = 0; k < r; ++k) t[k] = 0.0;
     LEVEL_LOOP
-    for (int i = 0; i < m; ++i) {
-        const double* gi = GT + (size_t)i * r;
-        LEVEL_LOOP
-        for (int k = 0; k < r; ++k) t[k] += gi[k] * x[i];
-    }
+    for (int i = 0; i < m; ++i) axpy(t, GT + (size_t)i * r, x[i], r);
 }
 
 /* out (m) = G t (t: r), G' = GT (r x m, column-major): out_i = (column i of GT) . t */
 KERNEL void g_times(const double* GT, int r, int m, const double* t, double* out) {
     LEVEL_LOOP
-    for (int i = 0; i < m; ++i) {
-        const double* gi = GT + (size_t)i * r;
-        double s = 0.0;
-        LEVEL_LOOP
-        for (int k = 0; k < r; ++k) s += gi[k] * t[k];
-        out[i] = s;
-    }
+    for (int i = 0; i < m; ++i) out[i] = dot(GT + (size_t)i * r, t, r);
 }
 
 /* The Cholesky factor L (k x k, lower) of the Gram matrix of k vectors of length len, vector
@@ -319,8 +352,30 @@ KERNEL void g_times(const double* GT, int r, int m, const double* t, double* out
  * positive and finite. */
 KERNEL int gram_cholesky(const double* GT, int k, int len, int si, int st, int upper,
                          double* out, double* gmax) {
-#define L_(i, j) out[upper ? (j) + (size_t)(i) * k : (i) + (size_t)(j) * k]
     *gmax = 0.0;
+    if (st == 1 && !upper) {  /* G G' into L lower: its rows' dot products, then column j
+                               * less its products with the columns before, each in order */
+        LEVEL_LOOP
+        for (int j = 0; j < k; ++j) {
+            double* lj = out + (size_t)j * k;
+            const double* gj = GT + (size_t)j * si;
+            LEVEL_LOOP
+            for (int i = 0; i < j; ++i) lj[i] = 0.0;
+            LEVEL_LOOP
+            for (int i = j; i < k; ++i) lj[i] = dot(GT + (size_t)i * si, gj, len);
+            if (lj[j] > *gmax) *gmax = lj[j];
+            LEVEL_LOOP
+            for (int t = 0; t < j; ++t)
+                axpy(lj + j, out + (size_t)t * k + j, -out[j + (size_t)t * k], k - j);
+            const double s = lj[j];
+            if (!(s > 0.0 && s < INFINITY)) return 0;
+            lj[j] = sqrt(s);
+            LEVEL_LOOP
+            for (int i = j + 1; i < k; ++i) lj[i] /= lj[j];
+        }
+        return 1;
+    }
+#define L_(i, j) out[upper ? (j) + (size_t)(i) * k : (i) + (size_t)(j) * k]
     LEVEL_LOOP
     for (int j = 0; j < k; ++j) {  /* column by column */
         const double* gj = GT + (size_t)j * si;
