@@ -33,7 +33,7 @@ from itascc.manifest import MANIFEST_FORMAT, Manifest, source_hash_of, spec_hash
 from itascc.qpgen import levels
 from itascc.spec.schema import Constraint, Profile, TaskSpec
 from itascc.spec.yamlsrc import MAX_NUMBER
-from itascc.structure import blocks
+from itascc.structure import blocks, nominal_first_square, nominal_stack
 
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _C_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*\Z")
@@ -248,6 +248,25 @@ def _ivec(values) -> str:
     return ", ".join(str(int(v)) for v in values) or "0"
 
 
+def _rows_at_nominal(lowered: LoweredTask) -> tuple[list[int], list[bool]]:
+    """Per output row its level index and whether the pinv has it in its problem at the
+    nominal configuration: an equality or rate row of positive weight, an inequality row
+    violated there (the pinv switches one on when violated); an output without a constraint
+    is in no level."""
+    m = lowered.model
+    lidx = level_index(m.spec)
+    levels, play = [0] * m.dims["n_y"], [False] * m.dims["n_y"]
+    for c in m.spec.constraints:
+        i = m.y_names.index(c.output)
+        y = float(lowered.y_nominal[i])
+        if c.kind == "inequality":
+            on = (c.lower is not None and y < c.lower) or (c.upper is not None and y > c.upper)
+        else:
+            on = c.kind in ("equal", "rate")
+        levels[i], play[i] = lidx[c.level], bool(on) and c.weight > 0.0
+    return levels, play
+
+
 def emit(lowered: LoweredTask) -> Emitted:
     """Render all sources of a task in memory. Raises ``CodegenError``.
 
@@ -285,6 +304,8 @@ def emit(lowered: LoweredTask) -> Emitted:
     rows = [(c.kind, lidx[c.level]) for c in m.spec.constraints]
     qp = levels(rows, len(lidx))
     st = blocks(lowered.a_pattern, m.dims["n_y"], m.dims["n_q"])
+    nominal_rows = _rows_at_nominal(lowered)
+    exact_lm, exact_posture = nominal_stack(st, lowered.a_pattern, *nominal_rows)
     manifest = manifest_of(lowered, shash, opt)
     manifest["structure"] = {"blocks": [{"joints": list(b.joints), "rows": list(b.rows)}
                                         for b in st.blocks],
@@ -304,6 +325,8 @@ def emit(lowered: LoweredTask) -> Emitted:
         n_cont=len(est["contours"]), qp_max_m=max(st.max_rows, 1),
         n_kin_l=int(m.L.numel()), n_kin_j=int(lowered.c_functions["kin"].nnz_out(1)),
         blk_n=len(st.blocks), blk_maxq=st.max_joints, blk_maxy=st.max_rows,
+        exact_lm=list(exact_lm), exact_posture=exact_posture,
+        first_square=nominal_first_square(st, *nominal_rows),
         blk_q0=_offsets([len(b.joints) for b in st.blocks]),
         blk_q=[j for b in st.blocks for j in b.joints],
         blk_y0=_offsets([len(b.rows) for b in st.blocks]),

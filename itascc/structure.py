@@ -64,3 +64,56 @@ def blocks(pattern: tuple[tuple[int, int], ...], n_y: int, n_q: int) -> Structur
     out = tuple(Block(tuple(js), tuple(rows_of[root])) for root, js in
                 sorted(comp.items(), key=lambda kv: kv[1][0]))
     return Structure(out, tuple(i for i in range(n_y) if i not in by_row))
+
+
+def nominal_stack(structure: Structure, pattern: tuple[tuple[int, int], ...],
+                  levels_of: list[int], in_play: list[bool]) -> tuple[tuple[int, ...], bool]:
+    """The shape that the pinv's levels met exactly (``levels_met_exactly`` in
+    ``csrc/levels_kernels.h``) takes on the first of the largest blocks at the spec's own
+    settings, for the kernel compiled at those sizes (``csrc/levels_exact_nominal.c``): the
+    rows per level of the levels stacked (the rows in play, by level, but the last level with
+    rows where each of its rows is on one joint and together they cover the block: the
+    posture) and whether that posture is there. ``((), False)`` where the runtime would not
+    take the path: fewer than two levels with rows, a first level that fills the block, or
+    more stacked rows than joints. ``levels_of``: per output row its level index;
+    ``in_play``: whether it is a row of the problem at the nominal configuration (an equality
+    or rate row of positive weight, an inequality row there violated)."""
+    big = [b for b in structure.blocks if len(b.joints) == structure.max_joints]
+    if not big:
+        return (), False
+    block = big[0]
+    n = len(block.joints)
+    by_level: dict[int, list[int]] = {}
+    for i in block.rows:
+        if in_play[i]:
+            by_level.setdefault(levels_of[i], []).append(i)
+    levels = sorted(by_level)
+    if len(levels) < 2 or len(by_level[levels[0]]) >= n:
+        return (), False
+    joints_of: dict[int, set[int]] = {}
+    for i, j in pattern:
+        joints_of.setdefault(i, set()).add(j)
+    last = by_level[levels[-1]]
+    posture = (all(len(joints_of.get(i, ())) == 1 for i in last)
+               and set().union(*(joints_of[i] for i in last)) == set(block.joints))
+    stacked = tuple(len(by_level[lv]) for lv in (levels[:-1] if posture else levels))
+    if sum(stacked) > n or (posture and sum(stacked) >= n):
+        return (), False
+    return stacked, posture
+
+
+def nominal_first_square(structure: Structure, levels_of: list[int],
+                         in_play: list[bool]) -> bool:
+    """Whether the first level with rows in play fills the first of the largest blocks (as
+    many rows as joints) at the spec's own settings: the square first level that
+    ``csrc/levels_fixed.c`` compiles unrolled at the block's size (each arm's pose of N arms).
+    Without it that unit compiles nothing, and a first level that becomes square at run time
+    is levels.c's."""
+    big = [b for b in structure.blocks if len(b.joints) == structure.max_joints]
+    if not big:
+        return False
+    rows = [i for i in big[0].rows if in_play[i]]
+    if not rows:
+        return False
+    first = min(levels_of[i] for i in rows)
+    return sum(levels_of[i] == first for i in rows) == len(big[0].joints)

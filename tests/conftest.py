@@ -41,16 +41,28 @@ def hierarchy(A, b, lev, w, wq):
     return sq * x, svs
 
 
+def _strict_cc() -> list[str]:
+    cmd = [os.environ.get("CC", "gcc"), "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra",
+           "-Werror", "-pedantic", f"-I{CSRC}"]
+    if os.environ.get("ITASCC_SANITIZE"):
+        cmd += [f"-fsanitize={os.environ['ITASCC_SANITIZE']}", "-fno-sanitize-recover=all",
+                "-fno-omit-frame-pointer", "-g"]
+    return cmd
+
+
+def runtime_object(out: Path, source: Path, *flags: str) -> Path:
+    """One runtime source compiled alone to the object out, as runtime_library compiles (for
+    a source that needs flags of its own: a configuration, a symbol renamed)."""
+    subprocess.run([*_strict_cc(), *flags, "-c", str(source), "-o", str(out)], check=True)
+    return out
+
+
 def runtime_library(out: Path, *sources: Path) -> ctypes.CDLL:
     """A runtime source that reads no task configuration (itascc/csrc/qp_dense.c, levels.c),
     built alone into the shared library out as strict C99 with every warning an error (and
     ITASCC_SANITIZE's sanitizer, as `make asan` builds the extensions), and loaded."""
-    cmd = [os.environ.get("CC", "gcc"), "-std=c99", "-O2", "-fPIC", "-shared", "-Wall",
-           "-Wextra", "-Werror", "-pedantic", f"-I{CSRC}"]
-    if os.environ.get("ITASCC_SANITIZE"):
-        cmd += [f"-fsanitize={os.environ['ITASCC_SANITIZE']}", "-fno-sanitize-recover=all",
-                "-fno-omit-frame-pointer", "-g"]
-    subprocess.run([*cmd, *map(str, sources), "-o", str(out), "-lm"], check=True)
+    subprocess.run([*_strict_cc(), "-shared", *map(str, sources), "-o", str(out), "-lm"],
+                   check=True)
     return ctypes.CDLL(str(out))
 
 

@@ -61,15 +61,29 @@ def test_weights(tasks, rng):
         np.testing.assert_allclose(x, wpinv(A, b, w, wq), atol=1e-11)
 
 
-def test_square_levels_at_the_tasks_block_size(tasks, rng):
-    """A square first level of the task's block size (laser_tracing: 6 joints) takes the level
-    solver compiled at that size with its loops unrolled (levels_fixed.c); weighted, below a
-    second level left with no freedom, and near a singularity (damped, by the QR instead), it
-    gives what the reference and the any-size solver give."""
-    task = tasks["laser_tracing"]
+@pytest.fixture(scope="module")
+def one_arm(tmp_path_factory):
+    """The N-arm task with one arm: its first level (the 6-D pose) square on its 6 joints."""
+    from itascc.bench_tasks import write_n_arm
+
+    spec = write_n_arm(1, tmp_path_factory.mktemp("one_arm") / "spec")
+    return itascc.load(itascc.compile(spec, tmp_path_factory.mktemp("one_arm_out")).path)
+
+
+@pytest.mark.parametrize("which", ["one_arm", "laser_tracing"])
+def test_square_levels_at_the_tasks_block_size(tasks, one_arm, rng, which):
+    """A square first level of the task's block size (6 joints): in the one-arm task, whose
+    own first level is square, the level solver compiled at that size with its loops
+    unrolled (levels_fixed.c); in the laser task (5 rows at its first level, no such kernel
+    compiled), levels.c's. Weighted, below a second level left with no freedom, and near a
+    singularity (damped, by the QR instead), it gives what the reference and the any-size
+    solver give."""
+    task = one_arm if which == "one_arm" else tasks["laser_tracing"]
     n = max(len(b["joints"]) for b in task.manifest["structure"]["blocks"])
     assert n == 6
-    f = kernel(tasks)
+    cfg = (task.path / f"{task.manifest['task']}_config.h").read_text()
+    assert f"#define NOM_FIRST_SQUARE {int(which == 'one_arm')}" in cfg
+    f = task.module.solve_levels
     lam, eps = 0.1, 0.02
     def conditioned():  # singular values in [0.5, 2]: above eps, scaled or not
         U, _, Vt = np.linalg.svd(rng.standard_normal((n, n)))
@@ -172,7 +186,8 @@ def test_many_levels_against_a_level_by_level_reference(tasks, rng, sizes):
 @pytest.mark.parametrize("wq_spread", [0.0, 0.5])
 def test_a_task_and_its_posture_at_the_tasks_block_size(tasks, rng, wq_spread):
     """A task and a joint-space posture below it at the laser task's block size (6 joints),
-    where the pair's KKT solve runs at its fixed size (levels_exact_fixed.c): the
+    in the laser task's own library: its 5 rows over the posture by the kernel compiled at
+    that shape (levels_exact_nominal.c), 1 and 3 rows by levels.c's at run-time sizes. The
     level-by-level solution, with uniform joint weights and with spread ones."""
     f = kernel(tasks)
     n = tasks["laser_tracing"].dims["n_q"]

@@ -8,10 +8,11 @@ import ctypes
 
 import numpy as np
 import pytest
-from conftest import CSRC, hierarchy, runtime_library
+from conftest import CSRC, hierarchy, runtime_library, runtime_object
 
-# levels.c calls the task's fixed-size first level where a task compiles one (levels_fixed.c);
-# here no size is fixed, so that every level runs through levels.c itself
+# levels.c calls the task's fixed-size first level where a task compiles one (levels_fixed.c),
+# and the levels met exactly at the spec's own shape (levels_exact_nominal.c, here compiled for
+# no shape); here no size is fixed, so that every level runs through levels.c itself
 NO_FIXED = """#include "levels.h"
 const int itascc_gram_fixed_n = 0;
 int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, double* wl,
@@ -19,13 +20,35 @@ int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, 
     (void)ws; (void)Z; (void)eps; (void)wl; (void)xs; (void)d;
     return 0;
 }
-int itascc_levels_exact_fixed(itascc_level_work* ws, const double* A, int lda, int rows,
-                           const double* b, const int* lev, const double* w, int nlev,
-                           const double* isq, double eps, double* xs, double* qdot,
-                           double* warm, itascc_level_diag* diag, int last) {
-    (void)ws; (void)A; (void)lda; (void)rows; (void)b; (void)lev; (void)w; (void)nlev;
-    (void)isq; (void)eps; (void)xs; (void)qdot; (void)warm; (void)diag; (void)last;
+"""
+
+# levels_exact_nominal.c compiled for one shape (a task's configuration of only what it
+# reads), its entry renamed so that a wrapper counts the solves it took
+NOMINAL_CONFIG = """#define BLK_MAXQ {n}
+#define EXACT_NOM_NUP {nup}
+#define EXACT_NOM_LM {{ {lm} }}
+#define EXACT_NOM_MUP {mup}
+#define EXACT_NOM_POSTURE {posture}
+"""
+NOMINAL_COUNTED = """#include "levels.h"
+const int itascc_gram_fixed_n = %d;
+int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, double* wl,
+                            double* xs, itascc_level_diag* d) {
+    (void)ws; (void)Z; (void)eps; (void)wl; (void)xs; (void)d;
     return 0;
+}
+int nominal_impl(itascc_level_work* ws, const double* A, int lda, int rows, const double* b,
+                 const int* lev, const double* w, int nlev, const double* isq, double eps,
+                 double* xs, double* qdot, double* warm, itascc_level_diag* diag, int last);
+int nominal_taken = 0;
+int itascc_levels_exact_nominal(itascc_level_work* ws, const double* A, int lda, int rows,
+                                const double* b, const int* lev, const double* w, int nlev,
+                                const double* isq, double eps, double* xs, double* qdot,
+                                double* warm, itascc_level_diag* diag, int last) {
+    const int r = nominal_impl(ws, A, lda, rows, b, lev, w, nlev, isq, eps, xs, qdot, warm,
+                               diag, last);
+    nominal_taken += r > 0;
+    return r;
 }
 """
 
@@ -41,17 +64,49 @@ class Work(ctypes.Structure):
                                                "xs", "as_", "t", "perm", "nz")]
 
 
-@pytest.fixture(scope="module")
-def lib(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("levels")
-    (tmp / "no_fixed.c").write_text(NO_FIXED)
-    so = runtime_library(tmp / "liblevels.so", CSRC / "levels.c", tmp / "no_fixed.c")
+def _declare(so):
     so.itascc_level_work_doubles.restype = ctypes.c_size_t
     so.itascc_level_work_doubles.argtypes = [ctypes.c_int, ctypes.c_int]
     p, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
     so.itascc_level_work_carve.argtypes = [p, p, i, i]
     so.itascc_solve_levels.argtypes = [p, i, i, i, p, p, p, i, p, d, d, p, p, p, p]
     return so
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("levels")
+    (tmp / "no_fixed.c").write_text(NO_FIXED)
+    (tmp / "cfg.h").write_text(NOMINAL_CONFIG.format(n=12, nup=0, lm=0, mup=0, posture=0))
+    none = runtime_object(tmp / "nominal.o", CSRC / "levels_exact_nominal.c", f"-I{tmp}",
+                          '-DITASCC_CONFIG="cfg.h"')
+    return _declare(runtime_library(tmp / "liblevels.so", CSRC / "levels.c", tmp / "no_fixed.c",
+                                    none))
+
+
+@pytest.fixture(scope="module")
+def nominal(tmp_path_factory):
+    """nominal(sizes, posture, n): levels.c with levels_exact_nominal.c compiled for that
+    shape at n joints, and the count of the solves the nominal kernel took."""
+    built = {}
+
+    def get(sizes, posture, n=12):
+        key = (tuple(sizes), bool(posture), n)
+        if key not in built:
+            tmp = tmp_path_factory.mktemp("nominal")
+            (tmp / "cfg.h").write_text(NOMINAL_CONFIG.format(
+                n=n, nup=len(sizes), lm=", ".join(map(str, sizes)), mup=sum(sizes),
+                posture=int(posture)))
+            (tmp / "counted.c").write_text(NOMINAL_COUNTED % n)
+            obj = runtime_object(tmp / "nominal.o", CSRC / "levels_exact_nominal.c",
+                                 f"-I{tmp}", '-DITASCC_CONFIG="cfg.h"',
+                                 "-Ditascc_levels_exact_nominal=nominal_impl")
+            so = _declare(runtime_library(tmp / "libnominal.so", CSRC / "levels.c",
+                                          tmp / "counted.c", obj))
+            built[key] = (so, ctypes.c_int.in_dll(so, "nominal_taken"))
+        return built[key]
+
+    return get
 
 
 def solve(lib, A, b, lev, w, wq, lam, eps, warm=None):
@@ -110,13 +165,22 @@ POSTURES = ["uniform", "joint_weights", "posture_weights", "shuffled", "a_joint_
             "a_joint_missing", "coupled_posture"]
 
 
+@pytest.mark.parametrize("kernel", ["levels.c", "nominal"])
 @pytest.mark.parametrize("posture", POSTURES)
 @pytest.mark.parametrize("n, m", [(12, 9), (7, 6), (6, 1)])
-def test_a_task_and_its_posture_against_the_level_by_level_reference(lib, posture, n, m):
+def test_a_task_and_its_posture_against_the_level_by_level_reference(lib, nominal, posture, n,
+                                                                     m, kernel):
     """The common pair of levels, a task and a joint-space posture below it, is solved by its
     KKT system when the posture's Gram matrix is diagonal (uniform or not: the Cholesky of
     G1 G1' or of G1 M^-1 G1'); a posture that misses a joint or couples two goes the general
-    way. Either way: the reference's solution, ranks, sigma_min (cold and warm), residuals."""
+    way. Either way: the reference's solution, ranks, sigma_min (cold and warm), residuals.
+    By levels.c's kernel, and by levels_exact_nominal.c's compiled for m rows and a posture,
+    which takes every solve with a posture and none without (the missing joint, the coupled
+    pair: no posture, another shape)."""
+    taken = None
+    if kernel == "nominal":
+        lib, taken = nominal((m,), True, n)
+        taken.value = 0
     rng = np.random.default_rng(n * 100 + m + POSTURES.index(posture))
     A1 = with_singular_values(rng, m, n, np.linspace(2.0, 0.5, m))
     P = np.eye(n)
@@ -160,6 +224,9 @@ def test_a_task_and_its_posture_against_the_level_by_level_reference(lib, postur
                                                       rel=1e-9, abs=1e-13)
         if posture in ("uniform", "shuffled"):
             assert d[1].iterations == 0  # the KKT path: sigma_min of a uniform posture is d
+    if taken is not None:
+        no_posture = posture in ("a_joint_missing", "coupled_posture")
+        assert taken.value == (0 if no_posture else 3)
 
 
 def test_a_posture_below_eps_is_damped_as_before(lib):
@@ -179,15 +246,22 @@ STACKS = [((4, 3), True), ((3, 2, 2), True), ((2, 1, 1, 1), True), ((3, 2), Fals
           ((6, 6), False), ((5, 4, 2), False)]
 
 
+@pytest.mark.parametrize("kernel", ["levels.c", "nominal"])
 @pytest.mark.parametrize("posture_weights", [False, True])
 @pytest.mark.parametrize("sizes, posture", STACKS)
-def test_levels_met_exactly_against_the_level_by_level_reference(lib, sizes, posture,
-                                                                 posture_weights):
+def test_levels_met_exactly_against_the_level_by_level_reference(lib, nominal, sizes, posture,
+                                                                 posture_weights, kernel):
     """Levels that together have full row rank are each met exactly: one Cholesky of their
     stacked Gram matrix (its diagonal blocks are each level's Gram matrix in the null space of
     the ones above) and the posture's KKT system, or the least-norm solution without one.
     Against the level-by-level reference: the solution, every level's rank, sigma_min (cold
-    and warm), residual; rows in output order, not level order."""
+    and warm), residual; rows in output order, not level order. By levels.c's kernel at
+    run-time sizes, and by levels_exact_nominal.c's compiled for this shape, which must take
+    every solve."""
+    taken = None
+    if kernel == "nominal":
+        lib, taken = nominal(sizes, posture)
+        taken.value = 0
     rng = np.random.default_rng(sum(sizes) * 10 + len(sizes) + 3 * posture + posture_weights)
     n = 12
     lev = np.concatenate([np.full(k, i) for i, k in enumerate(sizes)])
@@ -227,6 +301,43 @@ def test_levels_met_exactly_against_the_level_by_level_reference(lib, sizes, pos
     _, d = solve(lib, Ak, b, lev, w, wq, 0.1, 0.01, warm)  # the same rows again: the warm
     for level in range(len(sizes)):                       # vectors are the singular vectors,
         assert d[level].iterations == (d[level].rows > 2)  # closed form to 2 rows
+    if taken is not None:
+        assert taken.value == 4
+
+
+@pytest.mark.parametrize("sizes, posture", [((4, 3), True), ((3, 2), False), ((9,), True)])
+def test_the_nominal_kernel_leaves_other_shapes_to_levels_c(lib, nominal, rng_levels, sizes,
+                                                           posture):
+    """levels_exact_nominal.c compiled for one shape takes no other (a level with a row more
+    or less, a level more, a posture missing or added, the same rows at other levels): they
+    go to levels.c's kernel, the same solution as the library without the nominal kernel."""
+    so, taken = nominal(sizes, posture)
+    n = 12
+    others = [((4, 2), True), ((4, 4), True), ((4, 3, 1), True), ((4, 3), False),
+              ((3, 2), True), ((3, 3), False), ((8,), True), ((10,), True), ((9,), False)]
+    for other, post in others:
+        if (other, post) == (tuple(sizes), posture):
+            continue
+        lev = np.concatenate([np.full(k, i) for i, k in enumerate(other)])
+        A = rng_levels.standard_normal((lev.size, n))
+        w = np.ones(lev.size)
+        if post:
+            lev = np.r_[lev, np.full(n, len(other))]
+            A = np.vstack([A, np.eye(n)])
+            w = np.r_[w, np.full(n, 0.01)]
+        lev = lev.astype(np.int32)
+        b = rng_levels.standard_normal(lev.size)
+        taken.value = 0
+        x, _ = solve(so, A, b, lev, w, np.ones(n), 0.1, 0.01)
+        assert taken.value == 0, (other, post)
+        x0, _ = solve(lib, A, b, lev, w, np.ones(n), 0.1, 0.01)
+        np.testing.assert_array_equal(x, x0)
+        np.testing.assert_allclose(x, hierarchy(A, b, lev, w, np.ones(n))[0], atol=1e-9)
+
+
+@pytest.fixture
+def rng_levels():
+    return np.random.default_rng(23)
 
 
 def test_levels_not_met_together_go_the_general_way(lib):

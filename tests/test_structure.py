@@ -14,7 +14,7 @@ import scipy.sparse as sp
 
 import itascc
 from itascc.bench_tasks import write_n_arm
-from itascc.structure import blocks
+from itascc.structure import blocks, nominal_stack
 
 ROOT = itascc.__file__.rsplit("/", 2)[0]
 
@@ -29,6 +29,49 @@ def test_blocks_of_patterns():
     st = blocks(((0, 0), (1, 3), (2, 0), (2, 3)), 3, 4)
     assert [(b.joints, b.rows) for b in st.blocks] == [((0, 3), (0, 1, 2))]
     assert blocks((), 2, 3).blocks == () and blocks((), 2, 3).free_rows == (0, 1)
+
+
+def test_nominal_stack_of_patterns():
+    """The shape the pinv's levels met exactly take at the spec's own settings, for the
+    kernel compiled at those sizes: the stacked levels' rows in play and the posture."""
+    # one block, joints 0-4: rows 0-1 on all at level 0, row 2 on joints 0-1 at level 1,
+    # rows 3-7 one joint each at level 2 (a posture), row 8 an inequality on all at level 0
+    pat = tuple((i, j) for i in (0, 1, 8) for j in range(5)) + ((2, 0), (2, 1)) + tuple(
+        (3 + j, j) for j in range(5))
+    st = blocks(pat, 9, 5)
+    levels = [0, 0, 1, 2, 2, 2, 2, 2, 0]
+    play = [True] * 8 + [False]
+    assert nominal_stack(st, pat, levels, play) == ((2, 1), True)
+    assert nominal_stack(st, pat, levels, play[:8] + [True]) == ((3, 1), True)  # violated
+    # a weight zero on the second level's row: one level above the posture
+    assert nominal_stack(st, pat, levels, [True, True, False] + play[3:]) == ((2,), True)
+    # the posture missing a joint: no posture, stacked with the rest (8 rows on 5 joints)
+    assert nominal_stack(st, pat, levels, play[:7] + [False, False]) == ((), False)
+    # without the posture the last level is stacked too
+    assert nominal_stack(st, pat, [0, 0, 1, 2, 2, 2, 2, 2, 0],
+                         [True, True, True, True, True] + [False] * 4) == ((2, 1, 2), False)
+    assert nominal_stack(st, pat, [0, 0, 0, 1, 1, 1, 1, 1, 0], [True] * 9) == ((4,), True)
+    # one level with rows, a first level filling the block, rows that leave the posture
+    # nothing: not this path
+    assert nominal_stack(st, pat, [0] * 9, play) == ((), False)
+    assert nominal_stack(st, pat, [0] * 8 + [1], [True] * 9) == ((), False)
+    assert nominal_stack(blocks((), 2, 3), (), [0, 1], [True, True]) == ((), False)
+    pat3 = tuple((i, j) for i in range(3) for j in range(3)) + ((3, 0), (4, 1), (5, 2))
+    assert nominal_stack(blocks(pat3, 6, 3), pat3, [0, 0, 1, 2, 2, 2], [True] * 6) == ((), False)
+
+
+@pytest.mark.parametrize("spec, shape", [("contour_following", "{ 9 }/1"),
+                                         ("two_arm_carry", "{ 6, 2 }/1"),
+                                         ("panda_figure", "{ 5 }/1")])
+def test_the_nominal_shape_in_the_configuration(spec, shape, tmp_path):
+    """The configuration a task compiles with: the paper task's 9 primary rows (its
+    inequality satisfied at the nominal configuration), two_arm_carry's 6 rows and its second
+    level's 2 (the height bound violated there), each over a posture."""
+    res = itascc.compile(f"{ROOT}/task_specs/{spec}.yaml", tmp_path, build=False)
+    cfg = (res.path / f"{spec}_config.h").read_text()
+    lm = cfg.split("#define EXACT_NOM_LM ")[1].split("\n")[0]
+    post = cfg.split("#define EXACT_NOM_POSTURE ")[1].split("\n")[0]
+    assert f"{lm}/{post}" == shape
 
 
 @pytest.fixture(scope="module")

@@ -30,6 +30,15 @@
 #define NBLK 1
 #define BLK_MAXQ 12
 #define BLK_MAXY 22
+/* the levels met exactly at the spec's own settings on the first of the largest blocks
+ * (itascc/structure.py, nominal_stack): the stacked levels' rows, the posture below them;
+ * levels_exact_nominal.c's kernel is compiled at these sizes (EXACT_NOM_NUP 0: none) */
+#define EXACT_NOM_NUP 1
+#define EXACT_NOM_LM { 9 }
+#define EXACT_NOM_MUP 9
+#define EXACT_NOM_POSTURE 1
+/* the first level square on that block at the spec's own settings: levels_fixed.c's kernel */
+#define NOM_FIRST_SQUARE 0
 #define NFREE_Y 0
 /* the shared kinematics: the link poses (12 each) and the nonzeros of their body Jacobians */
 #define NKL 24

@@ -295,8 +295,10 @@ static int gram_level_dispatch(itascc_level_work* ws, const double* Z, int n, in
                                int z_identity, int m, double eps, double* wl, double* xs,
                                itascc_level_diag* d) {
     const int nf = itascc_gram_fixed_n;
-    if (nf > 0 && z_identity && n == nf && r == nf && m == nf)
-        return itascc_gram_level_fixed(ws, Z, eps, wl, xs, d);
+    if (nf > 0 && z_identity && n == nf && r == nf && m == nf) {
+        const int done = itascc_gram_level_fixed(ws, Z, eps, wl, xs, d);
+        if (done >= 0) return done;  /* -1: not compiled for this task */
+    }
     return gram_level(ws, Z, n, r, z_identity, m, eps, wl, xs, d);
 }
 
@@ -340,17 +342,20 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
         for (int i = 0; i < rows; ++i)
             if (lev[i] >= 0 && lev[i] < nlev && w[i] > 0.0 && lev[i] > last) last = lev[i];
     }
-    /* the levels met exactly, where they are (unrolled at the task's block size): two levels
+    /* the levels met exactly, where they are: two levels
      * with rows or more, the first fewer than n; where not, the general path below, from zero
      * diagnostics and x' = 0 (the attempt used both as work) */
     if (cnt != NULL && nl >= 2 && cnt[first] < n) {
         const int nf = itascc_gram_fixed_n;
-        if (nf > 0 && n == nf
-                ? itascc_levels_exact_fixed(ws, A, lda, rows, b, lev, w, nlev, isq, eps, xs, qdot,
-                                            warm, diag, last)
-                : levels_met_exactly(ws, A, lda, rows, n, b, lev, w, nlev, isq, eps, xs, qdot,
-                                     warm, diag, last))
-            return;
+        /* the spec's own shape, unrolled at its sizes (the task's largest block), else here */
+        int done = nf > 0 && n == nf
+            ? itascc_levels_exact_nominal(ws, A, lda, rows, b, lev, w, nlev, isq, eps, xs, qdot,
+                                          warm, diag, last)
+            : -1;
+        if (done < 0)
+            done = levels_met_exactly(ws, A, lda, rows, n, b, lev, w, nlev, isq, eps, xs, qdot,
+                                      warm, diag, last, NULL, 0, 0, 0);
+        if (done > 0) return;
         clear_diag(diag, nlev);
     }
     for (int j = 0; j < n; ++j) xs[j] = 0.0;

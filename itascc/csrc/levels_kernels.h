@@ -4,8 +4,8 @@
  * Included by levels.c at any size, by levels_fixed.c with gram_level's sizes fixed to the
  * task's largest block and LEVEL_LOOP asking the compiler to unroll every loop (at 6 or 7
  * joints, the loop control of these short loops costs more than their arithmetic), and by
- * levels_exact_fixed.c with levels_met_exactly's sizes fixed, not unrolled. Not a public
- * header. */
+ * levels_exact_nominal.c with levels_met_exactly's sizes fixed to the spec's own (the rows
+ * of each stacked level: lm_fix) and unrolled too. Not a public header. */
 #ifndef ITASCC_LEVELS_KERNELS_H
 #define ITASCC_LEVELS_KERNELS_H
 #include <math.h>
@@ -43,6 +43,12 @@
 #define KERNEL static inline __attribute__((always_inline))
 #else
 #define KERNEL static inline
+#endif
+/* HEAVY: the kernels of many loops (the triangular solves, the Cholesky, sigma_min): inlined
+ * as KERNEL, or where the includer sets it (levels_exact_nominal.c: functions of their own,
+ * specialised by gcc to the sizes their callers pass) */
+#ifndef HEAVY
+#define HEAVY KERNEL
 #endif
 
 /* dot (a . b) and axpy (y += x a) over n doubles: the loops of the Gram products, the
@@ -106,7 +112,7 @@ KERNEL int holds_vector(const double* w, int n) {
 /* Triangular solves with the k x k matrix S (column-major, ld k; d: the reciprocals of its
  * diagonal, so that no division sits on the dependency chain): lower or upper triangle;
  * trans: solve S' x = b instead of S x = b. x overwrites b. Each variant runs down columns. */
-KERNEL void trsv(const double* S, const double* d, int k, int lower, int trans, double* x) {
+HEAVY void trsv(const double* S, const double* d, int k, int lower, int trans, double* x) {
     if (!trans) {
         if (lower) {
             LEVEL_LOOP
@@ -146,27 +152,23 @@ KERNEL void trsv(const double* S, const double* d, int k, int lower, int trans, 
     }
 }
 
-/* The singular values of S (k x k, destroyed) by one-sided Jacobi; returns the smallest. */
+/* The singular values of S (k x k, destroyed) by one-sided Jacobi; returns the smallest. The
+ * fallback of a slow iteration: its loops not unrolled where the includer asks for that. */
 static double jacobi_sigma_min(double* S, int k, int* sweeps) {
     int sw;
-    LEVEL_LOOP
     for (sw = 0; sw < JACOBI_SWEEPS; ++sw) {
         int rotated = 0;
-        LEVEL_LOOP
         for (int p = 0; p < k - 1; ++p)
-            LEVEL_LOOP
             for (int q = p + 1; q < k; ++q) {
                 double* sp = S + (size_t)p * k;
                 double* sq = S + (size_t)q * k;
                 double a = 0.0, b = 0.0, g = 0.0;
-                LEVEL_LOOP
                 for (int i = 0; i < k; ++i) { a += sp[i] * sp[i]; b += sq[i] * sq[i]; g += sp[i] * sq[i]; }
                 if (fabs(g) <= 1e-15 * sqrt(a * b)) continue;
                 rotated = 1;
                 double zeta = (b - a) / (2.0 * g);
                 double t = (zeta >= 0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
                 double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
-                LEVEL_LOOP
                 for (int i = 0; i < k; ++i) {
                     double x = sp[i], y = sq[i];
                     sp[i] = c * x - s * y;
@@ -177,10 +179,8 @@ static double jacobi_sigma_min(double* S, int k, int* sweeps) {
     }
     *sweeps += sw;
     double smin = INFINITY;
-    LEVEL_LOOP
     for (int p = 0; p < k; ++p) {
         double a = 0.0;
-        LEVEL_LOOP
         for (int i = 0; i < k; ++i) a += S[i + (size_t)p * k] * S[i + (size_t)p * k];
         smin = fmin(smin, sqrt(a));
     }
@@ -189,7 +189,7 @@ static double jacobi_sigma_min(double* S, int k, int* sweeps) {
 
 /* ||S^-1||_F^-1 <= sigma_min(S) (the Frobenius norm bounds the largest singular value of
  * S^-1): a lower bound within sqrt(k) of it, by the k columns of the inverse. */
-KERNEL double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
+HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
     double f = 0.0;
     LEVEL_LOOP
     for (int j = 0; j < k; ++j) {  /* column j of S^-1: zero above (lower) or below (upper) j */
@@ -229,7 +229,7 @@ KERNEL double sigma_lower_bound(const double* S, const double* d, int k, int low
  * to rounding when sigma_min may be below eps (the damping needs it), and a one-sided Jacobi
  * SVD of S takes over when the iteration is slow (close singular values).
  * u, col: k doubles of work; Sc: k x k work. */
-KERNEL double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double lb,
+HEAVY double sigma_min_of(const double* S, const double* d, int k, int lower, int warm, double eps, double lb,
                            double* x, double* u, double* col, double* Sc, int* iters) {
     if (k == 1) { x[0] = 1.0; return fabs(S[0]); }
     if (k == 2) {  /* in closed form: the inverse iteration crawls where the two are close */
@@ -350,7 +350,7 @@ KERNEL void g_times(const double* GT, int r, int m, const double* t, double* out
  * si = 1, st = r), written to out column-major as L (upper: as L', upper triangular), the
  * other triangle zero; gmax: the Gram matrix's largest diagonal. Returns 0 if a pivot is not
  * positive and finite. */
-KERNEL int gram_cholesky(const double* GT, int k, int len, int si, int st, int upper,
+HEAVY int gram_cholesky(const double* GT, int k, int len, int si, int st, int upper,
                          double* out, double* gmax) {
     *gmax = 0.0;
     if (st == 1 && !upper) {  /* G G' into L lower: its rows' dot products, then column j
@@ -419,7 +419,7 @@ KERNEL int gram_rank_full(double lb, double gmax) {
  * there (wl <- Z G' L^-T [0; x1; 0]; wl NULL: a cold start, nothing kept). One level alone
  * (o = 0, m = mall, Lk = L) is gram_level's. y: mall doubles of work (unused when m = mall),
  * x1: 2 m, Sc: m x m; ws->t and ws->bt are used too. */
-KERNEL double gram_sigma_min(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
+HEAVY double gram_sigma_min(itascc_level_work* ws, const double* Z, int n, int r, int z_identity,
                              int mall, const double* L, const double* dinv, int o, int m,
                              const double* Lk, const double* dk, double eps, double lb,
                              double* wl, double* y, double* x1, double* Sc, int* iters) {
@@ -494,6 +494,13 @@ KERNEL void diagonal_block(const double* L, const double* dinv, int mall, int o,
     for (int i = 0; i < m; ++i) dk[i] = dinv[o + i];
 }
 
+/* the first row of stacked level k: the rows of the levels before it (lm: rows per level) */
+KERNEL int fixed_offset(const int* lm, int k) {
+    int o = 0;
+    for (int i = 0; i < k; ++i) o += lm[i];
+    return o;
+}
+
 /* levels_met_exactly's parts for a posture whose M is not uniform (levels.c, at run-time
  * sizes for every includer: rarer than the uniform posture, and larger code than is worth
  * unrolling): the Cholesky LK LK' = G M^-1 G' (GT: G' n x mup in ws; dkk: the reciprocals
@@ -534,13 +541,29 @@ int itascc_exact_posture_sigma(itascc_level_work* ws, int n, int mup, const doub
  * caller has counted each level's rows into perm (nlev ints), found `last`, the last level
  * with rows, and checked that two levels have rows and the first fewer than n.
  * Work: xs[0..4n), as[0..n) (isq at as + n is read), t, v, bt, tau, GT, S, Sc, T (the
- * posture rows' joints while G is built), Z, Zn, perm (nlev ints), nz (3 ints a level). */
+ * posture rows' joints while G is built), Z, Zn, perm (nlev ints), nz (3 ints a level).
+ * lm_fix (nup_fix levels, mup_fix rows in all) and post_fix, where nup_fix > 0: the shape
+ * the caller compiled the kernel for (constants, so that every size below is the
+ * compiler's: levels_exact_nominal.c); any other shape returns -1, having changed no more
+ * than work (xs and T: the posture's test).
+ * nup_fix 0: any shape. */
 KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, int rows, int n,
                               const double* b, const int* lev, const double* w, int nlev,
                               const double* isq, double eps, double* xs, double* qdot,
-                              double* warm, itascc_level_diag* diag, int last) {
+                              double* warm, itascc_level_diag* diag, int last,
+                              const int* lm_fix, int nup_fix, int mup_fix, int post_fix) {
     if (n < 3) return 0;  /* post needs 3 doubles a row */
     int* cnt = ws->perm;  /* rows per level (the caller's), then each level's next place in G */
+    if (nup_fix > 0) {  /* the kernel at fixed sizes: the rows per level it was compiled for
+                         * (the last one the posture, if it has one, tested below), else -1 */
+        int k = 0;
+        for (int l = 0; l < nlev; ++l) {
+            if (cnt[l] == 0 || (post_fix && l == last)) continue;
+            if (k >= nup_fix || cnt[l] != lm_fix[k]) return -1;
+            ++k;
+        }
+        if (k != nup_fix) return -1;
+    }
     /* the last level a posture: each row on one joint at most (its joint kept in T), every
      * joint on one of them (else it is stacked as any other level) */
     int posture = 1, mpost = 0;
@@ -571,6 +594,10 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     int* lv = ws->nz;      /* per stacked level: its level, first row in G, rows */
     int* lo = lv + n;
     int* lm = lo + n;
+    if (nup_fix > 0) {  /* the kernel at fixed sizes: this shape, or -1 before any change */
+        if (posture != post_fix) return -1;
+        posture = post_fix;  /* from here on the sizes are the compiler's constants */
+    }
     int nup = 0, mup = 0;
     for (int l = 0; l < nlev; ++l) {
         if (cnt[l] == 0 || (posture && l == last)) continue;
@@ -579,6 +606,9 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
         mup += cnt[l];
         cnt[l] = lo[nup++];
     }
+    if (nup_fix > 0) { nup = nup_fix; mup = mup_fix; }
+#define LO_(k) (nup_fix > 0 ? fixed_offset(lm_fix, k) : lo[k])
+#define LM_(k) (nup_fix > 0 ? lm_fix[k] : lm[k])
     if (posture && mup >= n) return 0;  /* nothing left for the posture: gram_level's case */
     double* GT = ws->GT;                 /* G' (n x mup) */
     double* post = GT + (size_t)mup * n; /* per posture row: its joint, scaled entry, sqrt(w) b */
@@ -631,8 +661,9 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     /* each level's block L_kk: gram_level's tests (lower bound in xs[k], kept for sigma_min) */
     double* Lk = nup > 1 ? ws->T : L;  /* one level: its block is L */
     double* dk = nup > 1 ? ws->Z + 2 * n : dinv;
+    LEVEL_LOOP
     for (int k = 0; k < nup; ++k) {
-        const int o = lo[k], m = lm[k];
+        const int o = LO_(k), m = LM_(k);
         double bmax = gmax;
         if (nup > 1) {  /* the block's Gram matrix L_kk L_kk': its largest diagonal */
             diagonal_block(L, dinv, mup, o, m, Lk, dk);
@@ -680,9 +711,10 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     /* the residuals, sqrt(sum w e^2) with e = A qdot - b: sqrt(w) e = g_i x - sqrt(w) b */
     double* e1 = ws->v + mup;  /* mup */
     g_times(GT, n, mup, x, e1);
+    LEVEL_LOOP
     for (int k = 0; k < nup; ++k) {
         double r2 = 0.0;
-        for (int i = lo[k]; i < lo[k] + lm[k]; ++i) r2 += (e1[i] - bt[i]) * (e1[i] - bt[i]);
+        for (int i = LO_(k); i < LO_(k) + LM_(k); ++i) r2 += (e1[i] - bt[i]) * (e1[i] - bt[i]);
         diag[lv[k]].residual = sqrt(r2);
     }
     if (posture) {
@@ -698,8 +730,9 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     LEVEL_LOOP
     for (int j = 0; j < n; ++j) qdot[j] = x[j] * isq[j];
     /* each stacked level's sigma_min on L_kk, warm from and back to Q_k' and Q_k (above) */
+    LEVEL_LOOP
     for (int k = 0; k < nup; ++k) {
-        const int o = lo[k], m = lm[k];
+        const int o = LO_(k), m = LM_(k);
         itascc_level_diag* d = &diag[lv[k]];
         if (nup > 1) diagonal_block(L, dinv, mup, o, m, Lk, dk);  /* T held GK since */
         d->iterations = 0;
@@ -725,5 +758,7 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
         d2->rows = mpost; d2->rank = n - mup; d2->sigma_min = smin2; d2->iterations = iters2;
     }
     return 1;
+#undef LO_
+#undef LM_
 }
 #endif
