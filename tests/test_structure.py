@@ -74,6 +74,20 @@ def test_the_nominal_shape_in_the_configuration(spec, shape, tmp_path):
     assert f"{lm}/{post}" == shape
 
 
+def test_a_block_that_is_the_whole_problem(tmp_path):
+    """BLK_WHOLE: one block with every row and joint in order is solved in place, without
+    gathering it (the paper task); N arms are blocks to gather (test_pinv_blocks_equal_the_
+    whole_problem checks both against the whole problem)."""
+    def whole(spec, out):
+        res = itascc.compile(spec, out, build=False)
+        cfg = (res.path / f"{res.path.name}_config.h").read_text()
+        return int(cfg.split("#define BLK_WHOLE ")[1].split("\n")[0])
+
+    assert whole(f"{ROOT}/task_specs/contour_following.yaml", tmp_path / "a") == 1
+    assert whole(write_n_arm(2, tmp_path / "spec2"), tmp_path / "b") == 0
+    assert whole(write_n_arm(1, tmp_path / "spec1"), tmp_path / "c") == 1
+
+
 @pytest.fixture(scope="module")
 def n_arm(tmp_path_factory):
     spec = write_n_arm(3, tmp_path_factory.mktemp("n_arm") / "spec")

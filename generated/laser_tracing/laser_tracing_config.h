@@ -30,6 +30,8 @@
 #define NBLK 1
 #define BLK_MAXQ 6
 #define BLK_MAXY 11
+/* one block that is the whole problem, its rows and joints in order: solved in place */
+#define BLK_WHOLE 1
 /* the levels met exactly at the spec's own settings on the first of the largest blocks
  * (itascc/structure.py, nominal_stack): the stacked levels' rows, the posture below them;
  * levels_exact_nominal.c's kernel is compiled at these sizes (EXACT_NOM_NUP 0: none) */

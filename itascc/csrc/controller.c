@@ -531,6 +531,28 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
  * rows and joints gathered, solved, its joint rates scattered back; the diagnostics of a
  * level sum its rows and ranks over the blocks, its sigma_min is the smallest of any block
  * and its damping the largest. A block near a singularity is damped alone. */
+/* Block k's problem into bA (ny x nq, column-major), bb, blev, bw and bwq: its rows and
+ * joints of A, b, the rows' levels and weights in play and the joints' weights. */
+static void gather_block(itascc_controller* c, int k) {
+    const itascc_block bk = itascc_block_of(k);
+    const int *qj = bk.q, *yi = bk.y;
+    const int nq = bk.nq, ny = bk.ny;
+    for (int i = 0; i < ny; ++i) {
+        int r = yi[i];
+        c->bb[i] = c->d.b[r];
+        c->blev[i] = c->lev_eff[r];
+        c->bw[i] = c->d.weight_used[r];
+    }
+    for (int j = 0; j < nq; ++j) {  /* A's block, by the runs of its rows */
+        const double* col = c->d.A + (size_t)qj[j] * NY;
+        double* dst = c->bA + (size_t)j * ny;
+        for (int r = c->brun0[k]; r < c->brun0[k + 1]; ++r)
+            memcpy(dst + c->brun_dst[r], col + c->brun_src[r],
+                   sizeof(double) * (size_t)c->brun_len[r]);
+        c->bwq[j] = c->wq[qj[j]];
+    }
+}
+
 static void pinv_blocks(itascc_controller* c) {
     const itascc_task_desc* T = &itascc_task;
     double res2[NLEV + 1];
@@ -545,33 +567,29 @@ static void pinv_blocks(itascc_controller* c) {
     itascc_level_work_carve(&ws, c->lw, BLK_MAXY, BLK_MAXQ);
     for (int k = 0; k < NBLK; ++k) {
         const itascc_block bk = itascc_block_of(k);
-        const int *qj = bk.q, *yi = bk.y;
+        const int* qj = bk.q;
         const int nq = bk.nq, ny = bk.ny;
-        for (int i = 0; i < ny; ++i) {
-            int r = yi[i];
-            c->bb[i] = c->d.b[r];
-            c->blev[i] = c->lev_eff[r];
-            c->bw[i] = c->d.weight_used[r];
-        }
-        for (int j = 0; j < nq; ++j) {  /* A's block, by the runs of its rows */
-            const double* col = c->d.A + (size_t)qj[j] * NY;
-            double* dst = c->bA + (size_t)j * ny;
-            for (int r = c->brun0[k]; r < c->brun0[k + 1]; ++r)
-                memcpy(dst + c->brun_dst[r], col + c->brun_src[r],
-                       sizeof(double) * (size_t)c->brun_len[r]);
-            c->bwq[j] = c->wq[qj[j]];
-        }
+        /* the block's problem gathered (bA, bb, blev, bw, bwq); a block that is the whole
+         * problem, its rows and joints in order (BLK_WHOLE: one block), is solved in place and
+         * gathered only for the limits' passes */
+        if (!BLK_WHOLE) gather_block(c, k);
         double* wk = c->warm + (size_t)k * NLEV * BLK_MAXQ;
         double* wp = c->warm_prev + (size_t)k * NLEV * BLK_MAXQ;
         int* wf = c->warm_flags + (size_t)k * NLEV;
         warm_extrapolate(c->swarm, wk, wp, wf, nq);
-        itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq, c->lam_max,
-                            c->eps_sigma, c->bx, wk, c->bdiag, &ws);
+        if (BLK_WHOLE)
+            itascc_solve_levels(c->d.A, NY, NY, NQ, c->d.b, c->lev_eff, c->d.weight_used, NLEV,
+                                c->wq, c->lam_max, c->eps_sigma, c->bx, wk, c->bdiag, &ws);
+        else
+            itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq,
+                                c->lam_max, c->eps_sigma, c->bx, wk, c->bdiag, &ws);
         warm_settle(c->swarm, wk, wp, wf, c->bdiag, nq);
 #if ITASCC_SCHEME_ACC
+        if (BLK_WHOLE) gather_block(c, k);
         saturate_in_null_space(c, qj, nq, ny, k, &ws);
 #else
         if (!within_bounds(c, qj, nq, c->bx)) {
+            if (BLK_WHOLE) gather_block(c, k);
             limits_in_priority(c, qj, nq, ny, k, &ws);
             for (int l = 0; l < NLEV; ++l)  /* the residuals of the command given */
                 c->bdiag[l].residual = block_residual(c, ny, nq, l, c->bx);
