@@ -17,6 +17,7 @@ from itascc.model import build_model
 from itascc.sim.bindings import Measurements
 from itascc.sim.cell import GenericScenario, true_uncertainty
 from itascc.sim.plant import build_plant, compile_plant
+from itascc.sim.preview import preview_renderer
 from itascc.sim.progress import progress_bar
 from itascc.sim.truth import TruthModel
 
@@ -72,7 +73,7 @@ class GenericSimulation:
                                                 "closure", "weld_N")}
         renderer, images, cam = None, [], None
         if frames:
-            renderer = mujoco.Renderer(m, 240, 320)
+            renderer = preview_renderer(m)
             cam = _overview_camera(m, d)
         nu = len(self.u_true)
         t_wall = time.perf_counter()

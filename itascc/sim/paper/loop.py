@@ -29,6 +29,7 @@ from itascc.sim.paper.sensors import (
 )
 from itascc.sim.paper.sources import GroundTruthPersons, TrackerPersons, VisionContour
 from itascc.sim.paper.truth import Truth, contact_force, plate_frame
+from itascc.sim.preview import preview_renderer
 from itascc.sim.progress import progress_bar
 
 log = logging.getLogger(__name__)
@@ -163,7 +164,7 @@ class Simulation:
         view = mujoco.MjvOption()
         view.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = 0  # no drawn laser rays in images
         if frames:
-            renderer = mujoco.Renderer(m, 240, 320)
+            renderer = preview_renderer(m)
         i7 = task.index("y", "y7") if "y7" in task.names["y"] else None
         rel_angles = scan_angles(sc.config) - sc.config.scanner_heading
         force_target = targets(self)[0]
