@@ -258,28 +258,6 @@ def warm_cache() -> float:
     return time.perf_counter() - t0
 
 
-_INCLUDE = re.compile(r'^#include "([^"]+)"', re.M)
-
-
-def _unit_size(src: Path) -> int:
-    """A runtime unit's size for the order of the compiles (the largest first): its own and
-    that of the runtime's headers it includes, and theirs (levels_exact_nominal.c is 3 kB that
-    compile the 36 kB of levels_kernels.h: by its own size it went last, and its 0.7 s of gcc
-    ran alone after the others)."""
-    seen: set[str] = set()
-    todo = [src]
-    size = 0
-    while todo:
-        p = todo.pop()
-        size += p.stat().st_size
-        for name in _INCLUDE.findall(p.read_text(errors="replace")):
-            h = CSRC / name
-            if name not in seen and h.is_file():
-                seen.add(name)
-                todo.append(h)
-    return size
-
-
 def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> list[Path]:
     """Compile the runtime, the task's tables, its CasADi functions (one unit each) and the
     extension's wrapper, in parallel, the largest first. Returns the library's objects (the
@@ -299,7 +277,7 @@ def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> lis
                 lib.append((None, o, 0))
             continue
         lib.append(([cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), config, *inc,
-                     "-c", str(p), "-o", str(o)], o, _unit_size(p)))
+                     "-c", str(p), "-o", str(o)], o, p.stat().st_size))
     for p in sorted(src_dir.glob(f"{task}_model_*.c")):
         o = work / f"{p.stem}.o"
         lib.append(([cc, opt, *MODEL_FLAGS, *_flags(compile_only=True), *inc, "-c", str(p),

@@ -326,9 +326,7 @@ def emit(lowered: LoweredTask) -> Emitted:
         n_kin_l=int(m.L.numel()), n_kin_j=int(lowered.c_functions["kin"].nnz_out(1)),
         blk_n=len(st.blocks), blk_maxq=st.max_joints, blk_maxy=st.max_rows,
         exact_lm=list(exact_lm), exact_posture=exact_posture,
-        blk_whole=len(st.blocks) == 1 and not st.free_rows
-        and st.blocks[0].rows == tuple(range(m.dims["n_y"]))
-        and st.blocks[0].joints == tuple(range(m.dims["n_q"])),
+        blk_whole=st.is_whole(m.dims["n_y"], m.dims["n_q"]),
         first_square=nominal_first_square(st, *nominal_rows),
         blk_q0=_offsets([len(b.joints) for b in st.blocks]),
         blk_q=[j for b in st.blocks for j in b.joints],

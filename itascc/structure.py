@@ -33,6 +33,16 @@ class Structure:
     def max_rows(self) -> int:
         return max((len(b.rows) for b in self.blocks), default=1)
 
+    @property
+    def largest(self) -> Block | None:
+        """The first of the blocks of the most joints: the one the fixed-size kernels serve."""
+        return next((b for b in self.blocks if len(b.joints) == self.max_joints), None)
+
+    def is_whole(self, n_y: int, n_q: int) -> bool:
+        """One block holding every row and joint, in order: solved in place (BLK_WHOLE)."""
+        return len(self.blocks) == 1 and self.blocks[0].rows == tuple(range(n_y)) \
+            and self.blocks[0].joints == tuple(range(n_q))
+
 
 def blocks(pattern: tuple[tuple[int, int], ...], n_y: int, n_q: int) -> Structure:
     """The blocks of A's pattern (row, joint) pairs: joints of one block in increasing
@@ -78,10 +88,9 @@ def nominal_stack(structure: Structure, pattern: tuple[tuple[int, int], ...],
     more stacked rows than joints. ``levels_of``: per output row its level index;
     ``in_play``: whether it is a row of the problem at the nominal configuration (an equality
     or rate row of positive weight, an inequality row there violated)."""
-    big = [b for b in structure.blocks if len(b.joints) == structure.max_joints]
-    if not big:
+    block = structure.largest
+    if block is None:
         return (), False
-    block = big[0]
     n = len(block.joints)
     by_level: dict[int, list[int]] = {}
     for i in block.rows:
@@ -109,11 +118,9 @@ def nominal_first_square(structure: Structure, levels_of: list[int],
     ``csrc/levels_fixed.c`` compiles unrolled at the block's size (each arm's pose of N arms).
     Without it that unit compiles nothing, and a first level that becomes square at run time
     is levels.c's."""
-    big = [b for b in structure.blocks if len(b.joints) == structure.max_joints]
-    if not big:
-        return False
-    rows = [i for i in big[0].rows if in_play[i]]
+    block = structure.largest
+    rows = [i for i in block.rows if in_play[i]] if block is not None else []
     if not rows:
         return False
     first = min(levels_of[i] for i in rows)
-    return sum(levels_of[i] == first for i in rows) == len(big[0].joints)
+    return sum(levels_of[i] == first for i in rows) == len(block.joints)

@@ -527,10 +527,6 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
 }
 #endif
 
-/* The pinv levels, block by block (the blocks are independent at every level): each block's
- * rows and joints gathered, solved, its joint rates scattered back; the diagnostics of a
- * level sum its rows and ranks over the blocks, its sigma_min is the smallest of any block
- * and its damping the largest. A block near a singularity is damped alone. */
 /* Block k's problem into bA (ny x nq, column-major), bb, blev, bw and bwq: its rows and
  * joints of A, b, the rows' levels and weights in play and the joints' weights. */
 static void gather_block(itascc_controller* c, int k) {
@@ -553,6 +549,10 @@ static void gather_block(itascc_controller* c, int k) {
     }
 }
 
+/* The pinv levels, block by block (the blocks are independent at every level): each block's
+ * rows and joints gathered, solved, its joint rates scattered back; the diagnostics of a
+ * level sum its rows and ranks over the blocks, its sigma_min is the smallest of any block
+ * and its damping the largest. A block near a singularity is damped alone. */
 static void pinv_blocks(itascc_controller* c) {
     const itascc_task_desc* T = &itascc_task;
     double res2[NLEV + 1];
@@ -577,12 +577,11 @@ static void pinv_blocks(itascc_controller* c) {
         double* wp = c->warm_prev + (size_t)k * NLEV * BLK_MAXQ;
         int* wf = c->warm_flags + (size_t)k * NLEV;
         warm_extrapolate(c->swarm, wk, wp, wf, nq);
-        if (BLK_WHOLE)
-            itascc_solve_levels(c->d.A, NY, NY, NQ, c->d.b, c->lev_eff, c->d.weight_used, NLEV,
-                                c->wq, c->lam_max, c->eps_sigma, c->bx, wk, c->bdiag, &ws);
-        else
-            itascc_solve_levels(c->bA, ny, ny, nq, c->bb, c->blev, c->bw, NLEV, c->bwq,
-                                c->lam_max, c->eps_sigma, c->bx, wk, c->bdiag, &ws);
+        itascc_solve_levels(BLK_WHOLE ? c->d.A : c->bA, ny, ny, nq, BLK_WHOLE ? c->d.b : c->bb,
+                            BLK_WHOLE ? c->lev_eff : c->blev,
+                            BLK_WHOLE ? c->d.weight_used : c->bw, NLEV,
+                            BLK_WHOLE ? c->wq : c->bwq, c->lam_max, c->eps_sigma, c->bx, wk,
+                            c->bdiag, &ws);
         warm_settle(c->swarm, wk, wp, wf, c->bdiag, nq);
 #if ITASCC_SCHEME_ACC
         if (BLK_WHOLE) gather_block(c, k);

@@ -544,8 +544,10 @@ int itascc_exact_posture_sigma(itascc_level_work* ws, int n, int mup, const doub
  * posture rows' joints while G is built), Z, Zn, perm (nlev ints), nz (3 ints a level).
  * lm_fix (nup_fix levels, mup_fix rows in all) and post_fix, where nup_fix > 0: the shape
  * the caller compiled the kernel for (constants, so that every size below is the
- * compiler's: levels_exact_nominal.c); any other shape returns -1, having changed no more
- * than work (xs and T: the posture's test).
+ * compiler's: levels_exact_nominal.c; mup_fix is lm_fix's sum, passed as a literal: derived
+ * here from lm_fix, gcc knew it too late to specialise the HEAVY kernels to it, 5 % more
+ * instructions on two_arm_carry's two stacked levels); any other shape returns -1, having
+ * changed no more than work (xs and T: the posture's test).
  * nup_fix 0: any shape. */
 KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, int rows, int n,
                               const double* b, const int* lev, const double* w, int nlev,
