@@ -31,8 +31,8 @@ static void predict_features(itascc_controller* c) {
     } else if (moved) {
         double big = 0.0;
         for (int i = 0; i < NF; ++i) {
-            big = fmax(big, fabs(s->chi_f[i] - c->f_pred[i]));
-            if (c->have_pred > 1) big = fmax(big, fabs(c->f_pred[i] - c->f_pred2[i]));
+            big = itascc_fmax(big, fabs(s->chi_f[i] - c->f_pred[i]));
+            if (c->have_pred > 1) big = itascc_fmax(big, fabs(c->f_pred[i] - c->f_pred2[i]));
         }
         int quad = c->have_pred > 1;
         for (int i = 0; i < NF; ++i) {
@@ -103,8 +103,8 @@ static int steady_offset(const double* off, const double* prev) {
     int finite = 1;
     for (int i = 0; i < NF; ++i) {
         finite &= isfinite(off[i]) && isfinite(prev[i]);
-        big = fmax(big, fabs(off[i]));
-        change = fmax(change, fabs(off[i] - prev[i]));
+        big = itascc_fmax(big, fabs(off[i]));
+        change = itascc_fmax(change, fabs(off[i] - prev[i]));
     }
     return finite && big < PRED_MAX_STEP && change <= 0.5 * big;
 }
@@ -139,9 +139,7 @@ static int chi_u_step(itascc_controller* c, const double* u_from, double* x) {
     if (NU == 0 || !s->jlu_valid) return 0;
     for (int j = 0; j < NU; ++j) {
         const double du = s->chi_u[j] - u_from[j];
-        if (du == 0.0) continue;
-        const double* col = c->ju + (size_t)j * NF;
-        for (int i = 0; i < NF; ++i) x[i] -= col[i] * du;
+        if (du != 0.0) itascc_axpy(x, c->ju + (size_t)j * NF, -du, NF);
     }
     int ok = itascc_model_solve_jf(s, x);
     for (int i = 0; i < NF; ++i) ok &= fabs(x[i]) < PRED_MAX_STEP;
@@ -431,8 +429,8 @@ static double largest_share(const itascc_controller* c, const int* qj, int nq, c
     double s = 1.0;
     for (int j = 0; j < nq; ++j) {
         double d = x1[j] - x0[j], lo = c->xlo[qj[j]], hi = c->xhi[qj[j]];
-        if (d > 0.0 && x0[j] + s * d > hi) s = fmax(0.0, (hi - x0[j]) / d);
-        if (d < 0.0 && x0[j] + s * d < lo) s = fmax(0.0, (lo - x0[j]) / d);
+        if (d > 0.0 && x0[j] + s * d > hi) s = itascc_fmax(0.0, (hi - x0[j]) / d);
+        if (d < 0.0 && x0[j] + s * d < lo) s = itascc_fmax(0.0, (lo - x0[j]) / d);
     }
     return s;
 }
@@ -494,7 +492,7 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
             for (int j = 0; j < nq; ++j) xs[j] = best0[j] + s * (best1[j] - best0[j]);
         } else {
             solve_held(c, ny, nq, k, l, sat, fixed, x1, ws);
-            s = fmax(0.0, largest_share(c, qj, nq, xacc, x1));
+            s = itascc_fmax(0.0, largest_share(c, qj, nq, xacc, x1));
             for (int j = 0; j < nq; ++j) xs[j] = xacc[j] + s * (x1[j] - xacc[j]);
         }
         /* against level l in least squares over the joints left when those beyond their
@@ -516,7 +514,7 @@ static void limits_in_priority(itascc_controller* c, const int* qj, int nq, int 
         }
         memcpy(xacc, xs, sizeof(double) * nq);
         if (best >= 0.0) memcpy(sat, best_held, sizeof sat);
-        c->level_scale[l] = fmin(c->level_scale[l], s);
+        c->level_scale[l] = itascc_fmin(c->level_scale[l], s);
         for (int m = l + 1; m <= top; ++m) c->level_scale[m] = 0.0;
         break;
     }
@@ -601,8 +599,8 @@ static void pinv_blocks(itascc_controller* c) {
             g->rows += b->rows;
             g->rank += b->rank;
             g->iterations += b->iterations;
-            if (b->rank > 0) g->sigma_min = fmin(g->sigma_min, b->sigma_min);
-            g->damping = fmax(g->damping, b->damping);
+            if (b->rank > 0) g->sigma_min = itascc_fmin(g->sigma_min, b->sigma_min);
+            g->damping = itascc_fmax(g->damping, b->damping);
             res2[l] += b->residual * b->residual;
         }
     }
@@ -657,7 +655,7 @@ static int controller_cycle(itascc_controller* c, double t) {
     } else {
         itascc_limit_velocity(c);  /* a safety net: the pinv's limits in priority leave none */
         double keep = 1.0;
-        for (int l = 0; l < NLEV; ++l) keep = fmin(keep, c->level_scale[l]);
+        for (int l = 0; l < NLEV; ++l) keep = itascc_fmin(keep, c->level_scale[l]);
         c->d.velocity_scaled = c->d.velocity_scaled || keep < 1.0 || c->n_saturated > 0;
         c->d.velocity_scale *= keep;
         memcpy(c->qdot_good, c->d.qdot, sizeof(double) * NQ);
@@ -683,7 +681,7 @@ static void torques(itascc_controller* c) {
         if (!(lim > 0.0) || !isfinite(lim) || fabs(h + m) <= lim) continue;
         if (fabs(h) >= lim) continue;  /* clipped below */
         double si = m > 0.0 ? (lim - h) / m : (-lim - h) / m;
-        s = fmin(s, fmax(si, 0.0));
+        s = itascc_fmin(s, itascc_fmax(si, 0.0));
     }
     c->d.torque_scale = s;
     c->d.torque_limited = 0;

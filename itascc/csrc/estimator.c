@@ -93,19 +93,13 @@ static int chol(double* A, int m) {
 static void chol_solve(const double* L, int m, double* X, int ld, int p) {
     for (int i = 0; i < m; ++i) {  /* L Y = X */
         double* xi = X + (size_t)i * ld;
-        for (int k = 0; k < i; ++k) {
-            const double lik = L[i + k * m], *xk = X + (size_t)k * ld;
-            for (int a = 0; a < p; ++a) xi[a] -= lik * xk[a];
-        }
+        for (int k = 0; k < i; ++k) itascc_axpy(xi, X + (size_t)k * ld, -L[i + k * m], p);
         const double lii = L[i + i * m];
         for (int a = 0; a < p; ++a) xi[a] /= lii;
     }
     for (int i = m - 1; i >= 0; --i) {  /* L' X = Y */
         double* xi = X + (size_t)i * ld;
-        for (int k = i + 1; k < m; ++k) {
-            const double lki = L[k + i * m], *xk = X + (size_t)k * ld;
-            for (int a = 0; a < p; ++a) xi[a] -= lki * xk[a];
-        }
+        for (int k = i + 1; k < m; ++k) itascc_axpy(xi, X + (size_t)k * ld, -L[k + i * m], p);
         const double lii = L[i + i * m];
         for (int a = 0; a < p; ++a) xi[a] /= lii;
     }
@@ -254,11 +248,8 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
         const int i = rows[k], *nz = e->hnz + (size_t)i * NU;
         double* pk = PHt + (size_t)k * NX;
         for (int a = 0; a < NX; ++a) pk[a] = 0.0;
-        for (int kb = 0; kb < e->hn[i]; ++kb) {
-            const int b = nz[kb];
-            const double h = e->H[i + (size_t)b * NZ], *pb = e->P + (size_t)b * NX;
-            for (int a = 0; a < NX; ++a) pk[a] += pb[a] * h;
-        }
+        for (int kb = 0; kb < e->hn[i]; ++kb)
+            itascc_axpy(pk, e->P + (size_t)nz[kb] * NX, e->H[i + (size_t)nz[kb] * NZ], NX);
     }
     for (int k = 0; k < m; ++k) {
         const int i = rows[k], *nz = e->hnz + (size_t)i * NU;
@@ -285,12 +276,12 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
     /* K = PHt S^-1, S K' = PHt': the NX right-hand sides (PHt's rows) at once */
     memcpy(K, PHt, sizeof(double) * NX * (size_t)m);
     chol_solve(L, m, K, NX, NX);
-    for (int a = 0; a < NX; ++a) {
-        double dx = 0.0;
-        for (int k = 0; k < m; ++k) dx += K[a + (size_t)k * NX] * nu[k];
-        if (a < NU) chi_u[a] += dx;
-        else for (int i = 0; i < NU; ++i) if (itascc_task.vel_index[i] == a) e->xv[i] += dx;
-    }
+    double dx[NX + 1];
+    for (int a = 0; a < NX; ++a) dx[a] = 0.0;
+    for (int k = 0; k < m; ++k) itascc_axpy(dx, K + (size_t)k * NX, nu[k], NX);
+    for (int a = 0; a < NU; ++a) chi_u[a] += dx[a];
+    for (int i = 0; i < NU; ++i)
+        if (itascc_task.vel_index[i] >= 0) e->xv[i] += dx[itascc_task.vel_index[i]];
     /* Joseph form: P <- (I - K H) P (I - K H)' + K R K', with I - K H the identity less a
      * rank-m term: T = (I - K H) P = P - K (P H')' and T (I - K H)' = T - (T H') K', each an
      * O(NX^2 m) update where the full products were O(NX^3) */
@@ -299,20 +290,14 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
         double* tb = T + (size_t)b * NX;
         const double* pb = e->P + (size_t)b * NX;
         for (int a = 0; a < NX; ++a) tb[a] = pb[a];
-        for (int k = 0; k < m; ++k) {
-            const double g = PHt[b + (size_t)k * NX], *kk = K + (size_t)k * NX;
-            for (int a = 0; a < NX; ++a) tb[a] -= kk[a] * g;
-        }
+        for (int k = 0; k < m; ++k) itascc_axpy(tb, K + (size_t)k * NX, -PHt[b + (size_t)k * NX], NX);
     }
     for (int l = 0; l < m; ++l) {
         const int i = rows[l], *nz = e->hnz + (size_t)i * NU;
         double* tl = TH + (size_t)l * NX;
         for (int a = 0; a < NX; ++a) tl[a] = 0.0;
-        for (int kb = 0; kb < e->hn[i]; ++kb) {
-            const int b = nz[kb];
-            const double h = e->H[i + (size_t)b * NZ], *tb = T + (size_t)b * NX;
-            for (int a = 0; a < NX; ++a) tl[a] += tb[a] * h;
-        }
+        for (int kb = 0; kb < e->hn[i]; ++kb)
+            itascc_axpy(tl, T + (size_t)nz[kb] * NX, e->H[i + (size_t)nz[kb] * NZ], NX);
     }
     double KR[NX * NZ + 1];  /* K R - T H' */
     for (int k = 0; k < m; ++k) {
@@ -324,10 +309,7 @@ static int update_rows(itascc_estimator* e, double* chi_u, const int* rows, int 
         double* pb = e->P + (size_t)b * NX;
         const double* tb = T + (size_t)b * NX;
         for (int a = b; a < NX; ++a) pb[a] = tb[a];
-        for (int k = 0; k < m; ++k) {
-            const double g = K[b + (size_t)k * NX], *kr = KR + (size_t)k * NX;
-            for (int a = b; a < NX; ++a) pb[a] += kr[a] * g;
-        }
+        for (int k = 0; k < m; ++k) itascc_axpy(pb + b, KR + (size_t)k * NX + b, K[b + (size_t)k * NX], NX - b);
         for (int a = b + 1; a < NX; ++a) e->P[b + (size_t)a * NX] = pb[a];
     }
     /* which groups this correction informed */

@@ -21,6 +21,7 @@
 
 #include ITASCC_CONFIG
 
+#include "itascc_math.h"
 #include "qp_dense.h"
 
 #ifndef M_PI

@@ -80,7 +80,7 @@ static int pivoted_qr(double* M, int rows, int cols, int kmax, double* tau, int*
             }
             if (cn[j] > best) { best = cn[j]; p = j; }
         }
-        if (k == 0) tol = RANK_RTOL * fmax(sqrt(best), 1.0);
+        if (k == 0) tol = RANK_RTOL * itascc_fmax(sqrt(best), 1.0);
         if (!(sqrt(best) > tol)) break;
         if (p != k) {
             double* a = M + (size_t)k * rows;
@@ -182,7 +182,7 @@ static int gram_level_tall(itascc_level_work* ws, const double* Z, int n, int r,
         const double* gi = GT + (size_t)i * r;
         double s2 = 0.0;
         for (int t = 0; t < r; ++t) s2 += gi[t] * gi[t];
-        rmax = fmax(rmax, s2);
+        rmax = itascc_fmax(rmax, s2);
     }
     if (!gram_rank_full(lb / sqrt((double)m), rmax)) return 0;
     double* c = ws->v + r;  /* G' bt, before sigma_min_of takes bt as work */
@@ -477,7 +477,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
             for (int j = 0; j < rank; ++j) {  /* M = U'U, U upper, in place */
                 double s = M[j + (size_t)j * rank];
                 for (int t = 0; t < j; ++t) s -= M[t + (size_t)j * rank] * M[t + (size_t)j * rank];
-                double ujj = sqrt(fmax(s, 0.0));
+                double ujj = sqrt(itascc_fmax(s, 0.0));
                 M[j + (size_t)j * rank] = ujj;
                 for (int i = j + 1; i < rank; ++i) {
                     double s2 = M[j + (size_t)i * rank];

@@ -11,6 +11,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "itascc_math.h"
 #include "levels.h"
 
 /* INNER_LOOP: on the innermost loops that run over a column (a few to a dozen entries, where
@@ -51,49 +52,9 @@
 #define HEAVY KERNEL
 #endif
 
-/* dot (a . b) and axpy (y += x a) over n doubles: the loops of the Gram products, the
- * triangular solves and the Cholesky. In lanes of two doubles where the compiler has vector
- * types (GCC and clang: SSE2 on every x86-64, NEON on AArch64), two lanes of them for the
- * dot's sum: the order of its additions differs from the plain loop's, by rounding only. */
-#if defined(__GNUC__) && !defined(ITASCC_SCALAR_KERNELS)
-typedef double itascc_v2d __attribute__((vector_size(16)));
-KERNEL itascc_v2d load2(const double* p) {
-    itascc_v2d v;
-    memcpy(&v, p, sizeof v);
-    return v;
-}
-KERNEL double dot(const double* a, const double* b, int n) {
-    itascc_v2d s0 = {0.0, 0.0}, s1 = {0.0, 0.0};
-    int t = 0;
-    for (; t + 4 <= n; t += 4) {
-        s0 += load2(a + t) * load2(b + t);
-        s1 += load2(a + t + 2) * load2(b + t + 2);
-    }
-    if (t + 2 <= n) { s0 += load2(a + t) * load2(b + t); t += 2; }
-    s0 += s1;
-    double s = s0[0] + s0[1];
-    if (t < n) s += a[t] * b[t];
-    return s;
-}
-KERNEL void axpy(double* y, const double* a, double x, int n) {
-    const itascc_v2d xv = {x, x};
-    int t = 0;
-    for (; t + 2 <= n; t += 2) {
-        const itascc_v2d v = load2(y + t) + load2(a + t) * xv;
-        memcpy(y + t, &v, sizeof v);
-    }
-    if (t < n) y[t] += a[t] * x;
-}
-#else
-KERNEL double dot(const double* a, const double* b, int n) {
-    double s = 0.0;
-    for (int t = 0; t < n; ++t) s += a[t] * b[t];
-    return s;
-}
-KERNEL void axpy(double* y, const double* a, double x, int n) {
-    for (int t = 0; t < n; ++t) y[t] += a[t] * x;
-}
-#endif
+/* dot and axpy: itascc_math.h's, in lanes of two doubles */
+KERNEL double dot(const double* a, const double* b, int n) { return itascc_dot(a, b, n); }
+KERNEL void axpy(double* y, const double* a, double x, int n) { itascc_axpy(y, a, x, n); }
 
 /* y[0..n) = x[0..n): the vectors here have a few entries, where a loop beats a libc call */
 KERNEL void copy(double* y, const double* x, int n) {
@@ -182,7 +143,7 @@ static double jacobi_sigma_min(double* S, int k, int* sweeps) {
     for (int p = 0; p < k; ++p) {
         double a = 0.0;
         for (int i = 0; i < k; ++i) a += S[i + (size_t)p * k] * S[i + (size_t)p * k];
-        smin = fmin(smin, sqrt(a));
+        smin = itascc_fmin(smin, sqrt(a));
     }
     return smin;
 }
@@ -235,7 +196,7 @@ HEAVY double sigma_min_of(const double* S, const double* d, int k, int lower, in
     if (k == 2) {  /* in closed form: the inverse iteration crawls where the two are close */
         (void)d; (void)lower; (void)warm; (void)eps; (void)lb; (void)u; (void)col; (void)Sc;
         /* S / c (c its largest entry: the squares below neither overflow nor underflow) */
-        const double c = fmax(fmax(fabs(S[0]), fabs(S[1])), fmax(fabs(S[2]), fabs(S[3])));
+        const double c = itascc_fmax(itascc_fmax(fabs(S[0]), fabs(S[1])), itascc_fmax(fabs(S[2]), fabs(S[3])));
         if (!(c > 0.0 && c < INFINITY)) { x[0] = 1.0; x[1] = 0.0; return 0.0; }
         const double s0 = S[0] / c, s1 = S[1] / c, s2 = S[2] / c, s3 = S[3] / c;
         const double p = s0 * s0 + s1 * s1, r = s2 * s2 + s3 * s3;
@@ -385,7 +346,7 @@ HEAVY int gram_cholesky(const double* GT, int k, int len, int si, int st, int up
             double s = 0.0;
             LEVEL_LOOP
             for (int t = 0; t < len; ++t) s += gi[(size_t)t * st] * gj[(size_t)t * st];
-            if (i == j) *gmax = fmax(*gmax, s);
+            if (i == j) *gmax = itascc_fmax(*gmax, s);
             LEVEL_LOOP
             for (int t = 0; t < j; ++t) s -= L_(i, t) * L_(j, t);
             if (i == j) {
@@ -408,7 +369,7 @@ HEAVY int gram_cholesky(const double* GT, int k, int len, int si, int st, int up
  * its absolute floor a level whose rows the levels above already span, projected to rounding
  * noise, passed the relative tests with eps 0 and was solved as full rank (a command of 1e15). */
 KERNEL int gram_rank_full(double lb, double gmax) {
-    return lb > RANK_RTOL * fmax(sqrt(gmax), 1.0);
+    return lb > RANK_RTOL * itascc_fmax(sqrt(gmax), 1.0);
 }
 
 /* sigma_min of a level solved through the Gram matrix G G' = L L' of its rows and those of

@@ -52,6 +52,7 @@
  * (n + 1) and two m-vectors (C x, row norms): 2 n^2 + 6 n + 2 m + 1 doubles; ints: the
  * active list (n) and a state per row and bound (m + n): 2 n + m + 1. No allocation, no
  * globals: everything lives in the caller's buffers. */
+#include "itascc_math.h"
 #include "qp_dense.h"
 
 #include <math.h>
@@ -409,21 +410,21 @@ static double refine_step(qp_t* P)
         if (c != 0.0) axpy(n, c, P->J + (size_t)k * (size_t)n, rho);
     }
     for (i = 0; i < n; ++i) {
-        xmax = fmax(xmax, fabs(x[i]));
+        xmax = itascc_fmax(xmax, fabs(x[i]));
         x[i] += rho[i];
-        dmax = fmax(dmax, fabs(rho[i]));
+        dmax = itascc_fmax(dmax, fabs(rho[i]));
     }
-    change = dmax / fmax(xmax, TINY);
+    change = dmax / itascc_fmax(xmax, TINY);
     for (k = 0; k < q; ++k) a[k] += v[k];
     solve_r(P, a);
     dmax = 0.0;
     for (k = 0; k < q; ++k) {
-        umax = fmax(umax, fabs(u[k]));
-        dmax = fmax(dmax, fabs(a[k]));
+        umax = itascc_fmax(umax, fabs(u[k]));
+        dmax = itascc_fmax(dmax, fabs(a[k]));
         u[k] += a[k];
         if (u[k] < 0.0 && is_inequality(P->st[P->A[k]])) u[k] = 0.0;
     }
-    return fmax(change, dmax / fmax(umax, TINY));
+    return itascc_fmax(change, dmax / itascc_fmax(umax, TINY));
 }
 
 /* Iterative refinement: one step, a second and a third while the correction is not yet at

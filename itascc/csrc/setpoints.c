@@ -97,7 +97,7 @@ void itascc_setpoints(itascc_controller* c, double t) {
             double e = itascc_task.y_angle[i] ? itascc_wrap(v - y) : v - y;
             double fb = c->gain[i] * e;
             /* a sudden error (the closest person switched) is closed at a bounded rate */
-            if (c->max_rate[i] > 0.0) fb = fmax(-c->max_rate[i], fmin(c->max_rate[i], fb));
+            if (c->max_rate[i] > 0.0) fb = itascc_fmax(-c->max_rate[i], itascc_fmin(c->max_rate[i], fb));
             c->d.b[i] = dv + fb + ff;
             break;
         }
@@ -119,9 +119,9 @@ void itascc_setpoints(itascc_controller* c, double t) {
             /* the feed-forward only resists the environment pushing y through its bound: a
              * person walking away must be let go, or the row would hold y at the bound and
              * never release */
-            double ffi = a < 0 ? fmax(ff, 0.0) : fmin(ff, 0.0);
+            double ffi = a < 0 ? itascc_fmax(ff, 0.0) : itascc_fmin(ff, 0.0);
             double fb = c->gain[i] * (target - y);
-            if (c->max_rate[i] > 0.0) fb = fmax(-c->max_rate[i], fmin(c->max_rate[i], fb));
+            if (c->max_rate[i] > 0.0) fb = itascc_fmax(-c->max_rate[i], itascc_fmin(c->max_rate[i], fb));
             c->d.b[i] = a != 0 ? fb + ffi : 0.0;
             c->d.y_d[i] = a != 0 ? target : NAN;
             if (c->solver == ITASCC_SOLVER_PINV && a == 0) c->d.weight_used[i] = 0.0;
@@ -152,8 +152,8 @@ void itascc_velocity_bounds(itascc_controller* c) {
     itascc_pinv_velocity_bounds(c);
     for (int j = 0; j < NQ; ++j) {
         double lo = c->xlo[j], hi = c->xhi[j];
-        if (isfinite(c->q_lo[j])) lo = fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
-        if (isfinite(c->q_hi[j])) hi = fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
+        if (isfinite(c->q_lo[j])) lo = itascc_fmax(lo, c->limit_gain * (c->q_lo[j] - c->m.q[j]));
+        if (isfinite(c->q_hi[j])) hi = itascc_fmin(hi, c->limit_gain * (c->q_hi[j] - c->m.q[j]));
         if (lo > hi) lo = hi = 0.5 * (lo + hi);
         c->xlo[j] = lo;
         c->xhi[j] = hi;
@@ -165,16 +165,16 @@ void itascc_velocity_bounds(itascc_controller* c) {
         double ff = b_udot(c, r, nzu, nu);
         int on = c->weight[r] > 0.0;
         c->rlo[r] = (on && isfinite(c->lower[r]))
-                        ? c->gain[r] * (c->lower[r] - c->d.y[r]) + fmax(ff, 0.0) : -INFINITY;
+                        ? c->gain[r] * (c->lower[r] - c->d.y[r]) + itascc_fmax(ff, 0.0) : -INFINITY;
         c->rhi[r] = (on && isfinite(c->upper[r]))
-                        ? c->gain[r] * (c->upper[r] - c->d.y[r]) + fmin(ff, 0.0) : INFINITY;
+                        ? c->gain[r] * (c->upper[r] - c->d.y[r]) + itascc_fmin(ff, 0.0) : INFINITY;
     }
 }
 
 void itascc_limit_velocity(itascc_controller* c) {
     double s = 1.0;
     for (int j = 0; j < NQ; ++j)
-        if (c->v_max[j] > 0.0) s = fmax(s, fabs(c->d.qdot[j]) / c->v_max[j]);
+        if (c->v_max[j] > 0.0) s = itascc_fmax(s, fabs(c->d.qdot[j]) / c->v_max[j]);
     c->d.velocity_scaled = s > 1.0;
     c->d.velocity_scale = 1.0 / s;
     if (s > 1.0) for (int j = 0; j < NQ; ++j) c->d.qdot[j] /= s;
@@ -200,7 +200,7 @@ static double pd(const itascc_controller* c, int i, double e, double de) {
     double kp = c->kp[i], kd = c->kd[i];
     if (!(kd > 0.0)) return kp * e;
     double r = kp / kd * e;
-    if (c->max_rate[i] > 0.0) r = fmax(-c->max_rate[i], fmin(c->max_rate[i], r));
+    if (c->max_rate[i] > 0.0) r = itascc_fmax(-c->max_rate[i], itascc_fmin(c->max_rate[i], r));
     return kd * (r + de);
 }
 
@@ -255,12 +255,12 @@ void itascc_setpoints_acc(itascc_controller* c, double t) {
         double lo = c->a_max[j] > 0.0 ? -c->a_max[j] : -INFINITY;
         double hi = c->a_max[j] > 0.0 ? c->a_max[j] : INFINITY;
         if (c->v_max[j] > 0.0) {
-            lo = fmax(lo, k * (-c->v_max[j] - qd));
-            hi = fmin(hi, k * (c->v_max[j] - qd));
+            lo = itascc_fmax(lo, k * (-c->v_max[j] - qd));
+            hi = itascc_fmin(hi, k * (c->v_max[j] - qd));
         }
         /* position limits: a critically damped approach at gain k (rate k (q_lim - q) at most) */
-        if (isfinite(c->q_lo[j])) lo = fmax(lo, k * k * (c->q_lo[j] - c->m.q[j]) - 2.0 * k * qd);
-        if (isfinite(c->q_hi[j])) hi = fmin(hi, k * k * (c->q_hi[j] - c->m.q[j]) - 2.0 * k * qd);
+        if (isfinite(c->q_lo[j])) lo = itascc_fmax(lo, k * k * (c->q_lo[j] - c->m.q[j]) - 2.0 * k * qd);
+        if (isfinite(c->q_hi[j])) hi = itascc_fmin(hi, k * k * (c->q_hi[j] - c->m.q[j]) - 2.0 * k * qd);
         if (lo > hi) lo = hi = 0.5 * (lo + hi);
         c->xlo[j] = lo;
         c->xhi[j] = hi;
@@ -274,11 +274,11 @@ void itascc_limit_accel(itascc_controller* c) {
     double s = 1.0;
     for (int j = 0; j < NQ; ++j) {
         double x = c->d.qdot[j];
-        if (x > c->xhi[j] && c->xhi[j] > 0.0) s = fmax(s, x / c->xhi[j]);
-        if (x < c->xlo[j] && c->xlo[j] < 0.0) s = fmax(s, x / c->xlo[j]);
+        if (x > c->xhi[j] && c->xhi[j] > 0.0) s = itascc_fmax(s, x / c->xhi[j]);
+        if (x < c->xlo[j] && c->xlo[j] < 0.0) s = itascc_fmax(s, x / c->xlo[j]);
     }
     c->d.velocity_scaled = s > 1.0;
     c->d.velocity_scale = 1.0 / s;
     for (int j = 0; j < NQ; ++j)
-        c->d.qdot[j] = fmin(c->xhi[j], fmax(c->xlo[j], c->d.qdot[j] / s));
+        c->d.qdot[j] = itascc_fmin(c->xhi[j], itascc_fmax(c->xlo[j], c->d.qdot[j] / s));
 }
