@@ -32,16 +32,16 @@ static double house(double* x, int len, double* beta) {
     return alpha;
 }
 
-/* y[0..len) <- H y for the reflector (v, beta) stored as above (v[0] = 1 implicit) */
-static void apply_house(const double* v, double beta, int len, double* y, int stride) {
+/* y[0..len) <- H y for the reflector (v, beta) stored as above (v[0] = 1 implicit); inlined
+ * (the null space's and the QR's loops over columns call it a few dozen times a cycle) */
+ITASCC_INLINE void apply_house(const double* v, double beta, int len, double* y) {
     if (beta == 0.0) return;
     double d = y[0];
     INNER_LOOP
-    for (int i = 1; i < len; ++i) d += v[i] * y[(size_t)i * stride];
+    for (int i = 1; i < len; ++i) d += v[i] * y[i];
     d *= beta;
     y[0] -= d;
-    INNER_LOOP
-    for (int i = 1; i < len; ++i) y[(size_t)i * stride] -= d * v[i];
+    itascc_axpy(y + 1, v + 1, -d, len - 1);  /* y - d v, bit for bit */
 }
 
 /* Householder QR with column pivoting of M (rows x cols, column-major, leading dimension
@@ -94,7 +94,7 @@ static int pivoted_qr(double* M, int rows, int cols, int kmax, double* tau, int*
         double* ck = M + (size_t)k * rows + k;
         double beta;
         double alpha = house(ck, rows - k, &beta);
-        for (int j = k + 1; j < cols; ++j) apply_house(ck, beta, rows - k, M + (size_t)j * rows + k, 1);
+        for (int j = k + 1; j < cols; ++j) apply_house(ck, beta, rows - k, M + (size_t)j * rows + k);
         ck[0] = alpha;
         if (tau) tau[k] = beta;
     }
@@ -105,9 +105,9 @@ static int pivoted_qr(double* M, int rows, int cols, int kmax, double* tau, int*
  * matrix QR (the last one applied first); with transpose, t <- Q' t. */
 static void apply_q(const double* QR, int r, const double* tau, int k, double* t, int transpose) {
     if (transpose)
-        for (int j = 0; j < k; ++j) apply_house(QR + (size_t)j * r + j, tau[j], r - j, t + j, 1);
+        for (int j = 0; j < k; ++j) apply_house(QR + (size_t)j * r + j, tau[j], r - j, t + j);
     else
-        for (int j = k - 1; j >= 0; --j) apply_house(QR + (size_t)j * r + j, tau[j], r - j, t + j, 1);
+        for (int j = k - 1; j >= 0; --j) apply_house(QR + (size_t)j * r + j, tau[j], r - j, t + j);
 }
 
 /* t (r) <- Q e_col, column col of Q = H_0 ... H_{k-1} (as apply_q) */
@@ -129,7 +129,16 @@ int itascc_rank(double* M, int rows, int cols, double* work) {
 int itascc_null_space(double* M, int rows, int cols, double* N, double* work, int* perm) {
     double* tau = work;
     const int k = pivoted_qr(M, rows, cols, rows < cols ? rows : cols, tau, perm, work + cols);
-    for (int c = 0; c < rows - k; ++c) q_column(M, rows, tau, k, k + c, N + (size_t)c * rows);
+    /* the columns k.. of Q as q_column gives each, the reflectors applied to all at once */
+    const int p = rows - k;
+    for (int c = 0; c < p; ++c) {
+        double* t = N + (size_t)c * rows;
+        for (int i = 0; i < rows; ++i) t[i] = 0.0;
+        t[k + c] = 1.0;
+    }
+    for (int j = k - 1; j >= 0; --j)
+        for (int c = 0; c < p; ++c)
+            apply_house(M + (size_t)j * rows + j, tau[j], rows - j, N + (size_t)c * rows + j);
     return k;
 }
 
@@ -422,8 +431,8 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
                 double* tj = T + (size_t)j * m + j;
                 double beta;
                 double alpha = house(tj, m - j, &beta);
-                for (int jj = j + 1; jj < rank; ++jj) apply_house(tj, beta, m - j, T + (size_t)jj * m + j, 1);
-                apply_house(tj, beta, m - j, c + j, 1);
+                for (int jj = j + 1; jj < rank; ++jj) apply_house(tj, beta, m - j, T + (size_t)jj * m + j);
+                apply_house(tj, beta, m - j, c + j);
                 tj[0] = alpha;
             }
             for (int j = 0; j < rank; ++j)

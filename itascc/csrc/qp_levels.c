@@ -55,33 +55,19 @@ static int qp_level_null(itascc_controller* c, int n, const int* rowsel, int nd,
     double *HN = c->qHN, *Hy = c->qHy;
     double gy[BLK_MAXQ + 1], hx[BLK_MAXQ + 1];
     for (int i = 0; i < n; ++i) hx[i] = c->qg[i];
-    for (int j = 0; j < n; ++j) {
-        const double* hj = H + (size_t)j * n;
-        for (int i = 0; i < n; ++i) hx[i] += hj[i] * xprev[j];
-    }
+    for (int j = 0; j < n; ++j) itascc_axpy(hx, H + (size_t)j * n, xprev[j], n);
     for (int b = 0; b < p; ++b) {
         const double* nb = N + (size_t)b * n;
         double* hb = HN + (size_t)b * n;
         for (int i = 0; i < n; ++i) hb[i] = 0.0;
-        for (int j = 0; j < n; ++j) {
-            const double* hj = H + (size_t)j * n;
-            for (int i = 0; i < n; ++i) hb[i] += hj[i] * nb[j];
-        }
+        for (int j = 0; j < n; ++j) itascc_axpy(hb, H + (size_t)j * n, nb[j], n);
     }
-    for (int b = 0; b < p; ++b) {
+    for (int b = 0; b < p; ++b) {  /* the lower triangle, mirrored: exactly symmetric */
         const double* nb = N + (size_t)b * n;
-        double sg = 0.0;
-        for (int i = 0; i < n; ++i) sg += nb[i] * hx[i];
-        gy[b] = sg;
-        for (int a = 0; a < p; ++a) {
-            const double* ha = HN + (size_t)a * n;
-            double sh = 0.0;
-            for (int i = 0; i < n; ++i) sh += nb[i] * ha[i];
-            Hy[b + (size_t)a * p] = sh;
-        }
+        gy[b] = itascc_dot(nb, hx, n);
+        for (int a = 0; a <= b; ++a)
+            Hy[b + (size_t)a * p] = Hy[a + (size_t)b * p] = itascc_dot(nb, HN + (size_t)a * n, n);
     }
-    for (int a = 0; a < p; ++a)  /* exactly symmetric */
-        for (int b = a + 1; b < p; ++b) Hy[a + (size_t)b * p] = Hy[b + (size_t)a * p];
     /* the rows: each inequality row C N within [rlo, rhi] - C xprev, then each joint's N row
      * within its bounds less xprev */
     int t = 0;
@@ -142,6 +128,14 @@ static int qp_level(itascc_controller* c, int blk, const int* qj, int nq, const 
         for (int j = 0; j < n; ++j) {
             double a = A[r + (size_t)qj[j] * NY];
             if (a != 0.0) { nzi[nnz] = j; nzv[nnz++] = a; }
+        }
+        if (nnz == n) {  /* a dense row (a task row on every joint): columns of lanes */
+            for (int j = 0; j < n; ++j) {
+                double aj = w * nzv[j];
+                g[j] -= aj * c->d.b[r];
+                itascc_axpy(H + (size_t)j * n, nzv, aj, j + 1);
+            }
+            continue;
         }
         for (int pj = 0; pj < nnz; ++pj) {
             int j = nzi[pj];
@@ -303,6 +297,13 @@ int itascc_solve_qp(itascc_controller* c) {
         const itascc_block bk = itascc_block_of(k);
         const int *qj = bk.q, *yi = bk.y;
         const int nq = bk.nq, ny = bk.ny;
+        if (BLK_WHOLE) {  /* every row in order: A qdot by columns, each sum in j's order */
+            double ax[NY + 1];
+            for (int t = 0; t < ny; ++t) ax[t] = 0.0;
+            for (int j = 0; j < nq; ++j) itascc_axpy(ax, c->d.A + (size_t)qj[j] * NY, c->d.qdot[qj[j]], ny);
+            for (int t = 0; t < ny; ++t) finish_row(c, t, ax[t]);
+            continue;
+        }
         for (int t = 0; t < ny; ++t) {
             double ax = 0.0;
             for (int j = 0; j < nq; ++j) ax += c->d.A[yi[t] + (size_t)qj[j] * NY] * c->d.qdot[qj[j]];
