@@ -461,10 +461,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"itascc {itascc.__version__} benchmark (best of 5 runs, one process, ratios within "
           "this run)\n")
     results = {}
-    from itascc.build import _cache_dir, warm_cache
+    from itascc.build import cache_dir, warm_cache
 
     t_warm = warm_cache()  # before any compile is timed: once per machine, not per task
-    warm = ("no object cache (not writable): built with every task" if _cache_dir() is None
+    warm = ("no object cache (not writable): built with every task" if cache_dir() is None
             else f"built now in {t_warm:.2f} s" if t_warm > 0.05 else "cached")
     with tempfile.TemporaryDirectory(prefix="itascc-bench-") as tmp:
         if args.only_scaling:

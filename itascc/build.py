@@ -182,7 +182,9 @@ def _run(cmd: list[str], what: str) -> None:
 TASK_INDEPENDENT = ("qp_dense.c", "levels.c")
 
 
-def _cache_dir() -> Path | None:
+def cache_dir() -> Path | None:
+    """The machine's itascc cache ($ITASCC_CACHE, else ~/.cache/itascc): the runtime's
+    task-independent objects and codegen's compiled templates; None if not writable."""
     root = os.environ.get("ITASCC_CACHE") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "itascc")
     try:
@@ -195,7 +197,7 @@ def _cache_dir() -> Path | None:
 def _cached_object(cmd: list[str], src: Path, out: Path) -> bool:
     """Copy a cached object of (cmd, src) to out; False if none (then cmd must run and
     _store_object keep it)."""
-    cache = _cache_dir()
+    cache = cache_dir()
     if cache is None:
         return False
     hit = cache / f"{src.stem}-{_object_key(cmd, src)}.o"
@@ -206,7 +208,7 @@ def _cached_object(cmd: list[str], src: Path, out: Path) -> bool:
 
 
 def _store_object(cmd: list[str], src: Path, obj: Path) -> None:
-    cache = _cache_dir()
+    cache = cache_dir()
     if cache is None:
         return
     fd, tmp = tempfile.mkstemp(dir=cache, suffix=".tmp")
@@ -241,11 +243,15 @@ def _independent_cmd(cc: str, src: Path, obj: Path) -> list[str]:
 def warm_cache() -> float:
     """Compile the task-independent runtime objects into the machine's cache where they are
     not there yet (with the flags a task's build would use; ``make setup`` does it once, and
-    ``make bench`` before it times the compiles). Returns the seconds it took."""
-    if _cache_dir() is None:
+    ``make bench`` before it times the compiles), and the templates' code. Returns the
+    seconds it took."""
+    if cache_dir() is None:
         return 0.0
     cc = _compiler()
     t0 = time.perf_counter()
+    from itascc.codegen import compile_templates  # codegen imports this module
+
+    compile_templates()
     with tempfile.TemporaryDirectory(prefix="itascc-warm-") as tmp:
         for p in runtime_sources():
             if p.name not in TASK_INDEPENDENT:
@@ -256,6 +262,24 @@ def warm_cache() -> float:
                 _run(cmd, f"compiling {p.name}")
                 _store_object(cmd, p, o)
     return time.perf_counter() - t0
+
+
+# The units' gcc seconds on this project's 2-core host, for the order of the parallel
+# compile alone (the longest first: the last to start is then a short one). The runtime's
+# units by name (their text is the same for every task, their cost too within a factor; the
+# nominal levels' kernel is small text that gcc unrolls), the task's generated units by size.
+# The sizes alone put the nominal kernel (0.8 to 1.1 s) and the wrapper (0.5 s) last, the
+# kernel running alone at the end: on the paper task the gcc phase took 3.2 to 3.7 s against
+# 2.7 to 3.5 s in this order (three compiles each, in turn, on a slow afternoon).
+RUNTIME_UNIT_SECONDS = {"controller.c": 0.83, "levels_exact_nominal.c": 0.80, "model.c": 0.44,
+                        "qp_levels.c": 0.37, "estimator.c": 0.27, "setpoints.c": 0.18,
+                        "levels.c": 0.6, "qp_dense.c": 0.4}
+MODEL_SECONDS_PER_BYTE = 1.1e-5  # CasADi's straight-line code at -O2: 0.6 to 1.3e-5
+WRAPPER_SECONDS_PER_BYTE = 1.5e-5
+
+
+def _unit_seconds(src: Path) -> float:
+    return RUNTIME_UNIT_SECONDS.get(src.name, 1e-5 * src.stat().st_size)
 
 
 def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> list[Path]:
@@ -272,20 +296,22 @@ def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> lis
             cmd = _independent_cmd(cc, p, o)
             if not _cached_object(cmd, p, o):
                 cached.append((cmd, p, o))
-                lib.append((cmd, o, p.stat().st_size))
+                lib.append((cmd, o, _unit_seconds(p)))
             else:
                 lib.append((None, o, 0))
             continue
         lib.append(([cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), config, *inc,
-                     "-c", str(p), "-o", str(o)], o, p.stat().st_size))
+                     "-c", str(p), "-o", str(o)], o, _unit_seconds(p)))
     for p in sorted(src_dir.glob(f"{task}_model_*.c")):
         o = work / f"{p.stem}.o"
         lib.append(([cc, opt, *MODEL_FLAGS, *_flags(compile_only=True), *inc, "-c", str(p),
-                     "-o", str(o)], o, 4 * p.stat().st_size))  # straight-line: slower per byte
+                     "-o", str(o)], o, MODEL_SECONDS_PER_BYTE * p.stat().st_size))
     includes = [sysconfig.get_paths()["include"], np.get_include(), str(src_dir)]
+    mod = src_dir / f"{task}_module.c"
     wrapper = ([cc, "-O2", *[f for f in _flags() if f != "-shared"],
-                *(f"-I{i}" for i in includes), "-c", str(src_dir / f"{task}_module.c"), "-o",
-                str(work / "module.o")], work / "module.o", 0)
+                *(f"-I{i}" for i in includes), "-c", str(mod), "-o",
+                str(work / "module.o")], work / "module.o",
+               WRAPPER_SECONDS_PER_BYTE * mod.stat().st_size)
     jobs = sorted([j for j in (*lib, wrapper) if j[0] is not None], key=lambda j: -j[2])
     with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
         for f in [pool.submit(_run, cmd, f"compiling {module}") for cmd, _, _ in jobs]:

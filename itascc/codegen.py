@@ -26,7 +26,7 @@ import jinja2
 
 from itascc import contract
 from itascc._version import __version__
-from itascc.build import BUILD_DIR
+from itascc.build import BUILD_DIR, cache_dir
 from itascc.errors import CodegenError
 from itascc.lower import GN_ACCEPT, GN_FLOOR, GN_MAX_ITER, GN_TOL, LoweredTask
 from itascc.manifest import MANIFEST_FORMAT, Manifest, source_hash_of, spec_hash
@@ -56,14 +56,30 @@ def _c_comment(value: str) -> str:
 
 
 def _env() -> jinja2.Environment:
+    """The templates' environment. Their compiled code is kept in the machine's cache (jinja2
+    checks each against its template's text): compiling the four took 0.17 s of every
+    ``itascc compile``, about 5 % of the paper task's."""
+    cache = cache_dir()
+    bytecode = None
+    if cache is not None:
+        with contextlib.suppress(OSError):
+            (cache / "templates").mkdir(exist_ok=True)
+            bytecode = jinja2.FileSystemBytecodeCache(str(cache / "templates"))
     env = jinja2.Environment(
-        loader=jinja2.PackageLoader("itascc", "templates"),
+        loader=jinja2.PackageLoader("itascc", "templates"), bytecode_cache=bytecode,
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
         keep_trailing_newline=True, autoescape=False)
     env.filters["c_ident"] = _c_ident
     env.filters["c_comment"] = _c_comment
     env.filters["c_name"] = _c_name
     return env
+
+
+def compile_templates() -> None:
+    """Every template compiled (into the cache, where there is one)."""
+    env = _env()
+    for name in env.list_templates():
+        env.get_template(name)
 
 
 def _r(x: float) -> float:
