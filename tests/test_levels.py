@@ -401,3 +401,52 @@ def test_a_last_level_on_some_joints_is_stacked(lib):
     np.testing.assert_allclose(x, ref, atol=1e-12)
     np.testing.assert_allclose(A @ x, b, atol=1e-12)
     assert d[1].rank == 1 and d[1].sigma_min == pytest.approx(svs[1][0], rel=1e-9)
+
+
+LOWER_BOUNDS_HARNESS = r"""
+#include "levels_kernels.h"
+
+/* random block lower triangular matrices: the blocks' lower bounds from the one pass over L
+ * against sigma_lower_bound of each block alone, bit for bit; returns the mismatches */
+int lb_mismatches(int trials) {
+    unsigned long long s = 12345;
+    int bad = 0;
+    for (int t = 0; t < trials; ++t) {
+        int nb, m[4], k = 0;
+        double L[28 * 28], d[28], col[28], lbb[4], Lk[28 * 28], dk[28];
+        s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+        nb = 1 + (int)(s >> 62);
+        for (int b = 0; b < nb; ++b) {
+            s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+            m[b] = 1 + (int)((s >> 33) % 7);
+            k += m[b];
+        }
+        for (int j = 0; j < k; ++j)
+            for (int i = 0; i < k; ++i) {
+                s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+                double u = (double)(s >> 11) / 9007199254740992.0;
+                L[i + j * k] = i < j ? 0.0 : i == j ? 0.2 + u : u - 0.5;
+            }
+        for (int i = 0; i < k; ++i) d[i] = 1.0 / L[i + i * k];
+        const double whole = sigma_lower_bounds_blocked(L, d, k, nb, m, col, lbb);
+        if (whole != sigma_lower_bound(L, d, k, 1, col)) ++bad;
+        for (int b = 0, o = 0; b < nb; o += m[b++]) {
+            diagonal_block(L, d, k, o, m[b], Lk, dk);
+            if (lbb[b] != sigma_lower_bound(Lk, dk, m[b], 1, col)) ++bad;
+        }
+    }
+    return bad;
+}
+"""
+
+
+def test_the_stacked_levels_lower_bounds_are_each_blocks_own(tmp_path):
+    """levels_met_exactly takes each stacked level's lower bound on sigma_min from the one pass
+    over the stack's L (sigma_lower_bounds_blocked): the same, bit for bit, as the block's
+    own pass gave before (and L's), on 300 random block lower triangular matrices."""
+    src = tmp_path / "lower_bounds.c"
+    src.write_text(LOWER_BOUNDS_HARNESS)
+    so = runtime_library(tmp_path / "lower_bounds.so", src)
+    so.lb_mismatches.restype = ctypes.c_int
+    so.lb_mismatches.argtypes = [ctypes.c_int]
+    assert so.lb_mismatches(300) == 0

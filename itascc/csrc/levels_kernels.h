@@ -183,6 +183,37 @@ HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lowe
     return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
 }
 
+/* sigma_lower_bound of a lower triangular L (k x k, d its diagonal's reciprocals) and, in the
+ * same pass, of each diagonal block L_bb (m[b] rows and columns each, in order, covering L):
+ * L is block lower triangular, so (L^-1)_bb = L_bb^-1, and the
+ * entries of a column of L^-1 in its own block are computed by the same operations, in the
+ * same order, as that column of L_bb^-1 alone: each block's bound (lbb[b]) is the one
+ * sigma_lower_bound gives L_bb, bit for bit, without the blocks' own O(m^3) passes (on a
+ * level of 18 rows above one of 2: 40 % of the work). Returns L's. */
+HEAVY double sigma_lower_bounds_blocked(const double* L, const double* d, int k, int nb,
+                                        const int* m, double* col, double* lbb) {
+    double f = 0.0;
+    for (int b = 0, start = 0; b < nb; start += m[b++]) {
+        const int end = start + m[b];
+        double fb = 0.0;
+        for (int j = start; j < end; ++j) {
+            LEVEL_LOOP
+            for (int i = j; i < k; ++i) col[i] = 0.0;
+            col[j] = 1.0;
+            for (int c = j; c < k; ++c) {
+                const double* sc = L + (size_t)c * k;
+                double xc = col[c] *= d[c];
+                LEVEL_LOOP
+                for (int i = c + 1; i < k; ++i) col[i] -= sc[i] * xc;
+                f += xc * xc;
+                if (c < end) fb += xc * xc;
+            }
+        }
+        lbb[b] = fb > 0.0 && fb < INFINITY ? 1.0 / sqrt(fb) : 0.0;
+    }
+    return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
+}
+
 /* The smallest singular value of the triangular S (k x k) and its right singular vector x:
  * inverse iteration on S'S, x <- S^-1 S^-T x, whose Rayleigh quotient ||S^-T x||^2 rises to
  * 1 / sigma_min^2 (so the estimate is an upper bound), from x as given (warm: the last cycle's
@@ -617,8 +648,9 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
     if (!gram_cholesky(GT, mup, n, n, 1, 0, L, &gmax)) return 0;
     double* dinv = ws->tau;
     for (int i = 0; i < mup; ++i) dinv[i] = 1.0 / L[i + (size_t)i * mup];
-    if (nup > 1) {
-        const double lb = sigma_lower_bound(L, dinv, mup, 1, ws->v);
+    if (nup > 1) {  /* and each level's block's bound, into xs[k] (where the loop keeps it) */
+        const double lb = sigma_lower_bounds_blocked(L, dinv, mup, nup,
+                                                     nup_fix > 0 ? lm_fix : lm, ws->v, xs);
         if (!(lb >= GRAM_RTOL * sqrt(gmax)) || !gram_rank_full(lb, gmax)) return 0;
     }
     /* each level's block L_kk: gram_level's tests (lower bound in xs[k], kept for sigma_min) */
@@ -637,7 +669,7 @@ KERNEL int levels_met_exactly(itascc_level_work* ws, const double* A, int lda, i
                 bmax = s2 > bmax ? s2 : bmax;
             }
         }
-        const double lb = sigma_lower_bound(Lk, dk, m, 1, ws->v);
+        const double lb = nup > 1 ? xs[k] : sigma_lower_bound(Lk, dk, m, 1, ws->v);
         if (!(lb >= eps) || !(lb >= GRAM_RTOL * sqrt(bmax)) || !gram_rank_full(lb, bmax))
             return 0;
         xs[k] = lb;
