@@ -398,7 +398,7 @@ def bench_native(tmp: Path, n: int) -> None:
               f"{times[i] / times[k + i]:6.3f}x")
 
 
-OTHER_SPECS = ("two_arm_carry", "panda_figure", "laser_tracing")
+OTHER_SPECS = ("two_arm_carry", "four_arm_carry", "panda_figure", "laser_tracing")
 
 
 def bench_specs(tmp: Path, n: int, compiled: dict[str, itascc.CompileResult]) -> None:
