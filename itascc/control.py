@@ -80,6 +80,10 @@ class Controller:
             contract.SETTING_ID[k]].integer else float)
             for k in ("kind", "level", "prof", "tab_off", "tab_len", "gain", "weight", "lower",
                       "upper", "band", "max_rate", "prof_par")}
+        # the outputs that are angles: their bounds read the value within pi of them (the C's
+        # bound_view)
+        self._y_angle = np.array(mf.get("angles", {}).get("y", [False] * len(self.y_names)),
+                                 dtype=bool)
         self._tables: dict[int, np.ndarray] = {}  # row -> its (t, v) points
         self._capacity = int(mf["control"]["table_capacity"])
         for c in mf["constraints"]:
@@ -357,6 +361,18 @@ class Controller:
             curv[ok] = (a[hi] - a[lo])[ok] / (s[hi] - s[lo])[ok]
         return {"s": s, "x": x, "y": y, "angle": a, "curvature": curv}
 
+    def _bound_view(self, y: np.ndarray) -> np.ndarray:
+        """The outputs as their bounds read them: an angle's representative within pi of its
+        bound (of its band's middle, with two), as the C's setpoints take it."""
+        y = np.array(y, dtype=float)
+        lo, hi = self._a["lower"], self._a["upper"]
+        for i in np.flatnonzero(self._y_angle):
+            ref = (0.5 * (lo[i] + hi[i]) if np.isfinite(lo[i]) and np.isfinite(hi[i])
+                   else lo[i] if np.isfinite(lo[i]) else hi[i] if np.isfinite(hi[i]) else y[i])
+            y[i] = ref + math.remainder(y[i] - ref, 2 * math.pi) \
+                if abs(y[i] - ref) > math.pi else y[i]
+        return y
+
     def diagnostics(self) -> dict[str, Any]:
         """The last cycle: y_hat, y_d, ydot_d, the active inequality rows and those still
         outside their bounds (``unmet_inequalities``), each level's residual, whether it was
@@ -370,7 +386,7 @@ class Controller:
         # infeasibility, stated: inequality rows outside their bounds after this cycle's
         # command, and per level whether its rows were met (residual within a tolerance of
         # the size of its right-hand sides)
-        y, lo, hi = d["y"], self._a["lower"], self._a["upper"]
+        y, lo, hi = self._bound_view(d["y"]), self._a["lower"], self._a["upper"]
         d["unmet_inequalities"] = [
             self.y_names[i] for i in range(len(kind)) if kind[i] == _KIND["inequality"]
             and self._a["weight"][i] > 0 and not lo[i] - self.UNMET_TOL <= y[i]

@@ -54,3 +54,46 @@ def test_an_angle_innovation_is_wrapped(tasks):
     z[iz] = zhat[iz] + 2 * np.pi + 0.01  # a tangent one turn and 0.01 rad away
     c.step(q, z, 0.002)
     assert abs(c.estimate()["innovation"][iz] - 0.01) < 1e-3
+
+
+def _heading_bounded(tmp_path, bound: str):
+    """laser_tracing with its heading (theta_s, a rotation's coordinate) as an output under
+    ``bound``; the task and the heading's nominal value."""
+    base = itascc.parse_spec(SPECS / "laser_tracing.yaml")
+    task = itascc.load(itascc.compile(SPECS / "laser_tracing.yaml", tmp_path / "a").path)
+    theta = float(task.manifest["chi_f_nominal"][base.loops[0].features.index(
+        next(f for f in base.loops[0].features if f[0] == "theta_s"))])
+    spec = tmp_path / "bounded.yaml"
+    spec.write_text(
+        f"task: bounded\nextends: {SPECS}/laser_tracing.yaml\noutputs:\n  heading: theta_s\n"
+        "constraints:\n  - {output: spot_x, equal: 0.0}\n  - {output: spot_y, equal: 0.0}\n"
+        "  - {output: distance, equal: 0.38}\n  - {output: tilt_x, equal: 0.0}\n"
+        f"  - {{output: heading, {bound.format(theta=theta)}, gain: 2.0, level: 2}}\n")
+    return itascc.load(itascc.compile(spec, tmp_path / "b").path), theta
+
+
+def test_an_angle_bound_reads_the_angle_within_pi_of_it(tmp_path):
+    """heading bounded above one turn less 0.1 rad ahead of where it is: as an angle it is 0.1
+    past the bound (the value turns away is the same angle), so the row is on, pulling back by
+    K 0.1 the short way, and the heading is reported unmet; the qp holds its rate to the same
+    bound. (Read as a number the bound was 6.18 away and the row off.)"""
+    task, theta = _heading_bounded(tmp_path, "at_most: {theta!r} + 6.283185307179586 - 0.1")
+    i = task.index("y", "heading")
+    assert task.manifest["angles"]["y"][i]
+    c = task.controller("pinv")
+    c.step(task.q_nominal, [np.nan], 0.0)
+    d = c.diagnostics()
+    assert d["active"][i] == 1 and "heading" in d["active_inequalities"]
+    assert abs(d["b"][i] - 2.0 * -0.1) < 1e-9
+    assert "heading" in d["unmet_inequalities"]
+    qp = task.controller("qp")
+    qd = qp.step(task.q_nominal, [np.nan], 0.0)
+    A, _ = task.jacobians(task.q_nominal, task.chi_u0)
+    assert A[i] @ qd <= 2.0 * -0.1 + 1e-6
+    # within the band's middle's pi: a band around the heading's own value is met, and off
+    task, theta = _heading_bounded(tmp_path / "c", "at_least: {theta!r} - 6.383185307179586, "
+                                   "at_most: {theta!r} - 6.183185307179586")
+    c = task.controller("pinv")
+    c.step(task.q_nominal, [np.nan], 0.0)
+    d = c.diagnostics()
+    assert d["active"][task.index("y", "heading")] == 0 and not d["unmet_inequalities"]

@@ -81,6 +81,17 @@ static void row_off(itascc_controller* c, int i) {
     c->lev_eff[i] = -1;
 }
 
+/* An output as its bounds read it: an angle's representative within pi of its bound (of
+ * the middle of its band, with both), where its value may lie turns away (a feature that the
+ * loop closure took round, an angle that rotated through pi); anything else as it is. */
+static double bound_view(const itascc_controller* c, int i, double y) {
+    if (!itascc_task.y_angle[i]) return y;
+    const double lo = c->lower[i], hi = c->upper[i];
+    const double ref = isfinite(lo) && isfinite(hi) ? 0.5 * (lo + hi)
+                       : isfinite(lo) ? lo : isfinite(hi) ? hi : y;
+    return ref + itascc_wrap(y - ref);
+}
+
 /* Right-hand sides b_i and the rows in play this cycle (pinv: inequality rows switched on
  * and off with a hysteresis band, as in the paper). */
 void itascc_setpoints(itascc_controller* c, double t) {
@@ -109,6 +120,7 @@ void itascc_setpoints(itascc_controller* c, double t) {
         case ITASCC_ROW_INEQUALITY: {
             int a = c->d.active[i];
             double lo = c->lower[i], hi = c->upper[i];
+            y = bound_view(c, i, y);
             if (isfinite(lo) && y < lo) a = -1;
             else if (isfinite(hi) && y > hi) a = 1;
             else if (a == -1 && y > lo + c->band[i]) a = 0;
@@ -164,10 +176,11 @@ void itascc_velocity_bounds(itascc_controller* c) {
         if (c->kind[r] != ITASCC_ROW_INEQUALITY) continue;
         double ff = b_udot(c, r, nzu, nu);
         int on = c->weight[r] > 0.0;
+        const double y = bound_view(c, r, c->d.y[r]);
         c->rlo[r] = (on && isfinite(c->lower[r]))
-                        ? c->gain[r] * (c->lower[r] - c->d.y[r]) + itascc_fmax(ff, 0.0) : -INFINITY;
+                        ? c->gain[r] * (c->lower[r] - y) + itascc_fmax(ff, 0.0) : -INFINITY;
         c->rhi[r] = (on && isfinite(c->upper[r]))
-                        ? c->gain[r] * (c->upper[r] - c->d.y[r]) + itascc_fmin(ff, 0.0) : INFINITY;
+                        ? c->gain[r] * (c->upper[r] - y) + itascc_fmin(ff, 0.0) : INFINITY;
     }
 }
 
@@ -230,6 +243,7 @@ void itascc_setpoints_acc(itascc_controller* c, double t) {
             int a = c->d.active[i];
             double lo = c->lower[i], hi = c->upper[i];
             double tb = kp > 0.0 ? kd / kp : 0.0;  /* the PD's braking time */
+            y = bound_view(c, i, y);
             double yb = y + yd * tb;
             if (isfinite(lo) && (y < lo || (yd < 0.0 && yb < lo))) a = -1;
             else if (isfinite(hi) && (y > hi || (yd > 0.0 && yb > hi))) a = 1;
