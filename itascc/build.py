@@ -273,7 +273,7 @@ def warm_cache() -> float:
 # 2.7 to 3.5 s in this order (three compiles each, in turn, on a slow afternoon).
 RUNTIME_UNIT_SECONDS = {"controller.c": 0.83, "levels_exact_nominal.c": 0.80, "model.c": 0.44,
                         "qp_levels.c": 0.37, "estimator.c": 0.27, "setpoints.c": 0.18,
-                        "levels.c": 0.6, "qp_dense.c": 0.4}
+                        "levels_fixed.c": 0.3, "levels.c": 0.6, "qp_dense.c": 0.4}
 MODEL_SECONDS_PER_BYTE = 1.1e-5  # CasADi's straight-line code at -O2: 0.6 to 1.3e-5
 WRAPPER_SECONDS_PER_BYTE = 1.5e-5
 

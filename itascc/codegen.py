@@ -55,6 +55,20 @@ def _c_comment(value: str) -> str:
     return re.sub(r"[^A-Za-z0-9._+-]", "?", str(value))
 
 
+class _TemplateCache(jinja2.FileSystemBytecodeCache):
+    """jinja2's cache of compiled templates, but one that cannot be read or written (a
+    directory of another user's, a full disk) only compiles them again: jinja2 lets the
+    OSError through and the render fails."""
+
+    def load_bytecode(self, bucket: jinja2.bccache.Bucket) -> None:
+        with contextlib.suppress(OSError):
+            super().load_bytecode(bucket)
+
+    def dump_bytecode(self, bucket: jinja2.bccache.Bucket) -> None:
+        with contextlib.suppress(OSError):
+            super().dump_bytecode(bucket)
+
+
 def _env() -> jinja2.Environment:
     """The templates' environment. Their compiled code is kept in the machine's cache (jinja2
     checks each against its template's text): compiling the four took 0.17 s of every
@@ -64,7 +78,7 @@ def _env() -> jinja2.Environment:
     if cache is not None:
         with contextlib.suppress(OSError):
             (cache / "templates").mkdir(exist_ok=True)
-            bytecode = jinja2.FileSystemBytecodeCache(str(cache / "templates"))
+            bytecode = _TemplateCache(str(cache / "templates"))
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("itascc", "templates"), bytecode_cache=bytecode,
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,

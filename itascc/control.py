@@ -369,8 +369,8 @@ class Controller:
         for i in np.flatnonzero(self._y_angle):
             ref = (0.5 * (lo[i] + hi[i]) if np.isfinite(lo[i]) and np.isfinite(hi[i])
                    else lo[i] if np.isfinite(lo[i]) else hi[i] if np.isfinite(hi[i]) else y[i])
-            y[i] = ref + math.remainder(y[i] - ref, 2 * math.pi) \
-                if abs(y[i] - ref) > math.pi else y[i]
+            if math.isfinite(y[i]) and abs(y[i] - ref) > math.pi:  # inf, NaN: as they are
+                y[i] = ref + math.remainder(y[i] - ref, 2 * math.pi)
         return y
 
     def diagnostics(self) -> dict[str, Any]:

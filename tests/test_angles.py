@@ -86,6 +86,9 @@ def test_an_angle_bound_reads_the_angle_within_pi_of_it(tmp_path):
     assert d["active"][i] == 1 and "heading" in d["active_inequalities"]
     assert abs(d["b"][i] - 2.0 * -0.1) < 1e-9
     assert "heading" in d["unmet_inequalities"]
+    y = d["y"].copy()
+    y[i] = np.inf  # not finite: read as it is (no angle to take within pi)
+    assert c._bound_view(y)[i] == np.inf
     qp = task.controller("qp")
     qd = qp.step(task.q_nominal, [np.nan], 0.0)
     A, _ = task.jacobians(task.q_nominal, task.chi_u0)

@@ -558,3 +558,23 @@ def test_a_failed_closures_factors_are_not_the_next_corrections_start(tmp_path):
     d, e = c.diagnostics(), c.estimate()
     assert d["status"] == 0 and e["n_used"] > 0
     assert list(e["closure_steps"]) == [0, 1]
+
+
+def test_an_unwritable_template_cache_only_costs_the_templates_compile(tmp_path, monkeypatch):
+    """The templates' compiled code is cached in the machine's cache; where it cannot be
+    written there (another user's directory, a full disk: jinja2 lets the OSError through),
+    the templates are compiled again and the sources come out the same."""
+    import jinja2.bccache
+
+    from itascc import codegen
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(tmp_path / "templates"))
+
+    monkeypatch.setenv("ITASCC_CACHE", str(tmp_path))
+    monkeypatch.setattr(jinja2.bccache.tempfile, "NamedTemporaryFile", refuse)
+    codegen.compile_templates()  # raised before the cache's writes were guarded
+    assert not list((tmp_path / "templates").glob("*.cache"))
+    a = emit(analyse(SPECS / "laser_tracing.yaml")).files
+    monkeypatch.undo()
+    assert emit(analyse(SPECS / "laser_tracing.yaml")).files == a

@@ -85,7 +85,7 @@ static void row_off(itascc_controller* c, int i) {
  * the middle of its band, with both), where its value may lie turns away (a feature that the
  * loop closure took round, an angle that rotated through pi); anything else as it is. */
 static double bound_view(const itascc_controller* c, int i, double y) {
-    if (!itascc_task.y_angle[i]) return y;
+    if (!itascc_task.y_angle[i] || !isfinite(y)) return y;  /* inf, NaN: as they are */
     const double lo = c->lower[i], hi = c->upper[i];
     const double ref = isfinite(lo) && isfinite(hi) ? 0.5 * (lo + hi)
                        : isfinite(lo) ? lo : isfinite(hi) ? hi : y;
