@@ -148,6 +148,21 @@ static double jacobi_sigma_min(double* S, int k, int* sweeps) {
     return smin;
 }
 
+/* col[j..k) <- column j of L^-1, L lower triangular (k x k, d its diagonal's reciprocals):
+ * zero above j (col[0..j) is not written) */
+KERNEL void lower_inverse_column(const double* L, const double* d, int k, int j, double* col) {
+    LEVEL_LOOP
+    for (int i = j; i < k; ++i) col[i] = 0.0;
+    col[j] = 1.0;
+    LEVEL_LOOP
+    for (int c = j; c < k; ++c) {
+        const double* sc = L + (size_t)c * k;
+        double xc = col[c] *= d[c];
+        LEVEL_LOOP
+        for (int i = c + 1; i < k; ++i) col[i] -= sc[i] * xc;
+    }
+}
+
 /* ||S^-1||_F^-1 <= sigma_min(S) (the Frobenius norm bounds the largest singular value of
  * S^-1): a lower bound within sqrt(k) of it, by the k columns of the inverse. */
 HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
@@ -155,17 +170,9 @@ HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lowe
     LEVEL_LOOP
     for (int j = 0; j < k; ++j) {  /* column j of S^-1: zero above (lower) or below (upper) j */
         if (lower) {
+            lower_inverse_column(S, d, k, j, col);
             LEVEL_LOOP
-            for (int i = j; i < k; ++i) col[i] = 0.0;
-            col[j] = 1.0;
-            LEVEL_LOOP
-            for (int c = j; c < k; ++c) {
-                const double* sc = S + (size_t)c * k;
-                double xc = col[c] *= d[c];
-                LEVEL_LOOP
-                for (int i = c + 1; i < k; ++i) col[i] -= sc[i] * xc;
-                f += xc * xc;
-            }
+            for (int c = j; c < k; ++c) f += col[c] * col[c];
         } else {
             LEVEL_LOOP
             for (int i = 0; i <= j; ++i) col[i] = 0.0;
@@ -185,11 +192,11 @@ HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lowe
 
 /* sigma_lower_bound of a lower triangular L (k x k, d its diagonal's reciprocals) and, in the
  * same pass, of each diagonal block L_bb (m[b] rows and columns each, in order, covering L):
- * L is block lower triangular, so (L^-1)_bb = L_bb^-1, and the
- * entries of a column of L^-1 in its own block are computed by the same operations, in the
- * same order, as that column of L_bb^-1 alone: each block's bound (lbb[b]) is the one
- * sigma_lower_bound gives L_bb, bit for bit, without the blocks' own O(m^3) passes (on a
- * level of 18 rows above one of 2: 40 % of the work). Returns L's. */
+ * L is block lower triangular, so (L^-1)_bb = L_bb^-1, and the entries of a column of L^-1
+ * in its own block are computed by the same operations, in the same order, as that column
+ * of L_bb^-1 alone: each block's bound (lbb[b]) is the one sigma_lower_bound gives L_bb, bit
+ * for bit, without the blocks' own O(m^3) passes (on a level of 18 rows above one of 2: 40 %
+ * of the work). Returns L's. */
 HEAVY double sigma_lower_bounds_blocked(const double* L, const double* d, int k, int nb,
                                         const int* m, double* col, double* lbb) {
     double f = 0.0;
@@ -197,17 +204,9 @@ HEAVY double sigma_lower_bounds_blocked(const double* L, const double* d, int k,
         const int end = start + m[b];
         double fb = 0.0;
         for (int j = start; j < end; ++j) {
-            LEVEL_LOOP
-            for (int i = j; i < k; ++i) col[i] = 0.0;
-            col[j] = 1.0;
-            for (int c = j; c < k; ++c) {
-                const double* sc = L + (size_t)c * k;
-                double xc = col[c] *= d[c];
-                LEVEL_LOOP
-                for (int i = c + 1; i < k; ++i) col[i] -= sc[i] * xc;
-                f += xc * xc;
-                if (c < end) fb += xc * xc;
-            }
+            lower_inverse_column(L, d, k, j, col);
+            for (int c = j; c < end; ++c) { f += col[c] * col[c]; fb += col[c] * col[c]; }
+            for (int c = end; c < k; ++c) f += col[c] * col[c];
         }
         lbb[b] = fb > 0.0 && fb < INFINITY ? 1.0 / sqrt(fb) : 0.0;
     }
