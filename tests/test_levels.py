@@ -440,13 +440,114 @@ int lb_mismatches(int trials) {
 """
 
 
+def _mismatch_counter(tmp_path, source, name):
+    """The C harness ``source`` compiled with the runtime's headers: its ``int name(int)``."""
+    src = tmp_path / f"{name}.c"
+    src.write_text(source)
+    fn = getattr(runtime_library(tmp_path / f"{name}.so", src), name)
+    fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_int]
+    return fn
+
+
 def test_the_stacked_levels_lower_bounds_are_each_blocks_own(tmp_path):
     """levels_met_exactly takes each stacked level's lower bound on sigma_min from the one pass
     over the stack's L (sigma_lower_bounds_blocked): the same, bit for bit, as the block's
     own pass gave before (and L's), on 300 random block lower triangular matrices."""
-    src = tmp_path / "lower_bounds.c"
-    src.write_text(LOWER_BOUNDS_HARNESS)
-    so = runtime_library(tmp_path / "lower_bounds.so", src)
-    so.lb_mismatches.restype = ctypes.c_int
-    so.lb_mismatches.argtypes = [ctypes.c_int]
-    assert so.lb_mismatches(300) == 0
+    assert _mismatch_counter(tmp_path, LOWER_BOUNDS_HARNESS, "lb_mismatches")(300) == 0
+
+
+RUNTIME_SIZES_HARNESS = r"""
+#include "levels_kernels.h"
+
+/* the plain loops that levels.c's kernels at run-time sizes (LEVELS_LANES: four columns of
+ * L^-1 in one pass, the column updates in lanes) must equal bit for bit */
+static double ref_lower_bound(const double* S, const double* d, int k, int lower) {
+    double f = 0.0, col[40];
+    for (int j = 0; j < k; ++j) {
+        if (lower) {
+            for (int i = j; i < k; ++i) col[i] = 0.0;
+            col[j] = 1.0;
+            for (int c = j; c < k; ++c) {
+                double xc = col[c] *= d[c];
+                for (int i = c + 1; i < k; ++i) col[i] -= S[i + c * k] * xc;
+            }
+            for (int c = j; c < k; ++c) f += col[c] * col[c];
+        } else {
+            for (int i = 0; i <= j; ++i) col[i] = 0.0;
+            col[j] = 1.0;
+            for (int c = j; c >= 0; --c) {
+                double xc = col[c] *= d[c];
+                for (int i = 0; i < c; ++i) col[i] -= S[i + c * k] * xc;
+                f += xc * xc;
+            }
+        }
+    }
+    return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
+}
+
+static void ref_trsv(const double* S, const double* d, int k, int lower, double* x) {
+    if (lower)
+        for (int j = 0; j < k; ++j) {
+            double xj = x[j] *= d[j];
+            for (int i = j + 1; i < k; ++i) x[i] -= S[i + j * k] * xj;
+        }
+    else
+        for (int j = k - 1; j >= 0; --j) {
+            double xj = x[j] *= d[j];
+            for (int i = 0; i < j; ++i) x[i] -= S[i + j * k] * xj;
+        }
+}
+
+static unsigned long long s = 2718281828ULL;
+static double uniform(void) {
+    s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+    return (double)(s >> 11) / 9007199254740992.0;
+}
+
+/* random triangles of 1 to 40 rows, lower and upper, and block lower triangles of up to four
+ * blocks of 1 to 12 rows: the mismatches */
+int runtime_size_mismatches(int trials) {
+    int bad = 0;
+    for (int t = 0; t < trials; ++t) {
+        double L[40 * 40], d[40], col[40], x[40], xr[40], lbb[4];
+        const int k = 1 + t % 40, lower = (t / 40) % 2;
+        for (int j = 0; j < k; ++j)
+            for (int i = 0; i < k; ++i) {
+                const double u = uniform();
+                L[i + j * k] = (lower ? i < j : i > j) ? 0.0 : i == j ? 0.2 + u : u - 0.5;
+            }
+        for (int i = 0; i < k; ++i) d[i] = 1.0 / L[i + i * k];
+        if (sigma_lower_bound(L, d, k, lower, col) != ref_lower_bound(L, d, k, lower)) ++bad;
+        for (int i = 0; i < k; ++i) x[i] = xr[i] = uniform() - 0.5;
+        trsv(L, d, k, lower, 0, x);
+        ref_trsv(L, d, k, lower, xr);
+        for (int i = 0; i < k; ++i) bad += x[i] != xr[i];
+        if (lower) {  /* as blocks: each block's bound its own triangle's */
+            int nb = 0, m[4], o = 0;
+            while (nb < 4 && o < k) {
+                m[nb] = 1 + (int)(uniform() * 12.0);
+                if (o + m[nb] > k) m[nb] = k - o;
+                o += m[nb++];
+            }
+            if (o < k) m[nb - 1] += k - o;
+            if (sigma_lower_bounds_blocked(L, d, k, nb, m, col, lbb)
+                != ref_lower_bound(L, d, k, 1)) ++bad;
+            for (int b = 0, r0 = 0; b < nb; r0 += m[b++]) {
+                double Lk[40 * 40], dk[40];
+                diagonal_block(L, d, k, r0, m[b], Lk, dk);
+                if (lbb[b] != ref_lower_bound(Lk, dk, m[b], 1)) ++bad;
+            }
+        }
+    }
+    return bad;
+}
+"""
+
+
+def test_the_run_time_size_kernels_are_the_plain_loops_bit_for_bit(tmp_path):
+    """levels.c's kernels at run-time sizes compute four columns of L^-1 in one pass (the
+    lower bound on sigma_min of a coupled block of more than 12 joints was a chain of
+    dependent multiplies and subtractions a column) and update columns in lanes: on 800
+    random triangles of 1 to 40 rows, lower and upper, and on block triangles, the bounds and
+    the triangular solves are the plain loops' bit for bit."""
+    assert _mismatch_counter(tmp_path, RUNTIME_SIZES_HARNESS, "runtime_size_mismatches")(800) == 0

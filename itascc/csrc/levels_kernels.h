@@ -29,6 +29,18 @@
 #endif
 #ifndef LEVEL_LOOP
 #define LEVEL_LOOP
+/* run-time sizes (levels.c): the column updates of the triangular solves and of L^-1's
+ * columns in lanes (axpy), the same operations on each entry, bit for bit; at the fixed
+ * sizes the includers unroll them instead (lanes there measured 1.07 to 1.16 times the
+ * time) */
+#define LEVELS_LANES 1
+#endif
+/* y[i0..i1) -= a[i0..i1) x */
+#ifdef LEVELS_LANES
+#define COLUMN_UPDATE(y, a, x, i0, i1) axpy((y) + (i0), (a) + (i0), -(x), (i1) - (i0))
+#else
+#define COLUMN_UPDATE(y, a, x, i0, i1) \
+    do { LEVEL_LOOP for (int i_ = (i0); i_ < (i1); ++i_) (y)[i_] -= (a)[i_] * (x); } while (0)
 #endif
 
 #define RANK_RTOL 1e-10   /* |R_kk| below this times max(|R_00|, 1): numerically zero */
@@ -80,16 +92,14 @@ HEAVY void trsv(const double* S, const double* d, int k, int lower, int trans, d
             for (int j = 0; j < k; ++j) {
                 const double* sj = S + (size_t)j * k;
                 double xj = x[j] *= d[j];
-                LEVEL_LOOP
-                for (int i = j + 1; i < k; ++i) x[i] -= sj[i] * xj;
+                COLUMN_UPDATE(x, sj, xj, j + 1, k);
             }
         } else {
             LEVEL_LOOP
             for (int j = k - 1; j >= 0; --j) {
                 const double* sj = S + (size_t)j * k;
                 double xj = x[j] *= d[j];
-                LEVEL_LOOP
-                for (int i = 0; i < j; ++i) x[i] -= sj[i] * xj;
+                COLUMN_UPDATE(x, sj, xj, 0, j);
             }
         }
     } else if (lower) {  /* S' upper: back substitution with the columns of S */
@@ -158,15 +168,61 @@ KERNEL void lower_inverse_column(const double* L, const double* d, int k, int j,
     for (int c = j; c < k; ++c) {
         const double* sc = L + (size_t)c * k;
         double xc = col[c] *= d[c];
-        LEVEL_LOOP
-        for (int i = c + 1; i < k; ++i) col[i] -= sc[i] * xc;
+        COLUMN_UPDATE(col, sc, xc, c + 1, k);
     }
 }
+
+#ifdef LEVELS_LANES
+/* columns j .. j + 3 of L^-1 (j + 3 < k) into X (4 k doubles, interleaved: row i of column
+ * j + b at X[4 i + b]), as lower_inverse_column gives each: one pass with four independent
+ * chains (a column's substitution is a chain of a multiply and a subtraction a row, so that
+ * one column alone runs at the machine's latency, not its throughput), a row's four entries
+ * in two lanes of two. Bit for bit lower_inverse_column's: column j + b is zero in rows
+ * j .. j + b - 1, where its updates subtract zeros (L finite). */
+KERNEL void lower_inverse_column4(const double* L, const double* d, int k, int j, double* X) {
+    for (int i = 4 * j; i < 4 * k; ++i) X[i] = 0.0;
+    X[4 * j] = X[4 * (j + 1) + 1] = X[4 * (j + 2) + 2] = X[4 * (j + 3) + 3] = 1.0;
+    for (int c = j; c < k; ++c) {
+        const double* sc = L + (size_t)c * k;
+        double* xc = X + 4 * (size_t)c;
+        for (int b = 0; b < 4; ++b) xc[b] *= d[c];
+#if defined(__GNUC__) && !defined(ITASCC_SCALAR_KERNELS)
+        const itascc_v2d d01 = itascc_load2(xc), d23 = itascc_load2(xc + 2);
+        for (int i = c + 1; i < k; ++i) {
+            const itascc_v2d l = {sc[i], sc[i]};
+            double* xi = X + 4 * (size_t)i;
+            const itascc_v2d v01 = itascc_load2(xi) - l * d01, v23 = itascc_load2(xi + 2) - l * d23;
+            memcpy(xi, &v01, sizeof v01);
+            memcpy(xi + 2, &v23, sizeof v23);
+        }
+#else
+        for (int i = c + 1; i < k; ++i)
+            for (int b = 0; b < 4; ++b) X[4 * (size_t)i + b] -= sc[i] * xc[b];
+#endif
+    }
+}
+#endif
 
 /* ||S^-1||_F^-1 <= sigma_min(S) (the Frobenius norm bounds the largest singular value of
  * S^-1): a lower bound within sqrt(k) of it, by the k columns of the inverse. */
 HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
     double f = 0.0;
+#ifdef LEVELS_LANES
+    if (lower && k >= 4) {  /* four columns at a time, their sums in the same order */
+        double X[4 * k];
+        int j = 0;
+        for (; j + 3 < k; j += 4) {
+            lower_inverse_column4(S, d, k, j, X);
+            for (int e = 0; e < 4; ++e)
+                for (int c = j + e; c < k; ++c) f += X[4 * c + e] * X[4 * c + e];
+        }
+        for (; j < k; ++j) {
+            lower_inverse_column(S, d, k, j, col);
+            for (int c = j; c < k; ++c) f += col[c] * col[c];
+        }
+        return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
+    }
+#endif
     LEVEL_LOOP
     for (int j = 0; j < k; ++j) {  /* column j of S^-1: zero above (lower) or below (upper) j */
         if (lower) {
@@ -181,8 +237,7 @@ HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lowe
             for (int c = j; c >= 0; --c) {
                 const double* sc = S + (size_t)c * k;
                 double xc = col[c] *= d[c];
-                LEVEL_LOOP
-                for (int i = 0; i < c; ++i) col[i] -= sc[i] * xc;
+                COLUMN_UPDATE(col, sc, xc, 0, c);
                 f += xc * xc;
             }
         }
@@ -200,10 +255,27 @@ HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lowe
 HEAVY double sigma_lower_bounds_blocked(const double* L, const double* d, int k, int nb,
                                         const int* m, double* col, double* lbb) {
     double f = 0.0;
+#ifdef LEVELS_LANES
+    double X[4 * k + 4];  /* four columns at a time (lower_inverse_column4) */
+#endif
     for (int b = 0, start = 0; b < nb; start += m[b++]) {
         const int end = start + m[b];
         double fb = 0.0;
-        for (int j = start; j < end; ++j) {
+        int j = start;
+#ifdef LEVELS_LANES
+        for (; j + 3 < end; j += 4) {  /* the columns' sums in the same order as one by one */
+            lower_inverse_column4(L, d, k, j, X);
+            for (int e = 0; e < 4; ++e) {
+                const double* xe = X + e;  /* column j + e, row c at xe[4 c] */
+                for (int c = j + e; c < end; ++c) {
+                    f += xe[4 * c] * xe[4 * c];
+                    fb += xe[4 * c] * xe[4 * c];
+                }
+                for (int c = end; c < k; ++c) f += xe[4 * c] * xe[4 * c];
+            }
+        }
+#endif
+        for (; j < end; ++j) {
             lower_inverse_column(L, d, k, j, col);
             for (int c = j; c < end; ++c) { f += col[c] * col[c]; fb += col[c] * col[c]; }
             for (int c = end; c < k; ++c) f += col[c] * col[c];
@@ -481,8 +553,8 @@ KERNEL int gram_level(itascc_level_work* ws, const double* Z, int n, int r, int 
 KERNEL void diagonal_block(const double* L, const double* dinv, int mall, int o, int m,
                            double* Lk, double* dk) {
     for (int j = 0; j < m; ++j)
-        for (int i = 0; i < m; ++i) Lk[i + (size_t)j * m] = L[(o + i) + (size_t)(o + j) * mall];
-    for (int i = 0; i < m; ++i) dk[i] = dinv[o + i];
+        memcpy(Lk + (size_t)j * m, L + o + (size_t)(o + j) * mall, sizeof(double) * (size_t)m);
+    memcpy(dk, dinv + o, sizeof(double) * (size_t)m);
 }
 
 /* the first row of stacked level k: the rows of the levels before it (lm: rows per level) */
