@@ -41,6 +41,20 @@ EXTRA_FLAGS = ("-std=c11", "-fPIC", "-shared", "-fno-strict-aliasing", "-fvisibi
                "-Wall", "-Wno-unused-variable", "-Wno-unused-function",
                "-Wno-unused-but-set-variable")
 RUNTIME_OPT = "-O2"
+# The units of the pinv step and the estimator's cycle at -O3 (their fixed-size loops
+# unrolled and vectorised further, more inlining): the paper task's whole cycle 0.90 to 0.93
+# times the time at -O2, its pinv step 0.97, the 48-DOF N-arm's 0.96 to 0.97 (builds at both
+# levels loaded side by side, in turn), for 0.2 to 0.4 s more gcc on the paper task. The QP's
+# units stay at -O2 (the paper task's qp step was 1.04 to 1.06 times the time at -O3), and
+# so does levels.c, the levels at run-time sizes: no gain measured (a coupled block of 24
+# joints 1.01 to 1.02), and 7 s of gcc instead of 4.4 (once a machine: it is cached).
+RUNTIME_O3 = ("controller.c", "estimator.c", "model.c", "setpoints.c", "levels_exact_nominal.c",
+              "levels_fixed.c")
+
+
+def runtime_opt(src: Path) -> str:
+    """The optimisation level of the runtime unit ``src``."""
+    return "-O3" if src.name in RUNTIME_O3 else RUNTIME_OPT
 
 
 SANITIZERS = ("address", "undefined", "address,undefined")
@@ -121,7 +135,7 @@ def build_key(src_dir: Path, module: str, opt: str, extra: tuple[str, ...] = ())
     for path in _runtime_files():
         h.update(b"csrc/" + path.name.encode() + b"\0" + path.read_bytes())
     for part in (module, opt, *extra, *_flags(), *LIB_FLAGS, *MODEL_FLAGS, RUNTIME_OPT,
-                 _compiler_id(cc), ext_suffix(), np.__version__):
+                 *RUNTIME_O3, _compiler_id(cc), ext_suffix(), np.__version__):
         h.update(part.encode() + b"\0")
     return h.hexdigest()[:16]
 
@@ -236,8 +250,8 @@ def _object_key(cmd: list[str], src: Path) -> str:
 
 
 def _independent_cmd(cc: str, src: Path, obj: Path) -> list[str]:
-    return [cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), f"-I{CSRC}", "-c", str(src),
-            "-o", str(obj)]
+    return [cc, runtime_opt(src), *LIB_FLAGS, *_flags(compile_only=True), f"-I{CSRC}", "-c",
+            str(src), "-o", str(obj)]
 
 
 def warm_cache() -> float:
@@ -271,9 +285,9 @@ def warm_cache() -> float:
 # The sizes alone put the nominal kernel (0.8 to 1.1 s) and the wrapper (0.5 s) last, the
 # kernel running alone at the end: on the paper task the gcc phase took 3.2 to 3.7 s against
 # 2.7 to 3.5 s in this order (three compiles each, in turn, on a slow afternoon).
-RUNTIME_UNIT_SECONDS = {"controller.c": 0.83, "levels_exact_nominal.c": 0.80, "model.c": 0.44,
-                        "qp_levels.c": 0.37, "estimator.c": 0.27, "setpoints.c": 0.18,
-                        "levels_fixed.c": 0.3, "levels.c": 0.6, "qp_dense.c": 0.4}
+RUNTIME_UNIT_SECONDS = {"controller.c": 0.98, "levels_exact_nominal.c": 0.92, "model.c": 0.78,
+                        "qp_levels.c": 0.37, "estimator.c": 0.66, "setpoints.c": 0.31,
+                        "levels_fixed.c": 0.54, "levels.c": 4.4, "qp_dense.c": 0.4}
 MODEL_SECONDS_PER_BYTE = 1.1e-5  # CasADi's straight-line code at -O2: 0.6 to 1.3e-5
 WRAPPER_SECONDS_PER_BYTE = 1.5e-5
 
@@ -300,7 +314,7 @@ def _objects(src_dir: Path, task: str, module: str, opt: str, work: Path) -> lis
             else:
                 lib.append((None, o, 0))
             continue
-        lib.append(([cc, RUNTIME_OPT, *LIB_FLAGS, *_flags(compile_only=True), config, *inc,
+        lib.append(([cc, runtime_opt(p), *LIB_FLAGS, *_flags(compile_only=True), config, *inc,
                      "-c", str(p), "-o", str(o)], o, _unit_seconds(p)))
     for p in sorted(src_dir.glob(f"{task}_model_*.c")):
         o = work / f"{p.stem}.o"
