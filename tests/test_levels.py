@@ -167,7 +167,7 @@ POSTURES = ["uniform", "joint_weights", "posture_weights", "shuffled", "a_joint_
 
 @pytest.mark.parametrize("kernel", ["levels.c", "nominal"])
 @pytest.mark.parametrize("posture", POSTURES)
-@pytest.mark.parametrize("n, m", [(12, 9), (7, 6), (6, 1)])
+@pytest.mark.parametrize("n, m", [(12, 9), (7, 6), (6, 1), (24, 18)])
 def test_a_task_and_its_posture_against_the_level_by_level_reference(lib, nominal, posture, n,
                                                                      m, kernel):
     """The common pair of levels, a task and a joint-space posture below it, is solved by its

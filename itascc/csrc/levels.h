@@ -35,7 +35,7 @@ void itascc_solve_levels(const double* A, int lda, int rows, int n, const double
 /* the square first level (n = r = m = itascc_gram_fixed_n joints and rows, Z = I) at the
  * task's block size, unrolled there (levels_fixed.c): as gram_level, or -1 where the task
  * compiles no such kernel (its own first level not square); itascc_gram_fixed_n, the size
- * of the fixed kernels, is 0 where no size is fixed (a block of more than 12 joints) */
+ * of the fixed kernels, is 0 where no size is fixed (a block of more than 24 joints) */
 extern const int itascc_gram_fixed_n;
 int itascc_gram_level_fixed(itascc_level_work* ws, const double* Z, double eps, double* wl,
                             double* xs, itascc_level_diag* d);

@@ -13,7 +13,7 @@
  * work, and levels.c's kernel at run-time sizes takes it. */
 #include ITASCC_CONFIG  /* BLK_MAXQ, EXACT_NOM_* (the runtime's header is not needed) */
 
-#if BLK_MAXQ <= 12 && EXACT_NOM_NUP > 0
+#if BLK_MAXQ <= 24 && EXACT_NOM_NUP > 0
 #if defined(__clang__)
 #define LEVEL_LOOP _Pragma("clang loop unroll(full)")
 #elif defined(__GNUC__) && __GNUC__ >= 8
