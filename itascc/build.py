@@ -41,16 +41,18 @@ EXTRA_FLAGS = ("-std=c11", "-fPIC", "-shared", "-fno-strict-aliasing", "-fvisibi
                "-Wall", "-Wno-unused-variable", "-Wno-unused-function",
                "-Wno-unused-but-set-variable")
 RUNTIME_OPT = "-O2"
-# The units of the estimator's cycle and the loop closure at -O3 (its fixed-size loops
-# unrolled and vectorised further, more inlining): the paper task's whole cycle 0.91 to 0.93
-# times the time at -O2 (builds at both levels loaded side by side, in turn), for about 0.15 s
-# more gcc on its compile. The pinv step's units (controller.c, the shape kernels) at -O3 too
-# gave the whole cycle 0.88 to 0.90 and the pinv step 0.94 to 0.97, but 0.5 s more gcc: the
-# paper task's compile (median of five, in turn) 2.62 s at -O2, 2.89 s so, 3.32 s with them,
-# over the 3 s target. The QP's units stay at -O2 (the paper task's qp step was 1.04 to 1.06
-# times the time at -O3), and so does levels.c, the levels at run-time sizes (no gain
+# The runtime's units of the pinv step and of the estimator's cycle at -O3 (their fixed-size
+# loops unrolled and vectorised further, more inlining): the paper task's whole cycle 0.88 to
+# 0.91 times the time at -O2, its pinv step 0.93 to 0.97, two_arm_carry's and the 48-DOF
+# N-arm's pinv 0.93 to 0.97 (builds at both levels loaded side by side, in turn; three such
+# runs). Subsets measured less, none robustly: controller.c alone 0.97 to 0.99, the estimator,
+# the model and the setpoints 0.91 to 0.99 in two runs. gcc: 0.2 to 0.5 s more on the paper
+# task's compile, within this host's noise in five compiles in turn (2.49 to 3.34 s against
+# 2.57 to 2.86 s at -O2). The QP's units stay at -O2 (the paper task's qp step was 1.04 to
+# 1.06 times the time at -O3), and so does levels.c, the levels at run-time sizes (no gain
 # measured; 7 s of gcc instead of 4.4, once a machine: it is cached).
-RUNTIME_O3 = ("estimator.c", "model.c", "setpoints.c")
+RUNTIME_O3 = ("controller.c", "estimator.c", "model.c", "setpoints.c", "levels_exact_nominal.c",
+              "levels_fixed.c")
 # The extension's wrapper (argument parsing and the dicts of the diagnostics around the C
 # calls) at -O1: 0.35 s of gcc instead of 0.51, and the step's time the same (0.99 to 1.00 of
 # -O2's on the paper task and the 6-DOF arm, where the call's overhead weighs most)
@@ -290,9 +292,9 @@ def warm_cache() -> float:
 # The sizes alone put the nominal kernel (0.8 to 1.1 s) and the wrapper (0.5 s) last, the
 # kernel running alone at the end: on the paper task the gcc phase took 3.2 to 3.7 s against
 # 2.7 to 3.5 s in this order (three compiles each, in turn, on a slow afternoon).
-RUNTIME_UNIT_SECONDS = {"controller.c": 0.75, "levels_exact_nominal.c": 0.62, "model.c": 0.78,
+RUNTIME_UNIT_SECONDS = {"controller.c": 0.98, "levels_exact_nominal.c": 0.92, "model.c": 0.78,
                         "qp_levels.c": 0.37, "estimator.c": 0.66, "setpoints.c": 0.31,
-                        "levels_fixed.c": 0.41, "levels.c": 4.4, "qp_dense.c": 0.4}
+                        "levels_fixed.c": 0.54, "levels.c": 4.4, "qp_dense.c": 0.4}
 MODEL_SECONDS_PER_BYTE = 1.1e-5  # CasADi's straight-line code at -O2: 0.6 to 1.3e-5
 WRAPPER_SECONDS_PER_BYTE = 1.0e-5  # at -O1
 

@@ -22,13 +22,6 @@
 #if defined(__GNUC__)
 #define HEAVY static __attribute__((noinline))
 #endif
-#if BLK_MAXQ > 12 && defined(__GNUC__) && !defined(__clang__)
-/* a block of 13 to 24 joints: loops of more than 12 trips, which GCC unroll 16 leaves partly
- * rolled, at -O3 (the unit's other tasks compile at -O2): four_arm_carry's 24-joint block
- * 0.94 times the time of levels.c's kernel at run-time sizes, where at -O2 it was 0.98 to
- * 1.00 */
-#pragma GCC optimize("O3")
-#endif
 #include "levels_kernels.h"
 
 static const int LM_FIX[] = EXACT_NOM_LM;

@@ -9,8 +9,9 @@
 #include "itascc_rt.h"  /* BLK_MAXQ, NOM_FIRST_SQUARE */
 
 /* the blocks' size of the fixed kernels (this one and levels_exact_nominal.c's): the task's
- * largest block, up to 24 joints (fourteenth session: four_arm_carry's 24-joint block 0.94
- * times the time of levels.c's kernel at run-time sizes, for 0.95 s of gcc at -O3) */
+ * largest block, up to 24 joints (fourteenth session: four_arm_carry's 24-joint block 0.93
+ * to 0.99 times the time of levels.c's kernel at run-time sizes, for 0.95 s of gcc at -O3;
+ * at -O2 0.98 to 1.00) */
 #if BLK_MAXQ <= 24
 #define GRAM_FIXED BLK_MAXQ
 #else
