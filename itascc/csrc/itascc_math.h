@@ -28,6 +28,7 @@ ITASCC_INLINE double itascc_fmax(double a, double b) { return (a > b || isnan(b)
 ITASCC_INLINE double itascc_fmin(double a, double b) { return (a < b || isnan(b)) ? a : b; }
 
 #if defined(__GNUC__) && !defined(ITASCC_SCALAR_KERNELS)
+#define ITASCC_V2D 1  /* the lanes below: itascc_v2d and itascc_load2 */
 typedef double itascc_v2d __attribute__((vector_size(16)));
 ITASCC_INLINE itascc_v2d itascc_load2(const double* p) {
     itascc_v2d v;

@@ -186,7 +186,7 @@ KERNEL void lower_inverse_column4(const double* L, const double* d, int k, int j
         const double* sc = L + (size_t)c * k;
         double* xc = X + 4 * (size_t)c;
         for (int b = 0; b < 4; ++b) xc[b] *= d[c];
-#if defined(__GNUC__) && !defined(ITASCC_SCALAR_KERNELS)
+#ifdef ITASCC_V2D
         const itascc_v2d d01 = itascc_load2(xc), d23 = itascc_load2(xc + 2);
         for (int i = c + 1; i < k; ++i) {
             const itascc_v2d l = {sc[i], sc[i]};
@@ -203,54 +203,12 @@ KERNEL void lower_inverse_column4(const double* L, const double* d, int k, int j
 }
 #endif
 
-/* ||S^-1||_F^-1 <= sigma_min(S) (the Frobenius norm bounds the largest singular value of
- * S^-1): a lower bound within sqrt(k) of it, by the k columns of the inverse. */
-HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
-    double f = 0.0;
-#ifdef LEVELS_LANES
-    if (lower && k >= 4) {  /* four columns at a time, their sums in the same order */
-        double X[4 * k];
-        int j = 0;
-        for (; j + 3 < k; j += 4) {
-            lower_inverse_column4(S, d, k, j, X);
-            for (int e = 0; e < 4; ++e)
-                for (int c = j + e; c < k; ++c) f += X[4 * c + e] * X[4 * c + e];
-        }
-        for (; j < k; ++j) {
-            lower_inverse_column(S, d, k, j, col);
-            for (int c = j; c < k; ++c) f += col[c] * col[c];
-        }
-        return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
-    }
-#endif
-    LEVEL_LOOP
-    for (int j = 0; j < k; ++j) {  /* column j of S^-1: zero above (lower) or below (upper) j */
-        if (lower) {
-            lower_inverse_column(S, d, k, j, col);
-            LEVEL_LOOP
-            for (int c = j; c < k; ++c) f += col[c] * col[c];
-        } else {
-            LEVEL_LOOP
-            for (int i = 0; i <= j; ++i) col[i] = 0.0;
-            col[j] = 1.0;
-            LEVEL_LOOP
-            for (int c = j; c >= 0; --c) {
-                const double* sc = S + (size_t)c * k;
-                double xc = col[c] *= d[c];
-                COLUMN_UPDATE(col, sc, xc, 0, c);
-                f += xc * xc;
-            }
-        }
-    }
-    return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
-}
-
 /* sigma_lower_bound of a lower triangular L (k x k, d its diagonal's reciprocals) and, in the
  * same pass, of each diagonal block L_bb (m[b] rows and columns each, in order, covering L):
  * L is block lower triangular, so (L^-1)_bb = L_bb^-1, and the entries of a column of L^-1
  * in its own block are computed by the same operations, in the same order, as that column
- * of L_bb^-1 alone: each block's bound (lbb[b]) is the one sigma_lower_bound gives L_bb, bit
- * for bit, without the blocks' own O(m^3) passes (on a level of 18 rows above one of 2: 40 %
+ * of L_bb^-1 alone: each block's bound (lbb[b]) is the one sigma_lower_bound below gives L_bb,
+ * bit for bit, without the blocks' own O(m^3) passes (on a level of 18 rows above one of 2: 40 %
  * of the work). Returns L's. */
 HEAVY double sigma_lower_bounds_blocked(const double* L, const double* d, int k, int nb,
                                         const int* m, double* col, double* lbb) {
@@ -281,6 +239,38 @@ HEAVY double sigma_lower_bounds_blocked(const double* L, const double* d, int k,
             for (int c = end; c < k; ++c) f += col[c] * col[c];
         }
         lbb[b] = fb > 0.0 && fb < INFINITY ? 1.0 / sqrt(fb) : 0.0;
+    }
+    return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
+}
+
+/* ||S^-1||_F^-1 <= sigma_min(S) (the Frobenius norm bounds the largest singular value of
+ * S^-1): a lower bound within sqrt(k) of it, by the k columns of the inverse. */
+HEAVY double sigma_lower_bound(const double* S, const double* d, int k, int lower, double* col) {
+    double f = 0.0;
+#ifdef LEVELS_LANES
+    if (lower) {  /* one block: sigma_lower_bounds_blocked's pass, four columns at a time */
+        double block;  /* the one block's bound: the same */
+        return sigma_lower_bounds_blocked(S, d, k, 1, &k, col, &block);
+    }
+#endif
+    LEVEL_LOOP
+    for (int j = 0; j < k; ++j) {  /* column j of S^-1: zero above (lower) or below (upper) j */
+        if (lower) {
+            lower_inverse_column(S, d, k, j, col);
+            LEVEL_LOOP
+            for (int c = j; c < k; ++c) f += col[c] * col[c];
+        } else {
+            LEVEL_LOOP
+            for (int i = 0; i <= j; ++i) col[i] = 0.0;
+            col[j] = 1.0;
+            LEVEL_LOOP
+            for (int c = j; c >= 0; --c) {
+                const double* sc = S + (size_t)c * k;
+                double xc = col[c] *= d[c];
+                COLUMN_UPDATE(col, sc, xc, 0, c);
+                f += xc * xc;
+            }
+        }
     }
     return f > 0.0 && f < INFINITY ? 1.0 / sqrt(f) : 0.0;
 }
